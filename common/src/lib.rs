@@ -1,0 +1,22 @@
+//! The shared vocabulary of the terrain perception pipeline.
+//!
+//! - [`messages`]: what crosses shared memory between publisher, classifier and recorder;
+//! - [`clock`]: the system-wide clock those messages are stamped with;
+//! - [`synthetic`]: the built-in physical F/T stream of a trotting quadruped on eight terrains;
+//! - [`dataset`]: labelled windows, splits, modalities and normalisation statistics;
+//! - [`segmentation`]: contact windows (and fixed sliding windows) from a continuous stream;
+//! - [`metrics`]: Acc, Acc_min, confusion matrices and latency summaries, as JSON and Markdown;
+//! - [`nearest_centroid`]: the simplest classifier, a yardstick for how hard a data set is.
+//!
+//! Nothing here links a training framework: the robot-side binaries depend on this crate.
+
+pub mod clock;
+pub mod dataset;
+pub mod error;
+pub mod messages;
+pub mod metrics;
+pub mod nearest_centroid;
+pub mod segmentation;
+pub mod synthetic;
+
+pub use error::InvalidParameter;

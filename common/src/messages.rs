@@ -1,0 +1,258 @@
+//! The payloads that cross iceoryx2 shared memory between the pipeline's processes.
+//!
+//! Every type is `#[repr(C)]`, plain old data and carries a stable `type_name`: iceoryx2
+//! compares type names when a port connects, and `core::any::type_name` would differ between
+//! binaries that name the module path differently. Field order puts the 8-byte fields first so
+//! that no implicit padding appears; the tests below pin sizes and offsets.
+//!
+//! Timestamps are nanoseconds of `CLOCK_MONOTONIC` (see [`crate::clock`]), which every process
+//! on one machine shares, so latencies can be computed across processes.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Largest channel count one reading can carry (QCAT's 22 channels fit, with room).
+pub const MAX_CHANNELS: usize = 24;
+/// Largest class count a prediction can carry.
+pub const MAX_CLASSES: usize = 16;
+
+/// Evaluation-only ground truth that travels with the data.
+///
+/// The classifier copies it into its predictions so that the recorder can score them; it never
+/// reads it to make a decision. Datasets without per-sample truth send [`GroundTruth::UNKNOWN`].
+#[repr(C)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, Eq)]
+#[type_name("terrain::GroundTruth")]
+pub struct GroundTruth {
+    /// Index of the true contact (stance phase) within its stream, [`GroundTruth::NO_CONTACT`]
+    /// outside stance.
+    pub contact: u32,
+    /// Terrain class index, [`GroundTruth::NO_TERRAIN`] when unknown.
+    pub terrain: u16,
+    /// 1 while the foot is truly in stance, 0 in swing.
+    pub in_stance: u8,
+    /// Keeps the layout explicit (no implicit padding); always 0.
+    reserved: u8,
+}
+
+impl GroundTruth {
+    pub const NO_CONTACT: u32 = u32::MAX;
+    pub const NO_TERRAIN: u16 = u16::MAX;
+    pub const UNKNOWN: GroundTruth = GroundTruth::swing(GroundTruth::NO_TERRAIN);
+
+    /// Truth of a sample inside true contact number `contact` on `terrain`.
+    pub const fn stance(terrain: u16, contact: u32) -> Self {
+        Self {
+            contact,
+            terrain,
+            in_stance: 1,
+            reserved: 0,
+        }
+    }
+
+    /// Truth of a sample outside any contact, while the robot is on `terrain`.
+    pub const fn swing(terrain: u16) -> Self {
+        Self {
+            contact: Self::NO_CONTACT,
+            terrain,
+            in_stance: 0,
+            reserved: 0,
+        }
+    }
+
+    pub const fn is_stance(&self) -> bool {
+        self.in_stance != 0
+    }
+}
+
+/// One sensor reading of one stream (a foot's F/T sensor, or an IMU): one message per reading,
+/// never batched, so that no reading waits for others before it is sent.
+#[repr(C)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq)]
+#[type_name("terrain::SensorSample")]
+pub struct SensorSample {
+    /// Position of this reading in its stream, from 0, +1 per reading; a gap means loss.
+    pub sequence: u64,
+    /// When the sensor measured it, on the stream's own clock (dataset time for replays).
+    pub sensor_time_ns: u64,
+    /// When the publisher sent it (`CLOCK_MONOTONIC`); the transport latency starts here.
+    pub publish_time_ns: u64,
+    /// Which stream (foot, or sensor) this reading belongs to.
+    pub stream_id: u32,
+    /// How many leading entries of `values` are valid.
+    pub channel_count: u32,
+    /// The channel values in the stream's declared order (for F/T: Fx, Fy, Fz in N, Tx, Ty, Tz
+    /// in N·m); entries past `channel_count` are 0.
+    pub values: [f32; MAX_CHANNELS],
+    /// Evaluation only: never an input to the classifier's decision.
+    pub evaluation_truth: GroundTruth,
+}
+
+impl SensorSample {
+    /// The valid channel values.
+    pub fn channels(&self) -> &[f32] {
+        &self.values[..(self.channel_count as usize).min(MAX_CHANNELS)]
+    }
+}
+
+/// Which model produced a prediction: a short name and a digest of the model file, so that
+/// reports can never mix up two trainings of the same architecture.
+#[repr(C)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, Eq)]
+#[type_name("terrain::ModelId")]
+pub struct ModelId {
+    /// Digest of the model file's bytes.
+    pub digest: u64,
+    /// UTF-8 name, zero-padded (for example `haptr2-light`).
+    pub name: [u8; 32],
+}
+
+impl ModelId {
+    /// Builds an id; a name longer than 32 bytes is cut at a character boundary.
+    pub fn new(name: &str, digest: u64) -> Self {
+        let mut end = name.len().min(32);
+        while !name.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut bytes = [0u8; 32];
+        bytes[..end].copy_from_slice(&name.as_bytes()[..end]);
+        Self { digest, name: bytes }
+    }
+
+    pub fn name(&self) -> &str {
+        let len = self.name.iter().position(|&b| b == 0).unwrap_or(32);
+        // `new` only ever stores whole characters, so this cannot fail for ids it built.
+        core::str::from_utf8(&self.name[..len]).unwrap_or("<invalid utf-8>")
+    }
+}
+
+/// The classifier's decision for one window of one stream.
+#[repr(C)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq)]
+#[type_name("terrain::Prediction")]
+pub struct Prediction {
+    /// Position of this window among the windows the classifier formed on this stream.
+    pub window_sequence: u64,
+    /// Sequence number of the window's first sample (the detected contact onset).
+    pub first_sample_sequence: u64,
+    /// Sequence number of the window's last sample.
+    pub last_sample_sequence: u64,
+    /// `publish_time_ns` of the window's last sample: end-to-end latency starts here.
+    pub last_sample_publish_ns: u64,
+    /// When the classifier took the last sample from shared memory (transport ends here).
+    pub last_sample_receive_ns: u64,
+    /// When inference started (the wait for the window ends here).
+    pub inference_start_ns: u64,
+    /// When inference finished.
+    pub inference_end_ns: u64,
+    /// When the classifier sent this prediction.
+    pub publish_time_ns: u64,
+    pub model: ModelId,
+    pub stream_id: u32,
+    /// The predicted class index.
+    pub class: u16,
+    /// How many leading entries of `probabilities` are valid.
+    pub class_count: u16,
+    /// Evaluation only: the truth at the window's confirmed contact, copied from the samples.
+    pub evaluation_truth: GroundTruth,
+    /// Class probabilities (softmax output, or vote shares for nearest-neighbour methods).
+    pub probabilities: [f32; MAX_CLASSES],
+}
+
+impl Prediction {
+    pub fn probabilities(&self) -> &[f32] {
+        &self.probabilities[..(self.class_count as usize).min(MAX_CLASSES)]
+    }
+}
+
+/// Sent once per stream by the publisher after its last reading.
+#[repr(C)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, Eq)]
+#[type_name("terrain::EndOfStream")]
+pub struct EndOfStream {
+    /// Readings sent on this stream.
+    pub samples_sent: u64,
+    /// True contacts in the replayed stream according to its ground truth: the windows a
+    /// perfect segmenter would form.
+    pub contacts_announced: u64,
+    /// When the publisher sent this message.
+    pub publish_time_ns: u64,
+    pub stream_id: u32,
+    /// Keeps the layout explicit (no implicit padding); always 0.
+    reserved: u32,
+}
+
+impl EndOfStream {
+    pub fn new(stream_id: u32, samples_sent: u64, contacts_announced: u64, publish_time_ns: u64) -> Self {
+        Self {
+            samples_sent,
+            contacts_announced,
+            publish_time_ns,
+            stream_id,
+            reserved: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::mem::{align_of, offset_of, size_of};
+
+    #[test]
+    fn layouts_have_no_implicit_padding() {
+        assert_eq!(size_of::<GroundTruth>(), 4 + 2 + 1 + 1);
+        assert_eq!(align_of::<GroundTruth>(), 4);
+
+        assert_eq!(size_of::<SensorSample>(), 3 * 8 + 2 * 4 + MAX_CHANNELS * 4 + 8);
+        assert_eq!(size_of::<SensorSample>(), 136);
+        assert_eq!(offset_of!(SensorSample, values), 32);
+        assert_eq!(offset_of!(SensorSample, evaluation_truth), 128);
+
+        assert_eq!(size_of::<ModelId>(), 40);
+        assert_eq!(
+            size_of::<Prediction>(),
+            8 * 8 + 40 + 4 + 2 + 2 + 8 + MAX_CLASSES * 4
+        );
+        assert_eq!(size_of::<Prediction>(), 184);
+        assert_eq!(offset_of!(Prediction, probabilities), 120);
+
+        assert_eq!(size_of::<EndOfStream>(), 3 * 8 + 2 * 4);
+    }
+
+    #[test]
+    fn type_names_are_stable_across_binaries() {
+        use iceoryx2::prelude::ZeroCopySend;
+        // SAFETY: `type_name` is only unsafe to implement, reading it is always fine.
+        unsafe {
+            assert_eq!(SensorSample::type_name(), "terrain::SensorSample");
+            assert_eq!(Prediction::type_name(), "terrain::Prediction");
+            assert_eq!(EndOfStream::type_name(), "terrain::EndOfStream");
+        }
+    }
+
+    #[test]
+    fn model_id_keeps_whole_characters() {
+        let id = ModelId::new("haptr2-light", 7);
+        assert_eq!(id.name(), "haptr2-light");
+        // 31 ASCII bytes then a 2-byte character that would straddle the 32-byte limit.
+        let long = format!("{}é", "a".repeat(31));
+        assert_eq!(ModelId::new(&long, 0).name(), "a".repeat(31));
+    }
+
+    #[test]
+    fn sample_exposes_only_valid_channels() {
+        let mut sample = SensorSample {
+            sequence: 0,
+            sensor_time_ns: 0,
+            publish_time_ns: 0,
+            stream_id: 0,
+            channel_count: 6,
+            values: [0.0; MAX_CHANNELS],
+            evaluation_truth: GroundTruth::UNKNOWN,
+        };
+        sample.values[5] = 1.5;
+        sample.values[6] = 9.0;
+        assert_eq!(sample.channels().len(), 6);
+        assert_eq!(sample.channels()[5], 1.5);
+    }
+}

@@ -1,0 +1,49 @@
+//! Windows from continuous streams, the way the classifier forms them live.
+//!
+//! - [`ContactSegmenter`]: one window per foot contact (legged robots with foot F/T sensors);
+//! - [`SlidingWindower`]: fixed windows every hop (robots without foot contacts, such as the
+//!   wheeled BorealTC robot);
+//! - [`ContactMatcher`]: how the found contacts compare with the ground truth.
+
+mod contact;
+mod evaluation;
+mod sliding;
+
+pub use contact::{ContactSegmenter, ContactSegmenterConfig};
+pub use evaluation::{ContactMatcher, SegmentationEvaluation, TrueContact};
+pub use sliding::{SlidingWindower, SlidingWindowerConfig};
+
+/// A complete window, borrowed from the segmenter until the next sample is pushed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamWindow<'a> {
+    /// Index (in the stream, from 0) of the window's first sample.
+    pub first_index: u64,
+    /// Index of the sample at which the window was decided: the confirmed contact for the
+    /// contact segmenter, the last sample for the sliding windower.
+    pub confirmed_index: u64,
+    /// `window_length x channels` values, row-major (time-major).
+    pub values: &'a [f32],
+}
+
+impl StreamWindow<'_> {
+    /// Index of the window's last sample.
+    pub fn last_index(&self, window_length: usize) -> u64 {
+        self.first_index + window_length as u64 - 1
+    }
+}
+
+/// Counters a segmenter keeps, for status lines and reports.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SegmenterStats {
+    pub samples: u64,
+    /// Contacts confirmed (contact segmenter only).
+    pub contacts: u64,
+    pub windows: u64,
+    /// Samples with a NaN or infinite value, never passed into a window.
+    pub non_finite_samples: u64,
+    /// Windows abandoned because a non-finite sample arrived while they were filling.
+    pub windows_discarded: u64,
+    /// Contacts confirmed while the previous contact's window was still filling, which got no
+    /// window of their own.
+    pub overlapping_contacts: u64,
+}

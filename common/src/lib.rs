@@ -6,6 +6,7 @@
 //! - [`dataset`]: labelled windows, splits, modalities and normalisation statistics;
 //! - [`segmentation`]: contact windows (and fixed sliding windows) from a continuous stream;
 //! - [`metrics`]: Acc, Acc_min, confusion matrices and latency summaries, as JSON and Markdown;
+//! - [`model`]: what a model file declares about itself (classes, channels, window);
 //! - [`nearest_centroid`]: the simplest classifier, a yardstick for how hard a data set is.
 //!
 //! Nothing here links a training framework: the robot-side binaries depend on this crate.
@@ -15,6 +16,7 @@ pub mod dataset;
 pub mod error;
 pub mod messages;
 pub mod metrics;
+pub mod model;
 pub mod nearest_centroid;
 pub mod segmentation;
 pub mod synthetic;

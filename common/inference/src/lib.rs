@@ -1,0 +1,273 @@
+//! A terrain model file, loaded and run through tract: the one facade the classifier and the
+//! offline evaluation share.
+//!
+//! A model file is ONNX whose `metadata_props` carry a [`ModelMetadata`] (classes, channels,
+//! window, normalisation). Loading checks that the graph takes what the metadata declares, so a
+//! file that does not fit fails here, with its name, rather than at the first window.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use common::messages::ModelId;
+use common::model::ModelMetadata;
+use sha2::{Digest, Sha256};
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+/// Names of the graph's input and outputs (see the training tool's exporter).
+pub const INPUT: &str = "windows";
+pub const PROBABILITIES: &str = "probabilities";
+pub const MODALITY_WEIGHTS: &str = "modality_weights";
+
+/// Why a model file cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("cannot read model file {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{path} is not an ONNX model: {reason}")]
+    NotOnnx { path: PathBuf, reason: String },
+    #[error(
+        "{path} carries no terrain metadata (no metadata_props entry {key:?}); export models with `terrain train`"
+    )]
+    MissingMetadata { path: PathBuf, key: &'static str },
+    #[error("{path}: invalid terrain metadata: {reason}")]
+    BadMetadata { path: PathBuf, reason: String },
+    #[error("{path}: the graph does not fit its metadata: {reason}")]
+    GraphMismatch { path: PathBuf, reason: String },
+    #[error("{path}: tract cannot run this model: {reason}")]
+    Tract { path: PathBuf, reason: String },
+    #[error(
+        "{path}: given {given} input values, expected {expected} ({batch} windows of {length} x {channels})"
+    )]
+    WrongInput {
+        path: PathBuf,
+        given: usize,
+        expected: usize,
+        batch: usize,
+        length: usize,
+        channels: usize,
+    },
+}
+
+/// One inference's results, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Inference {
+    /// `batch x classes`.
+    pub probabilities: Vec<f32>,
+    /// `batch x length x modalities`, for models with a Modality Attention Layer.
+    pub modality_weights: Option<Vec<f32>>,
+}
+
+/// A loaded model, optimised by tract for a fixed batch size.
+pub struct TerrainModel {
+    path: PathBuf,
+    metadata: ModelMetadata,
+    id: ModelId,
+    batch: usize,
+    plan: Arc<TypedRunnableModel>,
+    /// Output indices of the probabilities and, if present, the modality weights.
+    probabilities: usize,
+    modality_weights: Option<usize>,
+}
+
+impl std::fmt::Debug for TerrainModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TerrainModel")
+            .field("path", &self.path)
+            .field("model", &self.metadata.display_name())
+            .field("batch", &self.batch)
+            .finish()
+    }
+}
+
+/// Reads just the metadata of a model file.
+pub fn read_metadata(path: &Path) -> Result<ModelMetadata, ModelError> {
+    let bytes = read(path)?;
+    Ok(parse(path, &bytes)?.1)
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, ModelError> {
+    std::fs::read(path).map_err(|source| ModelError::Read {
+        path: path.to_owned(),
+        source,
+    })
+}
+
+fn parse(path: &Path, bytes: &[u8]) -> Result<(tract_onnx::pb::ModelProto, ModelMetadata), ModelError> {
+    let proto = tract_onnx::onnx()
+        .proto_model_for_read(&mut &bytes[..])
+        .map_err(|e| ModelError::NotOnnx {
+            path: path.to_owned(),
+            reason: format!("{e:#}"),
+        })?;
+    if proto.graph.is_none() {
+        return Err(ModelError::NotOnnx {
+            path: path.to_owned(),
+            reason: "no graph".into(),
+        });
+    }
+    let entry = proto
+        .metadata_props
+        .iter()
+        .find(|p| p.key == ModelMetadata::KEY)
+        .ok_or_else(|| ModelError::MissingMetadata {
+            path: path.to_owned(),
+            key: ModelMetadata::KEY,
+        })?;
+    let bad = |reason: String| ModelError::BadMetadata {
+        path: path.to_owned(),
+        reason,
+    };
+    let metadata: ModelMetadata = serde_json::from_str(&entry.value).map_err(|e| bad(e.to_string()))?;
+    metadata.validate().map_err(bad)?;
+    Ok((proto, metadata))
+}
+
+impl TerrainModel {
+    /// Loads `path` and prepares it to classify `batch` windows per call.
+    pub fn load(path: &Path, batch: usize) -> Result<Self, ModelError> {
+        let bytes = read(path)?;
+        let (proto, metadata) = parse(path, &bytes)?;
+        let digest = Sha256::digest(&bytes);
+        let id = ModelId::new(
+            &metadata.display_name(),
+            u64::from_le_bytes(digest[..8].try_into().expect("a SHA-256 has 32 bytes")),
+        );
+        let tract_error = |e: TractError| ModelError::Tract {
+            path: path.to_owned(),
+            reason: format!("{e:#}"),
+        };
+        let mismatch = |reason: String| ModelError::GraphMismatch {
+            path: path.to_owned(),
+            reason,
+        };
+        let (length, channels) = (metadata.window_length, metadata.channel_count());
+        let mut model = tract_onnx::onnx()
+            .model_for_proto_model(&proto)
+            .map_err(tract_error)?;
+        if model.input_outlets().map_err(tract_error)?.len() != 1 {
+            return Err(mismatch("expected exactly one input".into()));
+        }
+        let declared = model.input_fact(0).map_err(tract_error)?.clone();
+        // The batch dimension may be symbolic; the window dimensions must be the metadata's.
+        let fits = declared.shape.rank().concretize() == Some(3)
+            && declared.shape.dim(1).and_then(|d| d.concretize()) == Some(length.to_dim())
+            && declared.shape.dim(2).and_then(|d| d.concretize()) == Some(channels.to_dim());
+        if !fits {
+            return Err(mismatch(format!(
+                "input of shape {:?}, the metadata says [batch, {length}, {channels}]",
+                declared.shape
+            )));
+        }
+        let wanted = InferenceFact::dt_shape(f32::datum_type(), [batch, length, channels]);
+        // If the graph cannot be analysed for the declared window, the file contradicts itself.
+        let misfit = |e: TractError| {
+            mismatch(format!(
+                "it cannot take the [{batch}, {length}, {channels}] windows its metadata declares: {e:#}"
+            ))
+        };
+        model = model.with_input_fact(0, wanted).map_err(misfit)?;
+        let model = model.into_optimized().map_err(misfit)?;
+        let outputs: Vec<String> = model
+            .output_outlets()
+            .map_err(tract_error)?
+            .iter()
+            .map(|&o| {
+                model
+                    .outlet_label(o)
+                    .map(str::to_owned)
+                    .unwrap_or_else(|| model.node(o.node).name.clone())
+            })
+            .collect();
+        let find = |name: &str| outputs.iter().position(|o| o == name);
+        let probabilities = find(PROBABILITIES).ok_or_else(|| {
+            mismatch(format!(
+                "no output named {PROBABILITIES:?} (outputs: {outputs:?})"
+            ))
+        })?;
+        let modality_weights = find(MODALITY_WEIGHTS);
+        let output_shape = |index: usize| -> Result<Vec<usize>, ModelError> {
+            let outlet = model.output_outlets().map_err(tract_error)?[index];
+            let fact = model.outlet_fact(outlet).map_err(tract_error)?;
+            fact.shape
+                .as_concrete()
+                .map(<[usize]>::to_vec)
+                .ok_or_else(|| mismatch(format!("output {} has a symbolic shape", outputs[index])))
+        };
+        let classes = metadata.class_count();
+        if output_shape(probabilities)? != [batch, classes] {
+            return Err(mismatch(format!(
+                "probabilities of shape {:?}, metadata names {classes} classes",
+                output_shape(probabilities)?
+            )));
+        }
+        let plan = model.into_runnable().map_err(tract_error)?;
+        Ok(Self {
+            path: path.to_owned(),
+            metadata,
+            id,
+            batch,
+            plan,
+            probabilities,
+            modality_weights,
+        })
+    }
+
+    pub fn metadata(&self) -> &ModelMetadata {
+        &self.metadata
+    }
+
+    pub fn id(&self) -> ModelId {
+        self.id
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Values one call takes: `batch x length x channels`.
+    pub fn input_len(&self) -> usize {
+        self.batch * self.metadata.window_length * self.metadata.channel_count()
+    }
+
+    /// Classifies `batch` raw (not normalised) windows, row-major `batch x length x channels`.
+    pub fn infer(&self, windows: &[f32]) -> Result<Inference, ModelError> {
+        if windows.len() != self.input_len() {
+            return Err(ModelError::WrongInput {
+                path: self.path.clone(),
+                given: windows.len(),
+                expected: self.input_len(),
+                batch: self.batch,
+                length: self.metadata.window_length,
+                channels: self.metadata.channel_count(),
+            });
+        }
+        let tract_error = |e: TractError| ModelError::Tract {
+            path: self.path.clone(),
+            reason: format!("{e:#}"),
+        };
+        let shape = [
+            self.batch,
+            self.metadata.window_length,
+            self.metadata.channel_count(),
+        ];
+        let input = Tensor::from_shape(&shape, windows).map_err(tract_error)?;
+        let outputs = self.plan.run(tvec!(input.into())).map_err(tract_error)?;
+        let flat = |index: usize| -> Result<Vec<f32>, ModelError> {
+            Ok(outputs[index]
+                .to_plain_array_view::<f32>()
+                .map_err(tract_error)?
+                .iter()
+                .copied()
+                .collect())
+        };
+        Ok(Inference {
+            probabilities: flat(self.probabilities)?,
+            modality_weights: self.modality_weights.map(flat).transpose()?,
+        })
+    }
+}

@@ -1,0 +1,160 @@
+//! What a model file declares about itself, so that the classifier needs nothing else to run it:
+//! which windows it takes, which channels in which units, which classes it names.
+//!
+//! The training tool writes it into the ONNX file's `metadata_props` under
+//! [`ModelMetadata::KEY`], as JSON; the classifier reads it back before it opens any stream.
+
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::{ChannelStats, Modality};
+
+/// How the classifier cuts its input stream into windows for this model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Windowing {
+    /// One window per foot contact, from its onset (legged robots with foot sensors).
+    Contact,
+    /// Fixed windows every `hop` samples (robots without foot contacts).
+    Sliding { hop: usize },
+}
+
+/// The self-description every model file carries.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelMetadata {
+    /// Version of this description's layout; see [`ModelMetadata::FORMAT_VERSION`].
+    pub format_version: u32,
+    /// Architecture, for example `haptr2`.
+    pub model: String,
+    /// Size variant, for example `light`.
+    pub variant: String,
+    /// Architecture options that change the model (for HAPTR2: the Modality Attention Layer).
+    pub modality_attention: bool,
+    pub parameters: usize,
+    pub class_names: Vec<String>,
+    pub channel_names: Vec<String>,
+    pub modalities: Vec<Modality>,
+    pub window_length: usize,
+    pub sample_rate_hz: f64,
+    pub windowing: Windowing,
+    /// The training set's per-channel statistics. The graph applies them itself: its input is
+    /// the raw sensor values, in the units of `channel_names`.
+    pub normalisation: ChannelStats,
+    /// The data set the model was trained on.
+    pub dataset: String,
+}
+
+impl ModelMetadata {
+    /// The `metadata_props` key under which the JSON is stored.
+    pub const KEY: &'static str = "terrain.model_metadata";
+    pub const FORMAT_VERSION: u32 = 1;
+
+    pub fn channel_count(&self) -> usize {
+        self.channel_names.len()
+    }
+
+    pub fn class_count(&self) -> usize {
+        self.class_names.len()
+    }
+
+    /// `haptr2-light`, or `haptr2-light-nomal` without the Modality Attention Layer.
+    pub fn display_name(&self) -> String {
+        let mut name = format!("{}-{}", self.model, self.variant);
+        if self.model.starts_with("haptr2") && !self.modality_attention {
+            name.push_str("-nomal");
+        }
+        name
+    }
+
+    /// Checks that the fields agree with each other (a hand-edited or foreign file may not).
+    pub fn validate(&self) -> Result<(), String> {
+        if self.format_version != Self::FORMAT_VERSION {
+            return Err(format!(
+                "model metadata format version {} (this build reads version {})",
+                self.format_version,
+                Self::FORMAT_VERSION
+            ));
+        }
+        let channels = self.channel_count();
+        if channels == 0 || self.class_count() < 2 || self.window_length == 0 {
+            return Err(format!(
+                "{channels} channels, {} classes and a window of {} samples (expected at least 1, 2 and 1)",
+                self.class_count(),
+                self.window_length
+            ));
+        }
+        if self.normalisation.mean.len() != channels || self.normalisation.std.len() != channels {
+            return Err(format!(
+                "normalisation for {} / {} channels, but {channels} channels are named",
+                self.normalisation.mean.len(),
+                self.normalisation.std.len()
+            ));
+        }
+        if let Some(m) = self
+            .modalities
+            .iter()
+            .find(|m| m.channels.end > channels || m.channels.is_empty())
+        {
+            return Err(format!(
+                "modality {} covers channels {:?}, outside 0..{channels}",
+                m.name, m.channels
+            ));
+        }
+        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+            return Err(format!(
+                "sample rate {} Hz (expected a positive rate)",
+                self.sample_rate_hz
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn example() -> ModelMetadata {
+        ModelMetadata {
+            format_version: ModelMetadata::FORMAT_VERSION,
+            model: "haptr2".into(),
+            variant: "light".into(),
+            modality_attention: true,
+            parameters: 13_268,
+            class_names: vec!["a".into(), "b".into()],
+            channel_names: vec!["fz".into(), "tz".into()],
+            modalities: vec![Modality::new("force", 0..1), Modality::new("torque", 1..2)],
+            window_length: 160,
+            sample_rate_hz: 400.0,
+            windowing: Windowing::Contact,
+            normalisation: ChannelStats {
+                mean: vec![0.0, 0.0],
+                std: vec![1.0, 1.0],
+            },
+            dataset: "synthetic (seed 0)".into(),
+        }
+    }
+
+    #[test]
+    fn round_trips_through_json_and_validates() {
+        let meta = example();
+        let json = serde_json::to_string(&meta).unwrap();
+        assert!(json.contains(r#""windowing":{"kind":"contact"}"#), "{json}");
+        let back: ModelMetadata = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, meta);
+        meta.validate().unwrap();
+        assert_eq!(meta.display_name(), "haptr2-light");
+    }
+
+    #[test]
+    fn inconsistent_metadata_is_explained() {
+        let mut meta = example();
+        meta.modalities[1].channels = 1..3;
+        assert!(meta.validate().unwrap_err().contains("outside 0..2"));
+        let mut meta = example();
+        meta.normalisation.std.pop();
+        assert!(meta.validate().unwrap_err().contains("normalisation"));
+        let mut meta = example();
+        meta.format_version = 9;
+        assert!(meta.validate().unwrap_err().contains("version 9"));
+    }
+}

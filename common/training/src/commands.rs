@@ -1,0 +1,329 @@
+//! What each `terrain` subcommand does; `main.rs` only parses the arguments.
+
+use std::error::Error;
+use std::path::{Path, PathBuf};
+
+use burn::prelude::Device;
+use common::dataset::{DatasetInfo, WindowSet};
+use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
+use common::model::{ModelMetadata, Windowing};
+use common::synthetic::{SyntheticConfig, synthetic_dataset};
+use serde::Serialize;
+use terrain_inference::TerrainModel;
+
+use crate::data::{LoadedDataset, load_dataset, write_dataset};
+use crate::haptr2::{Haptr2Config, Variant};
+use crate::onnx_export::export_haptr2;
+use crate::train::{EpochRecord, TrainConfig, train_haptr2};
+
+type CommandResult = Result<(), Box<dyn Error>>;
+
+/// The architectures the tool trains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModelKind {
+    Haptr2,
+}
+
+/// Reference data shapes for `terrain params`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Shape {
+    /// 160 x 6 (force 0-2, torque 3-5), 8 classes.
+    Putany,
+    /// 662 x 22 (forces 0-11, IMU 12-21), 6 classes.
+    Qcat,
+}
+
+pub fn synth(seed: u64, out: &Path) -> CommandResult {
+    let windows = synthetic_dataset(&SyntheticConfig::with_seed(seed))?;
+    let data = LoadedDataset::from_dataset(windows.dataset);
+    write_dataset(&data, out)?;
+    let d = &data.dataset;
+    println!(
+        "wrote {}: {} walks, windows train / validation / test = {} / {} / {} of {} x {}",
+        out.display(),
+        windows.walks.len(),
+        d.train.len(),
+        d.validation.len(),
+        d.test.len(),
+        d.info.window_length,
+        d.info.channel_count()
+    );
+    Ok(())
+}
+
+pub fn params(model: ModelKind, variant: Variant, modality_attention: bool, shape: Shape) -> CommandResult {
+    let ModelKind::Haptr2 = model;
+    let (window_length, channels, modalities, classes) = match shape {
+        Shape::Putany => (160, 6, vec![0..3, 3..6], 8),
+        Shape::Qcat => (662, 22, vec![0..12, 12..22], 6),
+    };
+    let config = Haptr2Config {
+        variant,
+        modality_attention,
+        window_length,
+        channels,
+        modalities,
+        classes,
+    };
+    let count = config.init(&Device::flex()).parameter_count();
+    println!(
+        "haptr2 {} {} MAL, {window_length} x {channels} input, {classes} classes",
+        variant.name(),
+        if modality_attention { "with" } else { "without" }
+    );
+    println!("{count}");
+    Ok(())
+}
+
+/// Everything `terrain train` was asked.
+#[derive(Debug, Clone)]
+pub struct TrainArgs {
+    pub model: ModelKind,
+    pub variant: Variant,
+    pub modality_attention: bool,
+    pub data: String,
+    pub out: PathBuf,
+    pub epochs: usize,
+    pub seed: u64,
+    pub batch_size: usize,
+    pub learning_rate: f64,
+    pub patience: usize,
+    pub checkpoint_dir: Option<PathBuf>,
+    pub resume: bool,
+    pub command_line: String,
+}
+
+/// The training record written next to the model (`.json`).
+#[derive(Debug, Serialize)]
+struct TrainingRecord<'a> {
+    command: &'a str,
+    data: &'a str,
+    train: &'a TrainConfig,
+    metadata: &'a ModelMetadata,
+    best_epoch: usize,
+    epochs_run: usize,
+    steps: usize,
+    training_seconds: f64,
+    history: &'a [EpochRecord],
+    test: &'a ClassificationReport,
+}
+
+pub fn train(args: &TrainArgs) -> CommandResult {
+    let ModelKind::Haptr2 = args.model;
+    let data = load_dataset(&args.data)?;
+    let info = &data.dataset.info;
+    let config = Haptr2Config {
+        variant: args.variant,
+        modality_attention: args.modality_attention,
+        window_length: info.window_length,
+        channels: info.channel_count(),
+        modalities: info.modalities.iter().map(|m| m.channels.clone()).collect(),
+        classes: info.class_count(),
+    };
+    let train_config = TrainConfig {
+        epochs: args.epochs,
+        batch_size: args.batch_size,
+        learning_rate: args.learning_rate,
+        patience: args.patience,
+        seed: args.seed,
+        ..TrainConfig::default()
+    };
+    let checkpoints = args
+        .checkpoint_dir
+        .clone()
+        .unwrap_or_else(|| args.out.with_extension("checkpoint"));
+    let outcome = train_haptr2(
+        &config,
+        &data,
+        &train_config,
+        Some(&checkpoints),
+        args.resume,
+        true,
+    )?;
+    let metadata = ModelMetadata {
+        format_version: ModelMetadata::FORMAT_VERSION,
+        model: "haptr2".into(),
+        variant: args.variant.name().into(),
+        modality_attention: args.modality_attention,
+        parameters: outcome.model.parameter_count(),
+        class_names: info.class_names.clone(),
+        channel_names: info.channel_names.clone(),
+        modalities: info.modalities.clone(),
+        window_length: info.window_length,
+        sample_rate_hz: info.sample_rate_hz,
+        windowing: Windowing::Contact,
+        normalisation: data.normalisation.clone(),
+        dataset: info.name.clone(),
+    };
+    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    std::fs::write(&args.out, export_haptr2(&outcome.model, &metadata))
+        .map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
+
+    // The test split, once, for the model chosen on validation, through the exported file.
+    let model = TerrainModel::load(&args.out, 1)?;
+    let test = ClassificationReport::new(&info.class_names, &evaluate(&model, &data.dataset.test)?);
+    let best = &outcome.history[outcome.best_epoch.min(outcome.history.len() - 1)];
+    println!(
+        "\nchosen epoch {} of {} (validation Acc {:.1} %), {:.0} s of training; test split:\n",
+        outcome.best_epoch,
+        outcome.history.len(),
+        100.0 * best.validation_accuracy,
+        outcome.seconds
+    );
+    print!("{}", test.to_markdown());
+
+    let record = TrainingRecord {
+        command: &args.command_line,
+        data: &args.data,
+        train: &train_config,
+        metadata: &metadata,
+        best_epoch: outcome.best_epoch,
+        epochs_run: outcome.history.len(),
+        steps: outcome.steps,
+        training_seconds: outcome.seconds,
+        history: &outcome.history,
+        test: &test,
+    };
+    let json_path = args.out.with_extension("json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&record)?)?;
+    let card_path = args.out.with_extension("md");
+    std::fs::write(&card_path, model_card(&record, &args.out))?;
+    println!(
+        "\nwrote {}, {} and {}",
+        args.out.display(),
+        card_path.display(),
+        json_path.display()
+    );
+    Ok(())
+}
+
+fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {
+    let m = record.metadata;
+    let percent = |v: Option<f64>| v.map_or_else(|| "-".into(), |v| format!("{:.1} %", 100.0 * v));
+    let file = onnx
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut card = format!(
+        "# {name}\n\n`{file}`: {model} ({variant}, {mal} the Modality Attention Layer), {params} trainable \
+         parameters, trained on {dataset}.\n\n",
+        name = m.display_name(),
+        model = m.model,
+        variant = m.variant,
+        mal = if m.modality_attention { "with" } else { "without" },
+        params = m.parameters,
+        dataset = m.dataset,
+    );
+    card.push_str(&format!(
+        "## How it was made\n\n```sh\n{}\n```\n\n{} epochs run ({} optimiser steps at batch {}), \
+         the model of epoch {} chosen on the validation split; {:.0} s of training on one thread \
+         (AdamW, lr {} with cosine annealing, weight decay {}, class-weighted cross-entropy, seed {}).\n\n",
+        record.command,
+        record.epochs_run,
+        record.steps,
+        record.train.batch_size,
+        record.best_epoch,
+        record.training_seconds,
+        record.train.learning_rate,
+        record.train.weight_decay,
+        record.train.seed
+    ));
+    card.push_str(&format!(
+        "## Test split (evaluated once, through tract)\n\nAcc {} · Acc_min {} ({})\n\n",
+        percent(record.test.accuracy),
+        percent(record.test.acc_min),
+        record.test.acc_min_class.as_deref().unwrap_or("-")
+    ));
+    card.push_str(&record.test.to_markdown());
+    card.push_str(
+        "\n## Interface\n\nInput `windows`: float32 `[batch, length, channels]`, raw sensor values (the graph \
+         applies the training normalisation). Outputs `probabilities` and `logits` `[batch, classes]`, and \
+         with the MAL `modality_weights` `[batch, length, modalities]`. The file's metadata \
+         (`terrain.model_metadata`) lists the classes, channels, modalities, window and normalisation.\n\n",
+    );
+    let rows: Vec<Vec<String>> = record
+        .history
+        .iter()
+        .map(|e| {
+            vec![
+                e.epoch.to_string(),
+                format!("{:.4}", e.train_loss),
+                format!("{:.1} %", 100.0 * e.validation_accuracy),
+                format!("{:.1} %", 100.0 * e.validation_acc_min),
+                format!("{:.2e}", e.learning_rate),
+                format!("{:.0}", e.seconds),
+            ]
+        })
+        .collect();
+    card.push_str("## Training history\n\n");
+    card.push_str(&markdown_table(
+        &["epoch", "train loss", "val Acc", "val Acc_min", "lr", "s"],
+        &rows,
+    ));
+    card
+}
+
+/// Classifies every window of `set` through the model file, one window at a time.
+pub fn evaluate(model: &TerrainModel, set: &WindowSet) -> Result<ConfusionMatrix, Box<dyn Error>> {
+    let mut matrix = ConfusionMatrix::new(model.metadata().class_count());
+    for (i, &label) in set.labels.iter().enumerate() {
+        let window = set.window(i);
+        let inference = model.infer(window.as_slice().expect("contiguous windows"))?;
+        let predicted = argmax(&inference.probabilities);
+        matrix.record(usize::from(label), predicted)?;
+    }
+    Ok(matrix)
+}
+
+fn argmax(values: &[f32]) -> usize {
+    values
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(0, |(i, _)| i)
+}
+
+/// Checks that a model takes the data set's windows and names its classes.
+pub fn check_fit(model: &TerrainModel, info: &DatasetInfo, data: &str) -> Result<(), String> {
+    let m = model.metadata();
+    let path = model.path().display();
+    if m.window_length != info.window_length || m.channel_count() != info.channel_count() {
+        return Err(format!(
+            "{path} takes windows of {} x {}, the data set {data} has {} x {}",
+            m.window_length,
+            m.channel_count(),
+            info.window_length,
+            info.channel_count()
+        ));
+    }
+    if m.class_names != info.class_names {
+        return Err(format!(
+            "{path} names the classes {:?}, the data set {data} has {:?}",
+            m.class_names, info.class_names
+        ));
+    }
+    Ok(())
+}
+
+pub fn eval(model_path: &Path, data: &str, json: Option<&Path>) -> CommandResult {
+    let model = TerrainModel::load(model_path, 1)?;
+    let loaded = load_dataset(data)?;
+    check_fit(&model, &loaded.dataset.info, data)?;
+    let report = ClassificationReport::new(
+        &loaded.dataset.info.class_names,
+        &evaluate(&model, &loaded.dataset.test)?,
+    );
+    println!(
+        "{} on the test split of {}:\n",
+        model.metadata().display_name(),
+        loaded.dataset.info.name
+    );
+    print!("{}", report.to_markdown());
+    if let Some(path) = json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    }
+    Ok(())
+}

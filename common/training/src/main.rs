@@ -1,0 +1,135 @@
+//! `terrain`: the offline tool. Parses arguments and hands over to the library.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use terrain_training::commands::{self, ModelKind, TrainArgs};
+use terrain_training::haptr2::Variant;
+
+#[derive(Parser)]
+#[command(
+    name = "terrain",
+    version,
+    about = "Synthetic data sets, HAPTR2 training, ONNX export and offline evaluation"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Write the synthetic data set of a seed (npz windows, labels, groups, and a JSON manifest).
+    Synth {
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Print a model's trainable parameter count (the last line of the output).
+    Params {
+        #[arg(long, value_enum, default_value_t = ModelKind::Haptr2)]
+        model: ModelKind,
+        #[arg(long, value_enum, default_value_t = Variant::Light)]
+        variant: Variant,
+        /// Without the Modality Attention Layer.
+        #[arg(long)]
+        no_mal: bool,
+        /// Data shape: PUTany (160 x 6, 8 classes) or QCAT (662 x 22, 6 classes).
+        #[arg(long, value_enum, default_value_t = commands::Shape::Putany)]
+        shape: commands::Shape,
+    },
+    /// Train a model, choose it on validation, export it to ONNX with a model card beside it.
+    Train {
+        #[arg(long, value_enum, default_value_t = ModelKind::Haptr2)]
+        model: ModelKind,
+        #[arg(long, value_enum, default_value_t = Variant::Light)]
+        variant: Variant,
+        #[arg(long)]
+        no_mal: bool,
+        /// A directory written by `terrain synth`, or synthetic:SEED.
+        #[arg(long)]
+        data: String,
+        /// The ONNX file to write.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 40)]
+        epochs: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 64)]
+        batch_size: usize,
+        #[arg(long, default_value_t = 1e-3)]
+        learning_rate: f64,
+        /// Stop after this many epochs without a better validation accuracy.
+        #[arg(long, default_value_t = 10)]
+        patience: usize,
+        /// Where checkpoints go (default: OUT with the extension .checkpoint).
+        #[arg(long)]
+        checkpoint_dir: Option<PathBuf>,
+        /// Continue from the checkpoint in the checkpoint directory.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Evaluate an ONNX model on a data set's test split through tract.
+    Eval {
+        #[arg(long)]
+        model: PathBuf,
+        /// A directory written by `terrain synth`, or synthetic:SEED.
+        #[arg(long)]
+        data: String,
+        /// Also write the report as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Synth { seed, out } => commands::synth(seed, &out),
+        Command::Params {
+            model,
+            variant,
+            no_mal,
+            shape,
+        } => commands::params(model, variant, !no_mal, shape),
+        Command::Train {
+            model,
+            variant,
+            no_mal,
+            data,
+            out,
+            epochs,
+            seed,
+            batch_size,
+            learning_rate,
+            patience,
+            checkpoint_dir,
+            resume,
+        } => commands::train(&TrainArgs {
+            model,
+            variant,
+            modality_attention: !no_mal,
+            data,
+            out,
+            epochs,
+            seed,
+            batch_size,
+            learning_rate,
+            patience,
+            checkpoint_dir,
+            resume,
+            command_line: std::env::args().collect::<Vec<_>>().join(" "),
+        }),
+        Command::Eval { model, data, json } => commands::eval(&model, &data, json.as_deref()),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err}");
+            ExitCode::FAILURE
+        }
+    }
+}

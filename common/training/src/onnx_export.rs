@@ -1,0 +1,355 @@
+//! HAPTR2 written out as an ONNX graph, by hand, through `tract_onnx::pb` (the ONNX protobuf
+//! structs) and prost: burn has no ONNX exporter, and the graph is small enough to spell out.
+//!
+//! The graph takes raw sensor windows `windows: [batch, length, channels]` and applies the
+//! training normalisation itself, then the eval-mode network (dropout is the identity; every
+//! BatchNorm uses its running statistics, folded into a multiply and an add). Outputs:
+//! `probabilities` and `logits` `[batch, classes]`, and with the MAL `modality_weights`
+//! `[batch, length, modalities]`. The file's `metadata_props` carry the [`ModelMetadata`] as
+//! JSON. Opset 17 (ReduceMean takes its axes as an attribute there).
+
+use burn::nn::{BatchNorm, LayerNorm, Linear};
+use burn::prelude::*;
+use common::model::ModelMetadata;
+use prost::Message;
+use tract_onnx::pb::{
+    AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto,
+    TensorProto, TensorShapeProto, TypeProto, ValueInfoProto, attribute_proto::AttributeType,
+    tensor_proto::DataType, tensor_shape_proto, type_proto,
+};
+
+use crate::haptr2::{Haptr2, ModalityAttention, NORM_EPSILON};
+
+pub const INPUT: &str = "windows";
+pub const PROBABILITIES: &str = "probabilities";
+pub const LOGITS: &str = "logits";
+pub const MODALITY_WEIGHTS: &str = "modality_weights";
+const OPSET: i64 = 17;
+
+/// Encodes `model` (switched to eval mode here) with its metadata as ONNX bytes.
+pub fn export_haptr2(model: &Haptr2, metadata: &ModelMetadata) -> Vec<u8> {
+    let model = model.valid();
+    let mut g = GraphBuilder::default();
+    let stats = &metadata.normalisation;
+    let channels = metadata.channel_count();
+    let mean = g.constant("input_mean", &[channels], &stats.mean);
+    let std = g.constant("input_std", &[channels], &stats.std);
+    let centred = g.op("Sub", &[INPUT, &mean], vec![]);
+    let z = g.op("Div", &[&centred, &std], vec![]);
+
+    let mut outputs = vec![];
+    let encoder_input = match &model.attention {
+        Some(mal) => {
+            let (attended, weights) = modality_attention(&mut g, mal, &z);
+            g.rename(&weights, MODALITY_WEIGHTS);
+            outputs.push((
+                MODALITY_WEIGHTS,
+                vec![metadata.window_length, mal.modality_start.len()],
+            ));
+            g.op("Concat", &[&z, &attended], vec![int("axis", 2)])
+        }
+        None => z,
+    };
+    let embedded = linear(&mut g, &model.embedding, &encoder_input);
+    let embedded = layer_norm(&mut g, &model.embedding_norm, &embedded);
+    let positions = model.positions.clone();
+    let dims = positions.dims();
+    let positions = g.constant("positions", &dims, &values(positions));
+    let mut x = g.op("Add", &[&embedded, &positions], vec![]);
+
+    for layer in &model.encoder.layers {
+        let attended = self_attention(&mut g, &layer.mha, &x);
+        let residual = g.op("Add", &[&x, &attended], vec![]);
+        x = layer_norm(&mut g, &layer.norm_1, &residual);
+        let inner = linear(&mut g, &layer.pwff.linear_inner, &x);
+        let inner = gelu(&mut g, &inner);
+        let outer = linear(&mut g, &layer.pwff.linear_outer, &inner);
+        let residual = g.op("Add", &[&x, &outer], vec![]);
+        x = layer_norm(&mut g, &layer.norm_2, &residual);
+    }
+    let x = layer_norm(&mut g, &model.final_norm, &x);
+    let pooled = g.op("ReduceMean", &[&x], vec![ints("axes", &[2]), int("keepdims", 0)]);
+    let normed = batch_norm_last_axis(&mut g, &model.head_norm, &pooled);
+    let logits = linear(&mut g, &model.classifier, &normed);
+    g.rename(&logits, LOGITS);
+    let probabilities = g.op("Softmax", &[LOGITS], vec![int("axis", -1)]);
+    g.rename(&probabilities, PROBABILITIES);
+    let classes = metadata.class_count();
+    outputs.insert(0, (LOGITS, vec![classes]));
+    outputs.insert(0, (PROBABILITIES, vec![classes]));
+
+    let graph = GraphProto {
+        name: metadata.display_name(),
+        node: g.nodes,
+        initializer: g.initializers,
+        input: vec![value_info(INPUT, &[metadata.window_length, channels])],
+        output: outputs
+            .iter()
+            .map(|(name, dims)| value_info(name, dims))
+            .collect(),
+        ..Default::default()
+    };
+    let proto = ModelProto {
+        ir_version: 8,
+        opset_import: vec![OperatorSetIdProto {
+            domain: String::new(),
+            version: OPSET,
+        }],
+        producer_name: "terrain-training".into(),
+        producer_version: env!("CARGO_PKG_VERSION").into(),
+        graph: Some(graph),
+        metadata_props: vec![StringStringEntryProto {
+            key: ModelMetadata::KEY.into(),
+            value: serde_json::to_string(metadata).expect("metadata serialises"),
+        }],
+        ..Default::default()
+    };
+    proto.encode_to_vec()
+}
+
+/// The MAL; returns (attended values, weights), both `[batch, length, modalities]`.
+fn modality_attention(g: &mut GraphBuilder, mal: &ModalityAttention, z: &str) -> (String, String) {
+    let mut series = Vec::new();
+    for ((squeeze, norm), (&start, &width)) in mal
+        .squeeze
+        .iter()
+        .zip(&mal.squeeze_norm)
+        .zip(mal.modality_start.iter().zip(&mal.modality_width))
+    {
+        let starts = g.int_constant("slice_start", &[start as i64]);
+        let ends = g.int_constant("slice_end", &[(start + width) as i64]);
+        let axes = g.int_constant("slice_axis", &[2]);
+        let channels = g.op("Slice", &[z, &starts, &ends, &axes], vec![]);
+        let one = linear(g, squeeze, &channels);
+        let one = batch_norm_last_axis(g, norm, &one);
+        series.push(gelu(g, &one));
+    }
+    let series_refs: Vec<&str> = series.iter().map(String::as_str).collect();
+    // [batch, length, modalities]: each time step's M values, the queries.
+    let steps = g.op("Concat", &series_refs, vec![int("axis", 2)]);
+    // [batch, modalities, length]: each modality's series, the keys and values.
+    let per_modality = g.op("Transpose", &[&steps], vec![ints("perm", &[0, 2, 1])]);
+    let query = linear(g, &mal.query, &steps);
+    let key = linear(g, &mal.key, &per_modality);
+    let value = linear(g, &mal.value, &per_modality);
+    let key_t = g.op("Transpose", &[&key], vec![ints("perm", &[0, 2, 1])]);
+    let scores = g.op("MatMul", &[&query, &key_t], vec![]);
+    let scale = g.constant("scale", &[], &[(mal.modality_start.len() as f32).sqrt()]);
+    let scores = g.op("Div", &[&scores, &scale], vec![]);
+    let weights = g.op("Softmax", &[&scores], vec![int("axis", -1)]);
+    let context = g.op("MatMul", &[&weights, &value], vec![]);
+    (linear(g, &mal.output, &context), weights)
+}
+
+/// Multi-head self-attention as burn computes it.
+fn self_attention(g: &mut GraphBuilder, mha: &burn::nn::attention::MultiHeadAttention, x: &str) -> String {
+    let (heads, d_k) = (mha.n_heads as i64, mha.d_k as i64);
+    let split = g.int_constant("heads_shape", &[0, 0, heads, d_k]);
+    let project = |g: &mut GraphBuilder, linear_layer: &Linear, perm: &[i64]| {
+        let projected = linear(g, linear_layer, x);
+        let split_heads = g.op("Reshape", &[&projected, &split], vec![]);
+        g.op("Transpose", &[&split_heads], vec![ints("perm", perm)])
+    };
+    // [batch, heads, length, d_k], and keys as [batch, heads, d_k, length].
+    let query = project(g, &mha.query, &[0, 2, 1, 3]);
+    let key = project(g, &mha.key, &[0, 2, 3, 1]);
+    let value = project(g, &mha.value, &[0, 2, 1, 3]);
+    let scores = g.op("MatMul", &[&query, &key], vec![]);
+    let scale = g.constant("scale", &[], &[(mha.d_k as f32).sqrt()]);
+    let scores = g.op("Div", &[&scores, &scale], vec![]);
+    let weights = g.op("Softmax", &[&scores], vec![int("axis", -1)]);
+    let context = g.op("MatMul", &[&weights, &value], vec![]);
+    let context = g.op("Transpose", &[&context], vec![ints("perm", &[0, 2, 1, 3])]);
+    let merged_shape = g.int_constant("merged_shape", &[0, 0, mha.d_model as i64]);
+    let merged = g.op("Reshape", &[&context, &merged_shape], vec![]);
+    linear(g, &mha.output, &merged)
+}
+
+fn linear(g: &mut GraphBuilder, layer: &Linear, x: &str) -> String {
+    // burn stores Linear weights as [in, out]: exactly MatMul's right operand.
+    let weight = layer.weight.val();
+    let dims = weight.dims();
+    let weight = g.constant("weight", &dims, &values(weight));
+    let product = g.op("MatMul", &[x, &weight], vec![]);
+    match &layer.bias {
+        Some(bias) => {
+            let bias = bias.val();
+            let dims = bias.dims();
+            let bias = g.constant("bias", &dims, &values(bias));
+            g.op("Add", &[&product, &bias], vec![])
+        }
+        None => product,
+    }
+}
+
+fn layer_norm(g: &mut GraphBuilder, norm: &LayerNorm, x: &str) -> String {
+    let gamma = norm.gamma.val();
+    let dims = gamma.dims();
+    let gamma = g.constant("ln_scale", &dims, &values(gamma));
+    let beta = match &norm.beta {
+        Some(beta) => values(beta.val()),
+        None => vec![0.0; dims[0]],
+    };
+    let beta = g.constant("ln_bias", &dims, &beta);
+    g.op(
+        "LayerNormalization",
+        &[x, &gamma, &beta],
+        vec![int("axis", -1), float("epsilon", NORM_EPSILON as f32)],
+    )
+}
+
+/// Eval-mode BatchNorm over features on the last axis, folded: `x * s + t` with
+/// `s = gamma / sqrt(var + eps)`, `t = beta - mean * s`.
+fn batch_norm_last_axis(g: &mut GraphBuilder, norm: &BatchNorm, x: &str) -> String {
+    let gamma = values(norm.gamma.val());
+    let beta = values(norm.beta.val());
+    let mean = values(norm.running_mean.value());
+    let var = values(norm.running_var.value());
+    let scale: Vec<f32> = gamma
+        .iter()
+        .zip(&var)
+        .map(|(g, v)| (f64::from(*g) / (f64::from(*v) + NORM_EPSILON).sqrt()) as f32)
+        .collect();
+    let shift: Vec<f32> = beta
+        .iter()
+        .zip(mean.iter().zip(&scale))
+        .map(|(b, (m, s))| (f64::from(*b) - f64::from(*m) * f64::from(*s)) as f32)
+        .collect();
+    let scale = g.constant("bn_scale", &[gamma.len()], &scale);
+    let shift = g.constant("bn_shift", &[gamma.len()], &shift);
+    let scaled = g.op("Mul", &[x, &scale], vec![]);
+    g.op("Add", &[&scaled, &shift], vec![])
+}
+
+/// Exact GELU: `x / 2 (1 + erf(x / sqrt 2))`.
+fn gelu(g: &mut GraphBuilder, x: &str) -> String {
+    let sqrt2 = g.constant("sqrt2", &[], &[std::f32::consts::SQRT_2]);
+    let one = g.constant("one", &[], &[1.0]);
+    let half = g.constant("half", &[], &[0.5]);
+    let scaled = g.op("Div", &[x, &sqrt2], vec![]);
+    let erf = g.op("Erf", &[&scaled], vec![]);
+    let shifted = g.op("Add", &[&erf, &one], vec![]);
+    let product = g.op("Mul", &[x, &shifted], vec![]);
+    g.op("Mul", &[&product, &half], vec![])
+}
+
+fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
+    tensor.into_data().try_to_vec::<f32>().expect("f32 parameters")
+}
+
+/// Collects nodes and initializers, naming every value uniquely.
+#[derive(Default)]
+struct GraphBuilder {
+    nodes: Vec<NodeProto>,
+    initializers: Vec<TensorProto>,
+    next_id: usize,
+}
+
+impl GraphBuilder {
+    fn fresh(&mut self, prefix: &str) -> String {
+        self.next_id += 1;
+        format!("{prefix}_{}", self.next_id)
+    }
+
+    fn constant(&mut self, prefix: &str, dims: &[usize], data: &[f32]) -> String {
+        debug_assert_eq!(dims.iter().product::<usize>(), data.len());
+        let name = self.fresh(prefix);
+        self.initializers.push(TensorProto {
+            name: name.clone(),
+            dims: dims.iter().map(|&d| d as i64).collect(),
+            data_type: DataType::Float as i32,
+            raw_data: data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            ..Default::default()
+        });
+        name
+    }
+
+    fn int_constant(&mut self, prefix: &str, data: &[i64]) -> String {
+        let name = self.fresh(prefix);
+        self.initializers.push(TensorProto {
+            name: name.clone(),
+            dims: vec![data.len() as i64],
+            data_type: DataType::Int64 as i32,
+            raw_data: data.iter().flat_map(|v| v.to_le_bytes()).collect(),
+            ..Default::default()
+        });
+        name
+    }
+
+    /// Adds a one-output node; returns the output's name.
+    fn op(&mut self, op_type: &str, inputs: &[&str], attribute: Vec<AttributeProto>) -> String {
+        let output = self.fresh(&op_type.to_lowercase());
+        self.nodes.push(NodeProto {
+            name: output.clone(),
+            op_type: op_type.into(),
+            input: inputs.iter().map(|s| (*s).to_owned()).collect(),
+            output: vec![output.clone()],
+            attribute,
+            ..Default::default()
+        });
+        output
+    }
+
+    /// Gives the output `from` of the last node that produced it the public name `to`.
+    fn rename(&mut self, from: &str, to: &str) {
+        for node in self.nodes.iter_mut().rev() {
+            for input in node.input.iter_mut().filter(|i| *i == from) {
+                *input = to.to_owned();
+            }
+            if let Some(output) = node.output.iter_mut().find(|o| *o == from) {
+                *output = to.to_owned();
+                return;
+            }
+        }
+    }
+}
+
+fn value_info(name: &str, trailing_dims: &[usize]) -> ValueInfoProto {
+    use tensor_shape_proto::{Dimension, dimension::Value};
+    let mut dim = vec![Dimension {
+        value: Some(Value::DimParam("batch".into())),
+        ..Default::default()
+    }];
+    dim.extend(trailing_dims.iter().map(|&d| Dimension {
+        value: Some(Value::DimValue(d as i64)),
+        ..Default::default()
+    }));
+    ValueInfoProto {
+        name: name.into(),
+        r#type: Some(TypeProto {
+            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
+                elem_type: DataType::Float as i32,
+                shape: Some(TensorShapeProto { dim }),
+            })),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
+fn int(name: &str, value: i64) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::Int as i32,
+        i: value,
+        ..Default::default()
+    }
+}
+
+fn ints(name: &str, values: &[i64]) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::Ints as i32,
+        ints: values.to_vec(),
+        ..Default::default()
+    }
+}
+
+fn float(name: &str, value: f32) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::Float as i32,
+        f: value,
+        ..Default::default()
+    }
+}

@@ -49,13 +49,13 @@ fn finds_the_true_contacts_of_the_default_stream() {
     let (matcher, segmenters) = segment(&SyntheticConfig::default(), |_, _| false);
     let e = matcher.evaluation();
     assert!(e.true_contacts > 7000, "{e:?}");
-    // Measured on seed 0: all 7210 contacts found, none invented, onset median +1 sample,
-    // |error| p99 14 and max 35 samples (the long tail: bouncy rubber touchdowns).
+    // Measured on seed 0: all 7554 contacts found, none invented, onset median +1 sample,
+    // |error| p99 16 and max 57 samples (the long tail: bouncy touchdowns on hard floors).
     assert!(e.found_share >= 0.99, "{e:?}");
     assert!(e.false_contacts * 200 <= e.true_contacts, "{e:?}");
     assert!((0..=2).contains(&e.onset_error_median), "{e:?}");
     assert!(e.onset_error_abs_p99 <= 20, "{e:?}");
-    assert!(e.onset_error_abs_max <= 60, "{e:?}");
+    assert!(e.onset_error_abs_max <= 80, "{e:?}");
     for s in &segmenters {
         assert_eq!(s.stats().non_finite_samples, 0);
         assert_eq!(s.stats().overlapping_contacts, 0);
@@ -97,7 +97,7 @@ fn nearest_centroid_is_far_from_chance_and_far_from_perfect() {
     stats.normalise(&mut test);
     let model = NearestCentroid::fit(&train, 8);
     let accuracy = model.evaluate(&test).accuracy().unwrap();
-    // Measured on seed 0: 50.2 %. Chance is 12.5 %; the classes overlap (tiles / PVC,
+    // Measured on seed 0: 50.9 %. Chance is 12.5 %; the classes overlap (tiles / PVC,
     // grass / foam / sand), so the simplest model stays far below what a real one should reach.
     assert!(
         (0.35..0.70).contains(&accuracy),

@@ -31,7 +31,7 @@ fn seeded_stream_has_a_pinned_digest() {
     // every trained model and recorded result. Change it only on purpose, and say so.
     assert_eq!(
         digest(0, 5),
-        "b3ffc286abda7a72a8cecabe4b7bbe19795700758300f93efaa9c2daee23ef0d"
+        "4bc942d717be27d8131320acc0923ed14af7e9eb8933ff8176dee27729de02da"
     );
     assert_eq!(digest(0, 5), digest(0, 5));
     assert_ne!(digest(0, 5), digest(1, 5));
@@ -47,6 +47,8 @@ fn walk(terrain: Terrain, payload_kg: f64, slope_deg: f64) -> WalkPlan {
         slope_rad: slope_deg.to_radians(),
         payload_kg,
         friction_scale: 1.0,
+        softness_scale: 1.0,
+        damping_scale: 1.0,
         touchdown_speed_m_per_s: 0.3,
     }
 }

@@ -40,13 +40,7 @@ impl ContactSegmenterConfig {
     }
 
     pub fn validate(&self) -> Result<(), InvalidParameter> {
-        if self.channels == 0 || self.channels > crate::messages::MAX_CHANNELS {
-            return Err(InvalidParameter::new(
-                "channels",
-                self.channels,
-                format!("1..={}", crate::messages::MAX_CHANNELS),
-            ));
-        }
+        super::check_channels(self.channels)?;
         if self.normal_channel >= self.channels {
             return Err(InvalidParameter::new(
                 "normal_channel",
@@ -172,18 +166,11 @@ impl ContactSegmenter {
     /// If `sample` does not have `channels` values: the caller's stream is misconfigured.
     pub fn push(&mut self, sample: &[f32]) -> Option<StreamWindow<'_>> {
         let channels = self.config.channels;
-        assert_eq!(
-            sample.len(),
-            channels,
-            "sample of {} channels, segmenter configured for {channels}",
-            sample.len()
-        );
+        let finite = self.stats.admit(sample, channels);
         let index = self.next_index;
         self.next_index += 1;
-        self.stats.samples += 1;
 
-        if sample.iter().any(|v| !v.is_finite()) {
-            self.stats.non_finite_samples += 1;
+        if !finite {
             if self.filling.take().is_some() {
                 self.stats.windows_discarded += 1;
             }

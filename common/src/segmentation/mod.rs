@@ -32,6 +32,19 @@ impl StreamWindow<'_> {
     }
 }
 
+/// Checks a channel count both segmenters accept: what one [`crate::messages::SensorSample`]
+/// carries.
+fn check_channels(channels: usize) -> Result<(), crate::InvalidParameter> {
+    if channels == 0 || channels > crate::messages::MAX_CHANNELS {
+        return Err(crate::InvalidParameter::new(
+            "channels",
+            channels,
+            format!("1..={}", crate::messages::MAX_CHANNELS),
+        ));
+    }
+    Ok(())
+}
+
 /// Counters a segmenter keeps, for status lines and reports.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct SegmenterStats {
@@ -46,4 +59,26 @@ pub struct SegmenterStats {
     /// Contacts confirmed while the previous contact's window was still filling, which got no
     /// window of their own.
     pub overlapping_contacts: u64,
+}
+
+impl SegmenterStats {
+    /// Counts an incoming sample; returns whether all its values are finite (a non-finite one
+    /// is counted as such and must not enter a window).
+    ///
+    /// # Panics
+    /// If `sample` does not have `channels` values: the caller's stream is misconfigured.
+    fn admit(&mut self, sample: &[f32], channels: usize) -> bool {
+        assert_eq!(
+            sample.len(),
+            channels,
+            "sample of {} channels, segmenter configured for {channels}",
+            sample.len()
+        );
+        self.samples += 1;
+        let finite = sample.iter().all(|v| v.is_finite());
+        if !finite {
+            self.non_finite_samples += 1;
+        }
+        finite
+    }
 }

@@ -14,13 +14,7 @@ pub struct SlidingWindowerConfig {
 
 impl SlidingWindowerConfig {
     pub fn validate(&self) -> Result<(), InvalidParameter> {
-        if self.channels == 0 || self.channels > crate::messages::MAX_CHANNELS {
-            return Err(InvalidParameter::new(
-                "channels",
-                self.channels,
-                format!("1..={}", crate::messages::MAX_CHANNELS),
-            ));
-        }
+        super::check_channels(self.channels)?;
         if self.window_length == 0 {
             return Err(InvalidParameter::new("window_length", 0, "at least 1 sample"));
         }
@@ -81,17 +75,10 @@ impl SlidingWindower {
             window_length,
             hop,
         } = self.config;
-        assert_eq!(
-            sample.len(),
-            channels,
-            "sample of {} channels, windower configured for {channels}",
-            sample.len()
-        );
+        let finite = self.stats.admit(sample, channels);
         let index = self.next_index;
         self.next_index += 1;
-        self.stats.samples += 1;
-        if sample.iter().any(|v| !v.is_finite()) {
-            self.stats.non_finite_samples += 1;
+        if !finite {
             self.run = 0;
             return None;
         }

@@ -307,7 +307,10 @@ impl FootSimulator {
 
     fn draw_step(&mut self, walk: &WalkPlan) -> StepPlan {
         let n = &mut self.noise;
-        let contact = walk.terrain.contact();
+        // The walk's terrain condition, and the local heterogeneity under this one step.
+        let mut contact = walk.terrain.contact();
+        contact.reference_sinkage_m *= walk.softness_scale * libm::exp(0.1 * n.normal());
+        contact.damping_s_per_m *= walk.damping_scale * libm::exp(0.1 * n.normal());
         let (stance_s, swing_s) = gait_timing(walk.speed_m_per_s);
         let weight_n = (self.robot_mass_kg + walk.payload_kg) * GRAVITY;
         let leg_mass = 0.1 * self.robot_mass_kg;

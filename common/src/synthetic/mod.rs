@@ -76,7 +76,7 @@ impl Default for SyntheticConfig {
             seed: 0,
             sample_rate_hz: 400.0,
             walks_per_terrain: Terrain::ALL.map(Terrain::default_walks),
-            walk_duration_s: (24.0, 36.0),
+            walk_duration_s: (10.0, 16.0),
             robot_mass_kg: 30.0,
             payload_kg: (0.0, 12.0),
             speed_m_per_s: (0.25, 0.75),

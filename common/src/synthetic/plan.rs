@@ -27,6 +27,11 @@ pub struct WalkPlan {
     pub payload_kg: f64,
     /// Multiplies the terrain's friction coefficients on this walk (dust, moisture).
     pub friction_scale: f64,
+    /// Multiplies the terrain's reference sinkage on this walk: its condition (wet or dry,
+    /// compacted or loose sand, a thicker carpet), so that terrains overlap as real ones do.
+    pub softness_scale: f64,
+    /// Multiplies the terrain's contact damping on this walk.
+    pub damping_scale: f64,
     /// Mean vertical foot speed at touchdown, in m/s.
     pub touchdown_speed_m_per_s: f64,
 }
@@ -84,7 +89,9 @@ fn draw_walk(noise: &mut Noise, config: &SyntheticConfig, terrain: Terrain, spli
         slope_rad: slope_deg.to_radians(),
         payload_kg: noise.uniform(config.payload_kg.0, config.payload_kg.1),
         friction_scale: (1.0 + spread * noise.normal()).clamp(1.0 - 2.5 * spread, 1.0 + 2.5 * spread),
-        touchdown_speed_m_per_s: noise.uniform(0.2, 0.5),
+        touchdown_speed_m_per_s: noise.uniform(0.15, 0.55),
+        softness_scale: libm::exp(0.15 * noise.normal()).clamp(0.5, 2.0),
+        damping_scale: libm::exp(0.12 * noise.normal()).clamp(0.5, 2.0),
     }
 }
 
@@ -138,6 +145,7 @@ mod tests {
             assert!((config.payload_kg.0..config.payload_kg.1).contains(&walk.payload_kg));
             assert!(walk.slope_rad.abs() <= (2.5 * config.slope_std_deg).to_radians() + 1e-12);
             assert!(walk.friction_scale > 0.5);
+            assert!((0.5..=2.0).contains(&walk.softness_scale) && (0.5..=2.0).contains(&walk.damping_scale));
         }
     }
 }

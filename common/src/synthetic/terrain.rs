@@ -104,17 +104,19 @@ impl Terrain {
         }
     }
 
-    /// Number of walks on this terrain in the default data set: uneven, as in a real campaign.
+    /// Number of walks on this terrain in the default data set: uneven, as in a real campaign,
+    /// and at least 10, so that validation and test hold two or more walks of every terrain
+    /// (with one, a class's score would be that of a single walk's conditions).
     pub fn default_walks(self) -> u32 {
         match self {
-            Terrain::Carpet => 7,
-            Terrain::ArtificialGrass => 6,
-            Terrain::Rubber => 6,
-            Terrain::Sand => 5,
-            Terrain::Foam => 4,
-            Terrain::Rocks => 6,
-            Terrain::CeramicTiles => 8,
-            Terrain::Pvc => 5,
+            Terrain::Carpet => 16,
+            Terrain::ArtificialGrass => 14,
+            Terrain::Rubber => 14,
+            Terrain::Sand => 12,
+            Terrain::Foam => 10,
+            Terrain::Rocks => 14,
+            Terrain::CeramicTiles => 18,
+            Terrain::Pvc => 12,
         }
     }
 

@@ -6,14 +6,14 @@ use std::path::{Path, PathBuf};
 use burn::prelude::Device;
 use common::dataset::{DatasetInfo, WindowSet};
 use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
-use common::model::{ModelMetadata, Windowing};
+use common::model::ModelMetadata;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use serde::Serialize;
 use terrain_inference::TerrainModel;
 
 use crate::data::{LoadedDataset, load_dataset, write_dataset};
 use crate::haptr2::{Haptr2Config, Variant};
-use crate::onnx_export::export_haptr2;
+use crate::onnx_export::{export_haptr2, haptr2_metadata};
 use crate::train::{EpochRecord, TrainConfig, train_haptr2};
 
 type CommandResult = Result<(), Box<dyn Error>>;
@@ -112,14 +112,7 @@ pub fn train(args: &TrainArgs) -> CommandResult {
     let ModelKind::Haptr2 = args.model;
     let data = load_dataset(&args.data)?;
     let info = &data.dataset.info;
-    let config = Haptr2Config {
-        variant: args.variant,
-        modality_attention: args.modality_attention,
-        window_length: info.window_length,
-        channels: info.channel_count(),
-        modalities: info.modalities.iter().map(|m| m.channels.clone()).collect(),
-        classes: info.class_count(),
-    };
+    let config = Haptr2Config::for_data(args.variant, args.modality_attention, info);
     let train_config = TrainConfig {
         epochs: args.epochs,
         batch_size: args.batch_size,
@@ -140,21 +133,7 @@ pub fn train(args: &TrainArgs) -> CommandResult {
         args.resume,
         true,
     )?;
-    let metadata = ModelMetadata {
-        format_version: ModelMetadata::FORMAT_VERSION,
-        model: "haptr2".into(),
-        variant: args.variant.name().into(),
-        modality_attention: args.modality_attention,
-        parameters: outcome.model.parameter_count(),
-        class_names: info.class_names.clone(),
-        channel_names: info.channel_names.clone(),
-        modalities: info.modalities.clone(),
-        window_length: info.window_length,
-        sample_rate_hz: info.sample_rate_hz,
-        windowing: Windowing::Contact,
-        normalisation: data.normalisation.clone(),
-        dataset: info.name.clone(),
-    };
+    let metadata = haptr2_metadata(&config, &outcome.model, info, &data.normalisation);
     if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)?;
     }
@@ -325,5 +304,55 @@ pub fn eval(model_path: &Path, data: &str, json: Option<&Path>) -> CommandResult
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
     }
+    Ok(())
+}
+
+/// `terrain bench`: tract single-window latency of a model file and the burn training step of
+/// its architecture, measured in this one process on windows of a small synthetic campaign.
+pub fn bench(model_path: &Path, inferences: usize, train_steps: usize, batch_size: usize) -> CommandResult {
+    let model = TerrainModel::load(model_path, 1)?;
+    let meta = model.metadata().clone();
+    let mut config = SyntheticConfig::with_seed(99);
+    config.walks_per_terrain = [3; 8];
+    config.walk_duration_s = (8.0, 10.0);
+    let data = LoadedDataset::from_dataset(synthetic_dataset(&config)?.dataset);
+    check_fit(&model, &data.dataset.info, "synthetic (seed 99)")?;
+    let windows = &data.dataset.train;
+
+    let mut latency = common::metrics::latency_histogram();
+    for i in 0..inferences + 100 {
+        let window = windows.window(i % windows.len());
+        let input = window.as_slice().expect("contiguous windows");
+        let started = std::time::Instant::now();
+        let inference = model.infer(input)?;
+        let elapsed = started.elapsed();
+        std::hint::black_box(inference);
+        // The first 100 calls warm caches and tract's scratch buffers.
+        if i >= 100 {
+            latency.saturating_record(elapsed.as_nanos() as u64);
+        }
+    }
+    let haptr2 = Haptr2Config::from_metadata(&meta).map_err(|e| format!("{}: {e}", model_path.display()))?;
+    let steps = crate::train::time_training_steps(&haptr2, &data, batch_size, train_steps);
+    let inference = common::metrics::LatencySummary::from_nanos(&latency);
+    let training = common::metrics::LatencySummary::from_nanos(&steps);
+    println!(
+        "{} ({}), one thread:\n",
+        meta.display_name(),
+        model_path.display()
+    );
+    print!(
+        "{}",
+        common::metrics::LatencySummary::markdown(&[
+            ("tract inference, 1 window", inference),
+            (&format!("burn training step, batch {batch_size}"), training),
+        ])
+    );
+    println!(
+        "\ninference p50 {:.3} ms, p99 {:.3} ms; training step median {:.3} s",
+        inference.p50 / 1e3,
+        inference.p99 / 1e3,
+        training.p50 / 1e6
+    );
     Ok(())
 }

@@ -46,6 +46,12 @@ impl Variant {
             Variant::Large => "large",
         }
     }
+
+    pub fn from_name(name: &str) -> Option<Variant> {
+        [Variant::Light, Variant::Base, Variant::Large]
+            .into_iter()
+            .find(|v| v.name() == name)
+    }
 }
 
 /// The shape of the data and the choices that make one HAPTR2.
@@ -62,6 +68,33 @@ pub struct Haptr2Config {
 }
 
 impl Haptr2Config {
+    /// The model for a data set's windows, classes and modalities.
+    pub fn for_data(variant: Variant, modality_attention: bool, info: &common::dataset::DatasetInfo) -> Self {
+        Self {
+            variant,
+            modality_attention,
+            window_length: info.window_length,
+            channels: info.channel_count(),
+            modalities: info.modalities.iter().map(|m| m.channels.clone()).collect(),
+            classes: info.class_count(),
+        }
+    }
+
+    /// The architecture a model file declares, to build it again (for benchmarks).
+    pub fn from_metadata(meta: &common::model::ModelMetadata) -> Result<Self, String> {
+        let variant = Variant::from_name(&meta.variant)
+            .filter(|_| meta.model == "haptr2")
+            .ok_or_else(|| format!("not a HAPTR2 model: {} {}", meta.model, meta.variant))?;
+        Ok(Self {
+            variant,
+            modality_attention: meta.modality_attention,
+            window_length: meta.window_length,
+            channels: meta.channel_count(),
+            modalities: meta.modalities.iter().map(|m| m.channels.clone()).collect(),
+            classes: meta.class_count(),
+        })
+    }
+
     pub fn init(&self, device: &Device) -> Haptr2 {
         let (layers, heads) = self.variant.layers_and_heads();
         let attention = self

@@ -72,6 +72,20 @@ enum Command {
         #[arg(long)]
         resume: bool,
     },
+    /// Benchmark a model file: tract single-window latency, and the burn training step of its
+    /// architecture at a batch size, both in this process.
+    Bench {
+        #[arg(long)]
+        model: PathBuf,
+        /// Single-window inferences to time.
+        #[arg(long, default_value_t = 2000)]
+        inferences: usize,
+        /// Training steps to time (after 3 warm-up steps).
+        #[arg(long, default_value_t = 20)]
+        train_steps: usize,
+        #[arg(long, default_value_t = 64)]
+        batch_size: usize,
+    },
     /// Evaluate an ONNX model on a data set's test split through tract.
     Eval {
         #[arg(long)]
@@ -121,9 +135,19 @@ fn main() -> ExitCode {
             patience,
             checkpoint_dir,
             resume,
-            command_line: std::env::args().collect::<Vec<_>>().join(" "),
+            // As the user would type it, whatever path the binary was started from.
+            command_line: std::iter::once("terrain".to_owned())
+                .chain(std::env::args().skip(1))
+                .collect::<Vec<_>>()
+                .join(" "),
         }),
         Command::Eval { model, data, json } => commands::eval(&model, &data, json.as_deref()),
+        Command::Bench {
+            model,
+            inferences,
+            train_steps,
+            batch_size,
+        } => commands::bench(&model, inferences, train_steps, batch_size),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

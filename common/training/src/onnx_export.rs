@@ -10,7 +10,9 @@
 
 use burn::nn::{BatchNorm, LayerNorm, Linear};
 use burn::prelude::*;
-use common::model::ModelMetadata;
+use common::dataset::ChannelStats;
+use common::dataset::DatasetInfo;
+use common::model::{ModelMetadata, Windowing};
 use prost::Message;
 use tract_onnx::pb::{
     AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto,
@@ -18,13 +20,37 @@ use tract_onnx::pb::{
     tensor_proto::DataType, tensor_shape_proto, type_proto,
 };
 
-use crate::haptr2::{Haptr2, ModalityAttention, NORM_EPSILON};
+use crate::haptr2::{Haptr2, Haptr2Config, ModalityAttention, NORM_EPSILON};
 
 pub const INPUT: &str = "windows";
 pub const PROBABILITIES: &str = "probabilities";
 pub const LOGITS: &str = "logits";
 pub const MODALITY_WEIGHTS: &str = "modality_weights";
 const OPSET: i64 = 17;
+
+/// The metadata a HAPTR2 trained on `info` (normalised with `normalisation`) carries.
+pub fn haptr2_metadata(
+    config: &Haptr2Config,
+    model: &Haptr2,
+    info: &DatasetInfo,
+    normalisation: &ChannelStats,
+) -> ModelMetadata {
+    ModelMetadata {
+        format_version: ModelMetadata::FORMAT_VERSION,
+        model: "haptr2".into(),
+        variant: config.variant.name().into(),
+        modality_attention: config.modality_attention,
+        parameters: model.parameter_count(),
+        class_names: info.class_names.clone(),
+        channel_names: info.channel_names.clone(),
+        modalities: info.modalities.clone(),
+        window_length: info.window_length,
+        sample_rate_hz: info.sample_rate_hz,
+        windowing: Windowing::Contact,
+        normalisation: normalisation.clone(),
+        dataset: info.name.clone(),
+    }
+}
 
 /// Encodes `model` (switched to eval mode here) with its metadata as ONNX bytes.
 pub fn export_haptr2(model: &Haptr2, metadata: &ModelMetadata) -> Vec<u8> {

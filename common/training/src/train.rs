@@ -4,6 +4,7 @@
 //! Reproducible: the burn device is seeded (initialisation, dropout) and the batch order comes
 //! from a seeded ChaCha stream; everything runs on one thread.
 
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -262,11 +263,18 @@ pub fn train_haptr2(
         let mut lr = 0.0;
         for batch in order.chunks(train.batch_size) {
             lr = cosine_lr(train.learning_rate, state.steps, total_steps);
-            let (x, y) = train_set.batch(batch, shape, &device);
-            let loss = loss_fn.forward(model.forward(x).logits, y);
-            loss_sum += f64::from(loss.clone().into_scalar::<f32>()) * batch.len() as f64;
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
-            model = optimizer.step(lr, model, grads);
+            let loss;
+            (model, loss) = train_step(
+                model,
+                &mut optimizer,
+                &loss_fn,
+                &train_set,
+                batch,
+                shape,
+                lr,
+                &device,
+            );
+            loss_sum += loss * batch.len() as f64;
             state.steps += 1;
             bar.inc(1);
         }
@@ -292,13 +300,19 @@ pub fn train_haptr2(
             state.best_epoch = epoch;
             best = eval_model;
         }
-        bar.set_message(format!(
-            "epoch {epoch}: loss {:.3}, val acc {:.1} % (best {:.1} % at {})",
+        let status = format!(
+            "epoch {epoch}: loss {:.3}, val acc {:.1} % (best {:.1} % at {}), {:.0} s",
             record.train_loss,
             100.0 * accuracy,
             100.0 * state.best_accuracy,
-            state.best_epoch
-        ));
+            state.best_epoch,
+            record.seconds
+        );
+        // Without a terminal the bar draws nothing; a line per epoch keeps logs informative.
+        if progress && !std::io::stderr().is_terminal() {
+            eprintln!("{status}");
+        }
+        bar.set_message(status);
         state.history.push(record);
         state.next_epoch = epoch + 1;
         if let Some(dir) = checkpoint_dir {
@@ -313,6 +327,64 @@ pub fn train_haptr2(
         steps: state.steps,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// One optimiser step on the windows `batch` of `set`; returns the updated model and the loss.
+#[allow(clippy::too_many_arguments)]
+fn train_step(
+    model: Haptr2,
+    optimizer: &mut burn::optim::ModuleOptimizer,
+    loss_fn: &burn::nn::loss::CrossEntropyLoss,
+    set: &Prepared,
+    batch: &[usize],
+    shape: [usize; 2],
+    lr: f64,
+    device: &Device,
+) -> (Haptr2, f64) {
+    let (x, y) = set.batch(batch, shape, device);
+    let loss = loss_fn.forward(model.forward(x).logits, y);
+    let value = f64::from(loss.clone().into_scalar::<f32>());
+    let grads = GradientsParams::from_grads(loss.backward(), &model);
+    (optimizer.step(lr, model, grads), value)
+}
+
+/// Times `steps` training steps of `config` at `batch_size` on the training split of `data`
+/// (after three untimed warm-up steps), in nanoseconds per step.
+pub fn time_training_steps(
+    config: &Haptr2Config,
+    data: &LoadedDataset,
+    batch_size: usize,
+    steps: usize,
+) -> hdrhistogram::Histogram<u64> {
+    let device = Device::flex().autodiff();
+    device.seed(0);
+    let mut model = config.init(&device);
+    let mut optimizer = AdamWConfig::new().init();
+    let loss_fn = CrossEntropyLossConfig::new().init(&device);
+    let set = Prepared::new(&data.dataset.train, &data.normalisation);
+    let shape = [config.window_length, config.channels];
+    let mut histogram = common::metrics::latency_histogram();
+    let windows = data.dataset.train.len();
+    for step in 0..steps + 3 {
+        let batch: Vec<usize> = (0..batch_size)
+            .map(|i| (step * batch_size + i) % windows)
+            .collect();
+        let started = Instant::now();
+        (model, _) = train_step(
+            model,
+            &mut optimizer,
+            &loss_fn,
+            &set,
+            &batch,
+            shape,
+            1e-3,
+            &device,
+        );
+        if step >= 3 {
+            histogram.saturating_record(started.elapsed().as_nanos() as u64);
+        }
+    }
+    histogram
 }
 
 /// Cosine annealing from `initial` to 0 over `total` steps (PyTorch's `CosineAnnealingLR`),

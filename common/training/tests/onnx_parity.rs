@@ -4,12 +4,12 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
-use common::model::{ModelMetadata, Windowing};
+use common::model::ModelMetadata;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::{ModelError, TerrainModel};
 use terrain_training::data::LoadedDataset;
 use terrain_training::haptr2::{Haptr2, Haptr2Config, Variant};
-use terrain_training::onnx_export::export_haptr2;
+use terrain_training::onnx_export::{export_haptr2, haptr2_metadata};
 use terrain_training::train::{TrainConfig, train_haptr2};
 
 fn small_data() -> LoadedDataset {
@@ -19,23 +19,8 @@ fn small_data() -> LoadedDataset {
     LoadedDataset::from_dataset(synthetic_dataset(&config).unwrap().dataset)
 }
 
-fn metadata(data: &LoadedDataset, model: &Haptr2, mal: bool) -> ModelMetadata {
-    let info = &data.dataset.info;
-    ModelMetadata {
-        format_version: ModelMetadata::FORMAT_VERSION,
-        model: "haptr2".into(),
-        variant: "light".into(),
-        modality_attention: mal,
-        parameters: model.parameter_count(),
-        class_names: info.class_names.clone(),
-        channel_names: info.channel_names.clone(),
-        modalities: info.modalities.clone(),
-        window_length: info.window_length,
-        sample_rate_hz: info.sample_rate_hz,
-        windowing: Windowing::Contact,
-        normalisation: data.normalisation.clone(),
-        dataset: info.name.clone(),
-    }
+fn metadata(data: &LoadedDataset, config: &Haptr2Config, model: &Haptr2) -> ModelMetadata {
+    haptr2_metadata(config, model, &data.dataset.info, &data.normalisation)
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -47,14 +32,7 @@ fn scratch(name: &str) -> PathBuf {
 fn check_parity(mal: bool) {
     let data = small_data();
     let info = &data.dataset.info;
-    let config = Haptr2Config {
-        variant: Variant::Light,
-        modality_attention: mal,
-        window_length: 160,
-        channels: 6,
-        modalities: vec![0..3, 3..6],
-        classes: info.class_count(),
-    };
+    let config = Haptr2Config::for_data(Variant::Light, mal, info);
     let train = TrainConfig {
         epochs: 1,
         ..TrainConfig::default()
@@ -63,7 +41,7 @@ fn check_parity(mal: bool) {
         .unwrap()
         .model;
     let path = scratch(if mal { "mal" } else { "nomal" });
-    std::fs::write(&path, export_haptr2(&model, &metadata(&data, &model, mal))).unwrap();
+    std::fs::write(&path, export_haptr2(&model, &metadata(&data, &config, &model))).unwrap();
 
     let test = &data.dataset.test;
     let device = Device::flex();
@@ -140,16 +118,9 @@ fn files_that_are_not_terrain_models_are_refused_by_name() {
 #[test]
 fn a_graph_that_does_not_fit_its_metadata_is_refused() {
     let data = small_data();
-    let config = Haptr2Config {
-        variant: Variant::Light,
-        modality_attention: true,
-        window_length: 160,
-        channels: 6,
-        modalities: vec![0..3, 3..6],
-        classes: data.dataset.info.class_count(),
-    };
+    let config = Haptr2Config::for_data(Variant::Light, true, &data.dataset.info);
     let model = config.init(&Device::flex());
-    let mut meta = metadata(&data, &model, true);
+    let mut meta = metadata(&data, &config, &model);
     // The metadata claims a longer window than the graph takes.
     meta.window_length = 200;
     let path = scratch("misfit");
@@ -160,7 +131,7 @@ fn a_graph_that_does_not_fit_its_metadata_is_refused() {
 
     // And a fitting model refuses input of the wrong size.
     let path = scratch("fit");
-    std::fs::write(&path, export_haptr2(&model, &metadata(&data, &model, true))).unwrap();
+    std::fs::write(&path, export_haptr2(&model, &metadata(&data, &config, &model))).unwrap();
     let onnx = TerrainModel::load(&path, 1).unwrap();
     let err = onnx.infer(&[0.0; 10]).unwrap_err().to_string();
     assert!(err.contains("given 10 input values, expected 960"), "{err}");

@@ -180,7 +180,6 @@ pub fn train(args: &TrainArgs) -> CommandResult {
 
 fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {
     let m = record.metadata;
-    let percent = |v: Option<f64>| v.map_or_else(|| "-".into(), |v| format!("{:.1} %", 100.0 * v));
     let file = onnx
         .file_name()
         .map(|f| f.to_string_lossy().into_owned())
@@ -209,12 +208,7 @@ fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {
         record.train.weight_decay,
         record.train.seed
     ));
-    card.push_str(&format!(
-        "## Test split (evaluated once, through tract)\n\nAcc {} · Acc_min {} ({})\n\n",
-        percent(record.test.accuracy),
-        percent(record.test.acc_min),
-        record.test.acc_min_class.as_deref().unwrap_or("-")
-    ));
+    card.push_str("## Test split (evaluated once, through tract)\n\n");
     card.push_str(&record.test.to_markdown());
     card.push_str(
         "\n## Interface\n\nInput `windows`: float32 `[batch, length, channels]`, raw sensor values (the graph \

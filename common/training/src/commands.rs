@@ -75,21 +75,41 @@ pub fn params(model: ModelKind, variant: Variant, modality_attention: bool, shap
     Ok(())
 }
 
-/// Everything `terrain train` was asked.
-#[derive(Debug, Clone)]
+/// Everything `terrain train` is asked.
+#[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
+    #[arg(long, value_enum, default_value_t = ModelKind::Haptr2)]
     pub model: ModelKind,
+    #[arg(long, value_enum, default_value_t = Variant::Light)]
     pub variant: Variant,
-    pub modality_attention: bool,
+    /// Without the Modality Attention Layer.
+    #[arg(long)]
+    pub no_mal: bool,
+    /// A directory written by `terrain synth`, or synthetic:SEED.
+    #[arg(long)]
     pub data: String,
+    /// The ONNX file to write.
+    #[arg(long)]
     pub out: PathBuf,
+    #[arg(long, default_value_t = 40)]
     pub epochs: usize,
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[arg(long, default_value_t = 64)]
     pub batch_size: usize,
+    #[arg(long, default_value_t = 1e-3)]
     pub learning_rate: f64,
+    /// Stop after this many epochs without a better validation accuracy.
+    #[arg(long, default_value_t = 10)]
     pub patience: usize,
+    /// Where checkpoints go (default: OUT with the extension .checkpoint).
+    #[arg(long)]
     pub checkpoint_dir: Option<PathBuf>,
+    /// Continue from the checkpoint in the checkpoint directory.
+    #[arg(long)]
     pub resume: bool,
+    /// The command line, for the model card (set by the binary, not an option).
+    #[arg(skip)]
     pub command_line: String,
 }
 
@@ -112,7 +132,7 @@ pub fn train(args: &TrainArgs) -> CommandResult {
     let ModelKind::Haptr2 = args.model;
     let data = load_dataset(&args.data)?;
     let info = &data.dataset.info;
-    let config = Haptr2Config::for_data(args.variant, args.modality_attention, info);
+    let config = Haptr2Config::for_data(args.variant, !args.no_mal, info);
     let train_config = TrainConfig {
         epochs: args.epochs,
         batch_size: args.batch_size,

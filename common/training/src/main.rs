@@ -41,37 +41,7 @@ enum Command {
         shape: commands::Shape,
     },
     /// Train a model, choose it on validation, export it to ONNX with a model card beside it.
-    Train {
-        #[arg(long, value_enum, default_value_t = ModelKind::Haptr2)]
-        model: ModelKind,
-        #[arg(long, value_enum, default_value_t = Variant::Light)]
-        variant: Variant,
-        #[arg(long)]
-        no_mal: bool,
-        /// A directory written by `terrain synth`, or synthetic:SEED.
-        #[arg(long)]
-        data: String,
-        /// The ONNX file to write.
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long, default_value_t = 40)]
-        epochs: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long, default_value_t = 64)]
-        batch_size: usize,
-        #[arg(long, default_value_t = 1e-3)]
-        learning_rate: f64,
-        /// Stop after this many epochs without a better validation accuracy.
-        #[arg(long, default_value_t = 10)]
-        patience: usize,
-        /// Where checkpoints go (default: OUT with the extension .checkpoint).
-        #[arg(long)]
-        checkpoint_dir: Option<PathBuf>,
-        /// Continue from the checkpoint in the checkpoint directory.
-        #[arg(long)]
-        resume: bool,
-    },
+    Train(TrainArgs),
     /// Benchmark a model file: tract single-window latency, and the burn training step of its
     /// architecture at a batch size, both in this process.
     Bench {
@@ -109,38 +79,14 @@ fn main() -> ExitCode {
             no_mal,
             shape,
         } => commands::params(model, variant, !no_mal, shape),
-        Command::Train {
-            model,
-            variant,
-            no_mal,
-            data,
-            out,
-            epochs,
-            seed,
-            batch_size,
-            learning_rate,
-            patience,
-            checkpoint_dir,
-            resume,
-        } => commands::train(&TrainArgs {
-            model,
-            variant,
-            modality_attention: !no_mal,
-            data,
-            out,
-            epochs,
-            seed,
-            batch_size,
-            learning_rate,
-            patience,
-            checkpoint_dir,
-            resume,
+        Command::Train(mut args) => {
             // As the user would type it, whatever path the binary was started from.
-            command_line: std::iter::once("terrain".to_owned())
+            args.command_line = std::iter::once("terrain".to_owned())
                 .chain(std::env::args().skip(1))
                 .collect::<Vec<_>>()
-                .join(" "),
-        }),
+                .join(" ");
+            commands::train(&args)
+        }
         Command::Eval { model, data, json } => commands::eval(&model, &data, json.as_deref()),
         Command::Bench {
             model,

@@ -1,0 +1,83 @@
+//! Checkpoints resume where they stopped, and a model is refused for data it does not fit.
+
+use std::path::PathBuf;
+
+use common::synthetic::{SyntheticConfig, synthetic_dataset};
+use terrain_inference::TerrainModel;
+use terrain_training::commands::check_fit;
+use terrain_training::data::LoadedDataset;
+use terrain_training::haptr2::{Haptr2Config, Variant};
+use terrain_training::train::{TrainConfig, train_haptr2};
+
+fn small_data() -> LoadedDataset {
+    let mut config = SyntheticConfig::with_seed(31);
+    config.walks_per_terrain = [3, 0, 0, 0, 3, 0, 0, 0];
+    config.walk_duration_s = (5.0, 6.0);
+    LoadedDataset::from_dataset(synthetic_dataset(&config).unwrap().dataset)
+}
+
+#[test]
+fn a_resumed_run_continues_the_interrupted_one() {
+    let data = small_data();
+    let config = Haptr2Config::for_data(Variant::Light, true, &data.dataset.info);
+    let dir = std::env::temp_dir().join(format!("terrain-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let train = TrainConfig {
+        epochs: 2,
+        ..TrainConfig::default()
+    };
+    // Two epochs in one go...
+    let whole = train_haptr2(&config, &data, &train, None, false, false).unwrap();
+    // ...and the same two epochs, interrupted after the first (the checkpoint of epoch 0 is
+    // what a killed run leaves) and resumed.
+    let first = train_haptr2(
+        &config,
+        &data,
+        &TrainConfig {
+            epochs: 1,
+            ..train.clone()
+        },
+        Some(&dir),
+        false,
+        false,
+    );
+    assert_eq!(first.unwrap().history.len(), 1);
+    let state = dir.join("state.json");
+    let text = std::fs::read_to_string(&state)
+        .unwrap()
+        .replace("\"epochs\": 1", "\"epochs\": 2");
+    std::fs::write(&state, text).unwrap();
+    let resumed = train_haptr2(&config, &data, &train, Some(&dir), true, false).unwrap();
+    assert_eq!(resumed.history.len(), 2);
+    assert_eq!(resumed.steps, whole.steps);
+    // The cosine schedule continued: the second epoch ran at the same learning rate.
+    assert_eq!(resumed.history[1].learning_rate, whole.history[1].learning_rate);
+    // Resuming with other settings is refused, naming the checkpoint.
+    let other = TrainConfig { seed: 9, ..train };
+    let err = train_haptr2(&config, &data, &other, Some(&dir), true, false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("state.json") && err.contains("other settings"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_model_is_refused_for_data_of_another_shape_or_classes() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models/haptr2-light.onnx");
+    let model = TerrainModel::load(&path, 1).unwrap();
+    let mut info = small_data().dataset.info;
+    check_fit(&model, &info, "small").unwrap();
+    info.window_length = 200;
+    let err = check_fit(&model, &info, "small").unwrap_err();
+    assert!(
+        err.contains("haptr2-light.onnx takes windows of 160 x 6") && err.contains("200 x 6"),
+        "{err}"
+    );
+    info.window_length = 160;
+    info.class_names.pop();
+    let err = check_fit(&model, &info, "small").unwrap_err();
+    assert!(err.contains("names the classes"), "{err}");
+}

@@ -42,11 +42,6 @@ impl Modality {
             channels,
         }
     }
-
-    /// Finds a modality by name.
-    pub fn find<'a>(modalities: &'a [Modality], name: &str) -> Option<&'a Modality> {
-        modalities.iter().find(|m| m.name == name)
-    }
 }
 
 /// What the windows of a data set are: everything a model needs besides the numbers.

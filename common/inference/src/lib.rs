@@ -225,10 +225,6 @@ impl TerrainModel {
         &self.path
     }
 
-    pub fn batch(&self) -> usize {
-        self.batch
-    }
-
     /// Values one call takes: `batch x length x channels`.
     pub fn input_len(&self) -> usize {
         self.batch * self.metadata.window_length * self.metadata.channel_count()

@@ -25,13 +25,6 @@ pub struct StreamWindow<'a> {
     pub values: &'a [f32],
 }
 
-impl StreamWindow<'_> {
-    /// Index of the window's last sample.
-    pub fn last_index(&self, window_length: usize) -> u64 {
-        self.first_index + window_length as u64 - 1
-    }
-}
-
 /// Checks a channel count both segmenters accept: what one [`crate::messages::SensorSample`]
 /// carries.
 fn check_channels(channels: usize) -> Result<(), crate::InvalidParameter> {

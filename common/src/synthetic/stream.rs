@@ -83,10 +83,6 @@ impl SyntheticStream {
         &self.walks
     }
 
-    pub fn sample_rate_hz(&self) -> f64 {
-        self.sample_rate_hz
-    }
-
     /// The walk under way at time `t_s`, if the campaign is not over.
     fn walk_at(&self, t_s: f64) -> Option<&WalkPlan> {
         if t_s >= self.campaign_end_s {

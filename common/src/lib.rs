@@ -7,7 +7,8 @@
 //! - [`segmentation`]: contact windows (and fixed sliding windows) from a continuous stream;
 //! - [`metrics`]: Acc, Acc_min, confusion matrices and latency summaries, as JSON and Markdown;
 //! - [`model`]: what a model file declares about itself (classes, channels, window);
-//! - [`nearest_centroid`]: the simplest classifier, a yardstick for how hard a data set is.
+//! - [`nearest_centroid`]: the simplest classifier, a yardstick for how hard a data set is;
+//! - [`transport`]: the iceoryx2 services the processes talk over, opened the same way by all.
 //!
 //! Nothing here links a training framework: the robot-side binaries depend on this crate.
 
@@ -20,5 +21,6 @@ pub mod model;
 pub mod nearest_centroid;
 pub mod segmentation;
 pub mod synthetic;
+pub mod transport;
 
 pub use error::InvalidParameter;

@@ -177,20 +177,26 @@ pub struct EndOfStream {
     /// When the publisher sent this message.
     pub publish_time_ns: u64,
     pub stream_id: u32,
-    /// Keeps the layout explicit (no implicit padding); always 0.
-    reserved: u32,
+    /// How many streams the run has, so that a reader knows when every one has ended.
+    pub stream_count: u32,
 }
 
-impl EndOfStream {
-    pub fn new(stream_id: u32, samples_sent: u64, contacts_announced: u64, publish_time_ns: u64) -> Self {
-        Self {
-            samples_sent,
-            contacts_announced,
-            publish_time_ns,
-            stream_id,
-            reserved: 0,
-        }
-    }
+/// Sent once per stream by the classifier when the publisher's [`EndOfStream`] arrives, after
+/// the stream's last prediction: what the recorder needs to account for every window.
+#[repr(C)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, Eq)]
+#[type_name("terrain::PredictionsEnd")]
+pub struct PredictionsEnd {
+    /// The publisher's end of the stream, forwarded as it came.
+    pub stream: EndOfStream,
+    /// Readings of this stream the classifier received.
+    pub samples_received: u64,
+    /// Readings missing between consecutive sequence numbers (0 on a lossless run).
+    pub samples_missing: u64,
+    /// Windows formed and published as predictions.
+    pub windows_published: u64,
+    /// Windows dropped because a reading in them was not finite.
+    pub windows_discarded: u64,
 }
 
 #[cfg(test)]
@@ -217,6 +223,7 @@ mod tests {
         assert_eq!(offset_of!(Prediction, probabilities), 120);
 
         assert_eq!(size_of::<EndOfStream>(), 3 * 8 + 2 * 4);
+        assert_eq!(size_of::<PredictionsEnd>(), 32 + 4 * 8);
     }
 
     #[test]
@@ -227,6 +234,7 @@ mod tests {
             assert_eq!(SensorSample::type_name(), "terrain::SensorSample");
             assert_eq!(Prediction::type_name(), "terrain::Prediction");
             assert_eq!(EndOfStream::type_name(), "terrain::EndOfStream");
+            assert_eq!(PredictionsEnd::type_name(), "terrain::PredictionsEnd");
         }
     }
 

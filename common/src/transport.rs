@@ -1,0 +1,589 @@
+//! The pipeline's iceoryx2 plumbing, declared once so that every process opens the same
+//! services with the same settings (a service opened with other limits is refused by iceoryx2).
+//!
+//! A [`Topic`] is one direction of the pipeline: a publish-subscribe service for its messages,
+//! a second one for the end-of-stream message, and an event service of the same name that
+//! wakes the reader. iceoryx2 subscribers cannot wake a WaitSet themselves, so a writer sends,
+//! then notifies; the reader attaches its listener to a WaitSet and drains listener and
+//! subscribers when it wakes.
+//!
+//! The handshake: a subscriber only takes messages once its own side of a connection is
+//! attached, which happens when it receives or updates its connections; until then a full
+//! buffer silently drops messages even on a lossless service. So a writer connects to the
+//! readers present, notifies them, and each reader attaches and answers on the topic's
+//! `.../ready` event service; only then does the writer send.
+//!
+//! The topics are lossless: safe overflow is off and a full reader buffer makes the writer
+//! retry, but only for a bounded time, so a reader that died with a full buffer cannot hang the
+//! writer (iceoryx2 would otherwise retry forever).
+
+use core::fmt::Debug;
+use core::time::Duration;
+use std::time::Instant;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::messages::{EndOfStream, Prediction, PredictionsEnd, SensorSample};
+
+/// The iceoryx2 service variant of the pipeline: shared memory between processes.
+pub type Ipc = ipc::Service;
+
+/// The environment variable the processes read their iceoryx2 prefix from when no `--prefix` is
+/// given; the launcher sets it for the processes it starts.
+pub const PREFIX_ENV: &str = "TERRAIN_IOX2_PREFIX";
+
+/// One direction of the pipeline.
+#[derive(Debug, Clone, Copy)]
+pub struct Topic {
+    /// Service of the messages, also the name of the event service.
+    pub name: &'static str,
+    /// Service of the end-of-stream messages.
+    pub end_name: &'static str,
+    /// Messages a reader can hold before the writer has to wait.
+    pub reader_buffer: usize,
+}
+
+/// Publisher -> classifier: one [`SensorSample`] per reading, [`EndOfStream`] per stream.
+/// The buffer holds about 0.6 s of four feet at 400 Hz, far more than one inference.
+pub const SENSOR_TOPIC: Topic = Topic {
+    name: "terrain/samples",
+    end_name: "terrain/samples/end",
+    reader_buffer: 1024,
+};
+
+/// Classifier -> recorder: one [`Prediction`] per window, [`PredictionsEnd`] per stream.
+pub const PREDICTION_TOPIC: Topic = Topic {
+    name: "terrain/predictions",
+    end_name: "terrain/predictions/end",
+    reader_buffer: 256,
+};
+
+/// Event id a writer notifies after sending messages.
+const DATA_EVENT: EventId = EventId::new(0);
+/// Event id a writer notifies after sending an end-of-stream message.
+const END_EVENT: EventId = EventId::new(1);
+/// Event id a writer notifies when it has connected to the readers present (the handshake).
+const HELLO_EVENT: EventId = EventId::new(2);
+
+/// Ports of one topic per kind, with room for a restarted process whose dead predecessor has
+/// not been cleaned up yet.
+const MAX_WRITERS: usize = 1;
+const MAX_READERS: usize = 4;
+const MAX_NODES: usize = 8;
+
+/// A transport failure, naming what was being done.
+#[derive(Debug, thiserror::Error)]
+#[error("{context}: {detail}")]
+pub struct TransportError {
+    context: String,
+    detail: String,
+}
+
+impl TransportError {
+    fn new(context: impl Into<String>, detail: impl Debug) -> Self {
+        Self {
+            context: context.into(),
+            detail: format!("{detail:?}"),
+        }
+    }
+}
+
+/// The iceoryx2 configuration of a run: the defaults with the given prefix, which isolates the
+/// run's shared-memory files from every other run's.
+pub fn config(prefix: &str) -> Result<Config, TransportError> {
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| {
+        TransportError::new(
+            format!("the iceoryx2 prefix {prefix:?} is not a valid file name prefix"),
+            e,
+        )
+    })?;
+    Ok(config)
+}
+
+/// The prefix from `--prefix`, else from [`PREFIX_ENV`], else iceoryx2's default.
+pub fn resolve_prefix(explicit: Option<&str>) -> String {
+    explicit
+        .map(str::to_owned)
+        .or_else(|| std::env::var(PREFIX_ENV).ok())
+        .unwrap_or_else(|| "iox2_".to_owned())
+}
+
+/// Quiets iceoryx2's own log (it warns on every start that no config file exists, and the
+/// defaults are what the pipeline wants) unless `IOX2_LOG_LEVEL` asks for more.
+pub fn quiet_iceoryx2_log() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// A node of the run. Nodes of crashed processes of the same run are removed first (their
+/// ports would otherwise keep counting against the limits); returns how many were removed.
+pub fn create_node(name: &str, config: &Config) -> Result<(Node<Ipc>, u64), TransportError> {
+    let node_name = NodeName::new(name).map_err(|e| TransportError::new(format!("node name {name:?}"), e))?;
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .create::<Ipc>()
+        .map_err(|e| TransportError::new(format!("could not create the iceoryx2 node {name:?}"), e))?;
+    let cleaned = node.try_cleanup_dead_nodes().cleanups;
+    Ok((node, cleaned))
+}
+
+/// The services of one topic.
+pub struct TopicServices<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> {
+    topic: Topic,
+    messages: publish_subscribe::PortFactory<Ipc, M, ()>,
+    ends: publish_subscribe::PortFactory<Ipc, E, ()>,
+    events: event::PortFactory<Ipc>,
+    /// Readers -> writer: "attached", the answer to the writer's hello.
+    ready: event::PortFactory<Ipc>,
+}
+
+/// The services of [`SENSOR_TOPIC`].
+pub type SensorServices = TopicServices<SensorSample, EndOfStream>;
+/// The services of [`PREDICTION_TOPIC`].
+pub type PredictionServices = TopicServices<Prediction, PredictionsEnd>;
+
+fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+    ServiceName::new(name).map_err(|e| TransportError::new(format!("service name {name:?}"), e))
+}
+
+fn open_messages<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    name: &str,
+    reader_buffer: usize,
+) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(false)
+        .history_size(0)
+        .subscriber_max_buffer_size(reader_buffer)
+        .subscriber_max_borrowed_samples(2)
+        .max_publishers(MAX_WRITERS + 1)
+        .max_subscribers(MAX_READERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| {
+            TransportError::new(
+                format!("could not open or create the iceoryx2 service {name:?} (a leftover of another version? remove the run's files or use another prefix)"),
+                e,
+            )
+        })
+}
+
+fn open_events(
+    node: &Node<Ipc>,
+    name: &str,
+    notifiers: usize,
+    listeners: usize,
+) -> Result<event::PortFactory<Ipc>, TransportError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(notifiers)
+        .max_listeners(listeners)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| TransportError::new(format!("could not open or create the event service {name:?}"), e))
+}
+
+impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> TopicServices<M, E> {
+    pub fn open(node: &Node<Ipc>, topic: Topic) -> Result<Self, TransportError> {
+        Ok(Self {
+            topic,
+            messages: open_messages(node, topic.name, topic.reader_buffer)?,
+            ends: open_messages(node, topic.end_name, 8)?,
+            events: open_events(node, topic.name, MAX_WRITERS + 1, MAX_READERS)?,
+            ready: open_events(
+                node,
+                &format!("{}/ready", topic.name),
+                MAX_READERS,
+                MAX_WRITERS + 1,
+            )?,
+        })
+    }
+
+    pub fn topic(&self) -> Topic {
+        self.topic
+    }
+
+    /// Readers connected to the message service now.
+    pub fn reader_count(&self) -> usize {
+        self.messages.dynamic_config().number_of_subscribers()
+    }
+
+    /// Writers connected to the message service now.
+    pub fn writer_count(&self) -> usize {
+        self.messages.dynamic_config().number_of_publishers()
+    }
+
+    /// The writer of this topic. Only one may exist: a second one is refused with a message
+    /// naming the topic. `give_up_after` bounds how long a send waits for a full reader.
+    pub fn writer(&self, give_up_after: Duration) -> Result<TopicWriter<'_, M, E>, TransportError> {
+        if self.writer_count() >= MAX_WRITERS {
+            return Err(TransportError::new(
+                format!("another process is already writing {:?}", self.topic.name),
+                "stop it first, or give this run its own --prefix",
+            ));
+        }
+        let handler = move |info: &BackpressureInfo| {
+            if info.elapsed_time >= give_up_after {
+                BackpressureAction::DiscardDataAndFail
+            } else {
+                // Leave the core to the reader once a quick retry did not help: the machine
+                // may have as few cores as the pipeline has processes.
+                if info.retries > 64 {
+                    std::thread::sleep(Duration::from_micros(20));
+                }
+                BackpressureAction::Retry
+            }
+        };
+        let context = |what: &str| format!("could not create the {what} of {:?}", self.topic.name);
+        let messages = self
+            .messages
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(handler)
+            .create()
+            .map_err(|e| TransportError::new(context("publisher"), e))?;
+        let ends = self
+            .ends
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(handler)
+            .create()
+            .map_err(|e| TransportError::new(context("end-of-stream publisher"), e))?;
+        let notifier = self
+            .events
+            .notifier_builder()
+            .create()
+            .map_err(|e| TransportError::new(context("notifier"), e))?;
+        let ready = self
+            .ready
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::new(context("readiness listener"), e))?;
+        Ok(TopicWriter {
+            services: self,
+            messages,
+            ends,
+            notifier,
+            ready,
+        })
+    }
+
+    pub fn reader(&self) -> Result<TopicReader<M, E>, TransportError> {
+        let context = |what: &str| format!("could not create the {what} of {:?}", self.topic.name);
+        // The listener first: a writer's hello that comes while the subscribers are being
+        // created is then waiting in it.
+        let listener = self
+            .events
+            .listener_builder()
+            .create()
+            .map_err(|e| TransportError::new(context("listener"), e))?;
+        Ok(TopicReader {
+            listener,
+            messages: self
+                .messages
+                .subscriber_builder()
+                .create()
+                .map_err(|e| TransportError::new(context("subscriber"), e))?,
+            ends: self
+                .ends
+                .subscriber_builder()
+                .create()
+                .map_err(|e| TransportError::new(context("end-of-stream subscriber"), e))?,
+            ready: self
+                .ready
+                .notifier_builder()
+                .create()
+                .map_err(|e| TransportError::new(context("readiness notifier"), e))?,
+        })
+    }
+}
+
+/// Why a writer stopped waiting for its readers.
+#[derive(Debug, thiserror::Error)]
+pub enum WaitForReadersError {
+    #[error("no reader of {topic:?} connected within {waited:?}")]
+    TimedOut { topic: &'static str, waited: Duration },
+    #[error("stopped by a termination request while waiting for a reader of {0:?}")]
+    Terminated(&'static str),
+}
+
+/// The writing end of a topic.
+pub struct TopicWriter<'a, M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> {
+    services: &'a TopicServices<M, E>,
+    messages: Publisher<Ipc, M, ()>,
+    ends: Publisher<Ipc, E, ()>,
+    notifier: Notifier<Ipc>,
+    ready: Listener<Ipc>,
+}
+
+impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> TopicWriter<'_, M, E> {
+    /// The readiness handshake (see the module documentation): returns once `readers` readers
+    /// have attached. Nothing may be sent before, or it may be lost.
+    pub fn wait_for_readers(
+        &self,
+        node: &Node<Ipc>,
+        readers: usize,
+        timeout: Option<Duration>,
+    ) -> Result<(), WaitForReadersError> {
+        let started = Instant::now();
+        let name = self.services.topic.name;
+        let mut attached = 0;
+        while attached < readers {
+            if timeout.is_some_and(|t| started.elapsed() >= t) {
+                return Err(WaitForReadersError::TimedOut {
+                    topic: name,
+                    waited: started.elapsed(),
+                });
+            }
+            if node.wait(Duration::ZERO).is_err() {
+                return Err(WaitForReadersError::Terminated(name));
+            }
+            if self.services.reader_count() < readers {
+                std::thread::sleep(Duration::from_millis(2));
+                continue;
+            }
+            self.attach_new_readers();
+            // The hello is repeated until enough answers came: one reader may have been busy.
+            // A failed notify is retried with the next hello.
+            let _ = self.notifier.notify_with_custom_event_id(HELLO_EVENT);
+            let answers = self
+                .ready
+                .timed_wait(|_| attached += 1, Duration::from_millis(50));
+            if let Err(e) = answers {
+                // Interrupted by a signal: the termination check above decides.
+                let _ = e;
+            }
+        }
+        Ok(())
+    }
+
+    /// Connects readers that appeared since the last send (a restarted reader).
+    fn attach_new_readers(&self) {
+        // A failure here concerns one reader's connection and is retried by the next send.
+        let _ = self.messages.update_connections();
+        let _ = self.ends.update_connections();
+    }
+
+    /// Sends one message, written straight into shared memory, without waking the reader:
+    /// call [`TopicWriter::notify`] after a burst.
+    pub fn send(&self, message: M) -> Result<(), TransportError> {
+        let sample = self.messages.loan_uninit().map_err(|e| {
+            TransportError::new(
+                format!("could not loan a message of {:?}", self.services.topic.name),
+                e,
+            )
+        })?;
+        sample.write_payload(message).send().map_err(|e| {
+            TransportError::new(
+                format!(
+                    "a reader of {:?} stopped taking messages (it may have died)",
+                    self.services.topic.name
+                ),
+                e,
+            )
+        })?;
+        Ok(())
+    }
+
+    /// Wakes the readers.
+    pub fn notify(&self) -> Result<(), TransportError> {
+        self.notifier
+            .notify_with_custom_event_id(DATA_EVENT)
+            .map(|_| ())
+            .map_err(|e| {
+                TransportError::new(
+                    format!("could not notify the readers of {:?}", self.services.topic.name),
+                    e,
+                )
+            })
+    }
+
+    /// Sends an end-of-stream message and wakes the readers.
+    pub fn send_end(&self, end: E) -> Result<(), TransportError> {
+        self.ends.send_copy(end).map_err(|e| {
+            TransportError::new(
+                format!("could not send the end of {:?}", self.services.topic.name),
+                e,
+            )
+        })?;
+        self.notifier
+            .notify_with_custom_event_id(END_EVENT)
+            .map(|_| ())
+            .map_err(|e| {
+                TransportError::new(
+                    format!("could not notify the readers of {:?}", self.services.topic.name),
+                    e,
+                )
+            })
+    }
+}
+
+/// The reading end of a topic.
+pub struct TopicReader<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> {
+    listener: Listener<Ipc>,
+    messages: Subscriber<Ipc, M, ()>,
+    ends: Subscriber<Ipc, E, ()>,
+    ready: Notifier<Ipc>,
+}
+
+impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + Copy + 'static> TopicReader<M, E> {
+    /// The listener to attach to a WaitSet.
+    pub fn listener(&self) -> &Listener<Ipc> {
+        &self.listener
+    }
+
+    /// Consumes the pending wake-ups (a wake-up left unconsumed would wake the WaitSet again at
+    /// once) and answers a writer's hello; the messages are then read with
+    /// [`TopicReader::receive`]. Returns whether a writer said hello (a new or restarted one).
+    pub fn handle_wakeups(&self) -> Result<bool, TransportError> {
+        let mut hello = false;
+        self.listener
+            .try_wait(|event| hello |= event.id == HELLO_EVENT)
+            .map_err(|e| TransportError::new("could not read the listener's events", e))?;
+        if hello {
+            self.messages
+                .update_connections()
+                .and_then(|()| self.ends.update_connections())
+                .map_err(|e| TransportError::new("could not attach to a new writer", e))?;
+            self.ready
+                .notify()
+                .map_err(|e| TransportError::new("could not answer a writer's hello", e))?;
+        }
+        Ok(hello)
+    }
+
+    /// The next message, if any, borrowed from shared memory.
+    pub fn receive(&self) -> Result<Option<Sample<Ipc, M, ()>>, TransportError> {
+        self.messages
+            .receive()
+            .map_err(|e| TransportError::new("could not receive a message", e))
+    }
+
+    /// The next end-of-stream message, if any. Read after [`TopicReader::receive`] returned
+    /// `None`: an end is sent after the stream's last message.
+    pub fn receive_end(&self) -> Result<Option<E>, TransportError> {
+        self.ends
+            .receive()
+            .map(|sample| sample.map(|s| *s))
+            .map_err(|e| TransportError::new("could not receive an end-of-stream message", e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::GroundTruth;
+
+    fn sample(sequence: u64) -> SensorSample {
+        SensorSample {
+            sequence,
+            sensor_time_ns: 0,
+            publish_time_ns: 0,
+            stream_id: 0,
+            channel_count: 6,
+            values: [0.0; crate::messages::MAX_CHANNELS],
+            evaluation_truth: GroundTruth::UNKNOWN,
+        }
+    }
+
+    /// A reader in its own thread (as in its own process): answers the hello, then takes
+    /// `take` messages, or none if `take` is 0, and returns their sequence numbers and the end.
+    fn reader_thread(
+        config: Config,
+        take: usize,
+    ) -> std::thread::JoinHandle<(Vec<u64>, Option<EndOfStream>)> {
+        std::thread::spawn(move || {
+            let (node, _) = create_node("reader", &config).unwrap();
+            let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
+            let reader = services.reader().unwrap();
+            while !reader.handle_wakeups().unwrap() {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            let mut received = Vec::new();
+            let mut end = None;
+            while received.len() < take || (take > 0 && end.is_none()) {
+                reader.handle_wakeups().unwrap();
+                match reader.receive().unwrap() {
+                    Some(sample) => received.push(sample.sequence),
+                    None => end = end.or(reader.receive_end().unwrap()),
+                }
+            }
+            if take == 0 {
+                // Keep the subscriber alive, never reading, while the writer fills it.
+                std::thread::sleep(Duration::from_millis(500));
+            }
+            (received, end)
+        })
+    }
+
+    #[test]
+    fn a_second_writer_is_refused_and_messages_arrive_in_order_after_the_handshake() {
+        quiet_iceoryx2_log();
+        let config = config(&format!("trn_unit_{}_", std::process::id())).unwrap();
+        let (node, _) = create_node("writer", &config).unwrap();
+        let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
+        let writer = services.writer(Duration::from_secs(5)).unwrap();
+        assert!(services.writer(Duration::from_millis(50)).is_err());
+        let reader = reader_thread(config.clone(), 3000);
+        writer
+            .wait_for_readers(&node, 1, Some(Duration::from_secs(10)))
+            .unwrap();
+        // Three buffers' worth: the writer has to wait for the reader, and nothing is dropped.
+        for i in 0..3000 {
+            writer.send(sample(i)).unwrap();
+            writer.notify().unwrap();
+        }
+        let end = EndOfStream {
+            samples_sent: 3000,
+            contacts_announced: 0,
+            publish_time_ns: 0,
+            stream_id: 0,
+            stream_count: 1,
+        };
+        writer.send_end(end).unwrap();
+        let (received, received_end) = reader.join().unwrap();
+        assert_eq!(received, (0..3000).collect::<Vec<_>>());
+        assert_eq!(received_end, Some(end));
+    }
+
+    #[test]
+    fn a_reader_that_stops_reading_makes_the_writer_fail_after_the_bound_instead_of_hanging() {
+        quiet_iceoryx2_log();
+        let config = config(&format!("trn_unit_full_{}_", std::process::id())).unwrap();
+        let (node, _) = create_node("writer", &config).unwrap();
+        let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
+        let writer = services.writer(Duration::from_millis(20)).unwrap();
+        let reader = reader_thread(config.clone(), 0);
+        writer
+            .wait_for_readers(&node, 1, Some(Duration::from_secs(10)))
+            .unwrap();
+        for i in 0..SENSOR_TOPIC.reader_buffer as u64 {
+            writer.send(sample(i)).unwrap();
+        }
+        let started = Instant::now();
+        assert!(writer.send(sample(0)).is_err());
+        assert!(started.elapsed() >= Duration::from_millis(20));
+        reader.join().unwrap();
+    }
+
+    #[test]
+    fn a_writer_without_readers_times_out() {
+        quiet_iceoryx2_log();
+        let config = config(&format!("trn_unit_none_{}_", std::process::id())).unwrap();
+        let (node, _) = create_node("writer", &config).unwrap();
+        let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
+        let writer = services.writer(Duration::from_millis(20)).unwrap();
+        let waited = writer.wait_for_readers(&node, 1, Some(Duration::from_millis(30)));
+        assert!(matches!(waited, Err(WaitForReadersError::TimedOut { .. })));
+    }
+}

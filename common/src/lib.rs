@@ -4,6 +4,7 @@
 //! - [`clock`]: the system-wide clock those messages are stamped with;
 //! - [`synthetic`]: the built-in physical F/T stream of a trotting quadruped on eight terrains;
 //! - [`dataset`]: labelled windows, splits, modalities and normalisation statistics;
+//! - [`dataset_files`]: data sets on disk (numpy archives + manifest) and the `--data` argument;
 //! - [`segmentation`]: contact windows (and fixed sliding windows) from a continuous stream;
 //! - [`metrics`]: Acc, Acc_min, confusion matrices and latency summaries, as JSON and Markdown;
 //! - [`model`]: what a model file declares about itself (classes, channels, window);
@@ -14,6 +15,7 @@
 
 pub mod clock;
 pub mod dataset;
+pub mod dataset_files;
 pub mod error;
 pub mod messages;
 pub mod metrics;

@@ -136,6 +136,43 @@ pub fn create_node(name: &str, config: &Config) -> Result<(Node<Ipc>, u64), Tran
     Ok((node, cleaned))
 }
 
+/// Where iceoryx2 keeps a run's shared memory; its other files live under the config's root path.
+const SHARED_MEMORY_DIR: &str = "/dev/shm";
+
+/// Removes every file of the run with this prefix: the shared memory and the management file
+/// iceoryx2 leaves even after a clean shutdown, and whatever crashed processes left behind.
+/// Call it only once no process of the run is alive. Returns the files removed.
+pub fn remove_run_files(config: &Config) -> std::io::Result<Vec<std::path::PathBuf>> {
+    let prefix = config.global.prefix.to_string();
+    let root = std::path::PathBuf::from(config.global.root_path().to_string());
+    let mut removed = Vec::new();
+    let mut pending = vec![std::path::PathBuf::from(SHARED_MEMORY_DIR), root];
+    while let Some(dir) = pending.pop() {
+        let entries = match std::fs::read_dir(&dir) {
+            Ok(entries) => entries,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(e),
+        };
+        for entry in entries {
+            let entry = entry?;
+            let path = entry.path();
+            let is_run_file = entry.file_name().to_string_lossy().starts_with(&prefix);
+            if entry.file_type()?.is_dir() {
+                if dir != std::path::Path::new(SHARED_MEMORY_DIR) {
+                    pending.push(path);
+                }
+            } else if is_run_file {
+                match std::fs::remove_file(&path) {
+                    Ok(()) => removed.push(path),
+                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                    Err(e) => return Err(e),
+                }
+            }
+        }
+    }
+    Ok(removed)
+}
+
 /// The services of one topic.
 pub struct TopicServices<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> {
     topic: Topic,
@@ -554,6 +591,10 @@ mod tests {
         let (received, received_end) = reader.join().unwrap();
         assert_eq!(received, (0..3000).collect::<Vec<_>>());
         assert_eq!(received_end, Some(end));
+        drop(writer);
+        drop((services, node));
+        assert!(!remove_run_files(&config).unwrap().is_empty());
+        assert!(remove_run_files(&config).unwrap().is_empty());
     }
 
     #[test]
@@ -574,6 +615,9 @@ mod tests {
         assert!(writer.send(sample(0)).is_err());
         assert!(started.elapsed() >= Duration::from_millis(20));
         reader.join().unwrap();
+        drop(writer);
+        drop((services, node));
+        remove_run_files(&config).unwrap();
     }
 
     #[test]
@@ -585,5 +629,8 @@ mod tests {
         let writer = services.writer(Duration::from_millis(20)).unwrap();
         let waited = writer.wait_for_readers(&node, 1, Some(Duration::from_millis(30)));
         assert!(matches!(waited, Err(WaitForReadersError::TimedOut { .. })));
+        drop(writer);
+        drop((services, node));
+        remove_run_files(&config).unwrap();
     }
 }

@@ -2,7 +2,6 @@
 //! export to ONNX, and evaluation through tract. Only this crate links burn.
 
 pub mod commands;
-pub mod data;
 pub mod haptr2;
 pub mod onnx_export;
 pub mod train;

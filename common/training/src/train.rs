@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::data::LoadedDataset;
+use common::dataset_files::LoadedDataset;
 use crate::haptr2::{Haptr2, Haptr2Config};
 
 /// How to train.

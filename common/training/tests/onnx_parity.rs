@@ -7,7 +7,7 @@ use burn::tensor::activation::softmax;
 use common::model::ModelMetadata;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::{ModelError, TerrainModel};
-use terrain_training::data::LoadedDataset;
+use common::dataset_files::LoadedDataset;
 use terrain_training::haptr2::{Haptr2, Haptr2Config, Variant};
 use terrain_training::onnx_export::{export_haptr2, haptr2_metadata};
 use terrain_training::train::{TrainConfig, train_haptr2};

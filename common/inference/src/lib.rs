@@ -86,6 +86,24 @@ pub fn read_metadata(path: &Path) -> Result<ModelMetadata, ModelError> {
     Ok(parse(path, &bytes)?.1)
 }
 
+/// A model file's metadata and the id its predictions carry, without building the model (the
+/// recorder names the classes and checks that predictions come from this file).
+pub fn read_metadata_and_id(path: &Path) -> Result<(ModelMetadata, ModelId), ModelError> {
+    let bytes = read(path)?;
+    let metadata = parse(path, &bytes)?.1;
+    let id = model_id(&metadata, &bytes);
+    Ok((metadata, id))
+}
+
+/// The model's name and the first 8 bytes of the file's SHA-256.
+fn model_id(metadata: &ModelMetadata, bytes: &[u8]) -> ModelId {
+    let digest = Sha256::digest(bytes);
+    ModelId::new(
+        &metadata.display_name(),
+        u64::from_le_bytes(digest[..8].try_into().expect("a SHA-256 has 32 bytes")),
+    )
+}
+
 fn read(path: &Path) -> Result<Vec<u8>, ModelError> {
     std::fs::read(path).map_err(|source| ModelError::Read {
         path: path.to_owned(),
@@ -128,11 +146,7 @@ impl TerrainModel {
     pub fn load(path: &Path, batch: usize) -> Result<Self, ModelError> {
         let bytes = read(path)?;
         let (proto, metadata) = parse(path, &bytes)?;
-        let digest = Sha256::digest(&bytes);
-        let id = ModelId::new(
-            &metadata.display_name(),
-            u64::from_le_bytes(digest[..8].try_into().expect("a SHA-256 has 32 bytes")),
-        );
+        let id = model_id(&metadata, &bytes);
         let tract_error = |e: TractError| ModelError::Tract {
             path: path.to_owned(),
             reason: format!("{e:#}"),

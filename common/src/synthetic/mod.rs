@@ -12,7 +12,7 @@
 
 pub mod foot;
 pub mod plan;
-mod random;
+pub mod random;
 pub mod stream;
 pub mod terrain;
 pub mod windows;

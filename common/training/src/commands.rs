@@ -11,10 +11,10 @@ use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use serde::Serialize;
 use terrain_inference::TerrainModel;
 
-use common::dataset_files::{LoadedDataset, load_dataset, write_dataset};
 use crate::haptr2::{Haptr2Config, Variant};
 use crate::onnx_export::{export_haptr2, haptr2_metadata};
 use crate::train::{EpochRecord, TrainConfig, train_haptr2};
+use common::dataset_files::{LoadedDataset, load_dataset, write_dataset};
 
 type CommandResult = Result<(), Box<dyn Error>>;
 

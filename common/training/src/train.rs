@@ -20,8 +20,8 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use common::dataset_files::LoadedDataset;
 use crate::haptr2::{Haptr2, Haptr2Config};
+use common::dataset_files::LoadedDataset;
 
 /// How to train.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -4,10 +4,10 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
+use common::dataset_files::LoadedDataset;
 use common::model::ModelMetadata;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::{ModelError, TerrainModel};
-use common::dataset_files::LoadedDataset;
 use terrain_training::haptr2::{Haptr2, Haptr2Config, Variant};
 use terrain_training::onnx_export::{export_haptr2, haptr2_metadata};
 use terrain_training::train::{TrainConfig, train_haptr2};

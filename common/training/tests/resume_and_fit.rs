@@ -2,10 +2,10 @@
 
 use std::path::PathBuf;
 
+use common::dataset_files::LoadedDataset;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::TerrainModel;
 use terrain_training::commands::check_fit;
-use common::dataset_files::LoadedDataset;
 use terrain_training::haptr2::{Haptr2Config, Variant};
 use terrain_training::train::{TrainConfig, train_haptr2};
 

@@ -1,0 +1,88 @@
+//! The `classifier` command line, apart from `main` so that the launcher can run the same
+//! process from its own executable (`pipeline classifier ...`).
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use crate::run::{ClassifierSettings, run};
+use crate::windower::ContactThresholds;
+use clap::Parser;
+use common::transport;
+
+/// Names the terrain under each foot contact of the shared-memory stream with a model file.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// The model file (ONNX with terrain metadata, as `terrain train` writes).
+    #[arg(long, default_value = "models/haptr2-light.onnx")]
+    model: PathBuf,
+    /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
+    #[arg(long)]
+    prefix: Option<String>,
+    /// Normal force to enter stance, in the stream's units (N).
+    #[arg(long, default_value_t = ContactThresholds::default().enter_threshold)]
+    enter: f32,
+    /// Normal force below which stance ends.
+    #[arg(long, default_value_t = ContactThresholds::default().exit_threshold)]
+    exit: f32,
+    /// Readings the force must stay above / below a threshold to change state.
+    #[arg(long, default_value_t = ContactThresholds::default().enter_dwell)]
+    dwell: usize,
+    /// Channel of the normal force (default: the model's channel named fz).
+    #[arg(long)]
+    normal_channel: Option<usize>,
+    /// Poll instead of sleeping: lowest latency, one core fully busy.
+    #[arg(long)]
+    spin: bool,
+    /// Recorders to wait for before taking readings (0: classify without one).
+    #[arg(long, default_value_t = 1)]
+    readers: usize,
+    /// Give up on a recorder that has taken nothing for this many seconds.
+    #[arg(long, default_value_t = 2.0)]
+    stalled_reader_timeout: f64,
+    /// Seconds between status lines (0: none).
+    #[arg(long, default_value_t = 1.0)]
+    status_every: f64,
+}
+
+/// Parses `args` (the first is the program name) and runs the process.
+pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    transport::quiet_iceoryx2_log();
+    let args = Args::parse_from(args);
+    let seconds = |name: &str, s: f64| {
+        Duration::try_from_secs_f64(s).map_err(|_| format!("--{name} {s}: expected a number of seconds >= 0"))
+    };
+    let settings = (|| -> Result<ClassifierSettings, String> {
+        let status_every = seconds("status-every", args.status_every)?;
+        Ok(ClassifierSettings {
+            prefix: transport::resolve_prefix(args.prefix.as_deref()),
+            model: args.model.clone(),
+            thresholds: ContactThresholds {
+                normal_channel: args.normal_channel,
+                enter_threshold: args.enter,
+                exit_threshold: args.exit,
+                enter_dwell: args.dwell,
+                exit_dwell: args.dwell,
+            },
+            spin: args.spin,
+            readers: args.readers,
+            stalled_reader_timeout: seconds("stalled-reader-timeout", args.stalled_reader_timeout)?,
+            status_every: (!status_every.is_zero()).then_some(status_every),
+        })
+    })();
+    let result = settings.and_then(|s| run(&s).map_err(|e| e.to_string()));
+    match result {
+        Ok(summary) => {
+            eprintln!("{}", summary.to_markdown());
+            // For the launcher: one machine-readable line on stdout.
+            println!("summary {}", summary.to_json());
+            ExitCode::SUCCESS
+        }
+        Err(message) => {
+            eprintln!("classifier: error: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,5 @@
+//! `classifier`: see `classifier --help` (the command line is in `classifier::cli`).
+
+fn main() -> std::process::ExitCode {
+    classifier::cli::main(std::env::args_os())
+}

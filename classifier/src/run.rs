@@ -1,0 +1,280 @@
+//! The classifier process: the engine between the sensor topic and the prediction topic,
+//! woken by an iceoryx2 WaitSet (or spinning, for the lowest latency), with a status line.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use common::clock::monotonic_ns;
+use common::metrics::LatencySummary;
+use common::transport::{
+    self, PREDICTION_TOPIC, PredictionServices, SENSOR_TOPIC, SensorServices, TransportError,
+    WaitForReadersError,
+};
+use iceoryx2::prelude::*;
+use terrain_inference::{ModelError, TerrainModel};
+
+use crate::engine::{ClassifierEngine, EngineError, EngineTotals};
+use crate::windower::{ContactThresholds, WindowerConfig};
+
+/// How long a new publisher's run waits for a recorder before predicting without one.
+const RECORDER_GRACE: Duration = Duration::from_secs(1);
+
+#[derive(Debug, Clone)]
+pub struct ClassifierSettings {
+    pub prefix: String,
+    pub model: PathBuf,
+    pub thresholds: ContactThresholds,
+    /// Poll instead of sleeping in the WaitSet: lowest latency, one core busy.
+    pub spin: bool,
+    /// Prediction readers (recorders) to wait for before taking readings.
+    pub readers: usize,
+    /// Give up on a recorder that has taken nothing for this long.
+    pub stalled_reader_timeout: Duration,
+    /// Period of the status line; `None`: no status line.
+    pub status_every: Option<Duration>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClassifierError {
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("model {model}: {reason}")]
+    Windowing { model: String, reason: String },
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Readers(#[from] WaitForReadersError),
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error("the WaitSet failed: {0}")]
+    WaitSet(String),
+}
+
+/// What the classifier did, printed when it stops.
+pub struct ClassifierSummary {
+    pub totals: EngineTotals,
+    pub latency: Vec<(&'static str, LatencySummary)>,
+    pub peak_resident_kib: Option<u64>,
+}
+
+impl ClassifierSummary {
+    pub fn to_json(&self) -> String {
+        let t = &self.totals;
+        let latency: serde_json::Map<String, serde_json::Value> = self
+            .latency
+            .iter()
+            .map(|(name, s)| {
+                (
+                    (*name).to_owned(),
+                    serde_json::to_value(s).expect("plain numbers"),
+                )
+            })
+            .collect();
+        serde_json::json!({
+            "samples": t.samples,
+            "windows": t.windows,
+            "samples_missing": t.samples_missing,
+            "windows_discarded": t.windows_discarded,
+            "non_finite_samples": t.non_finite_samples,
+            "publisher_restarts": t.publisher_restarts,
+            "streams_ended": t.streams_ended,
+            "peak_resident_kib": self.peak_resident_kib,
+            "latency_us": latency,
+        })
+        .to_string()
+    }
+
+    pub fn to_markdown(&self) -> String {
+        let t = &self.totals;
+        let memory = self.peak_resident_kib.map_or("unknown".to_owned(), |kib| {
+            format!("{:.1} MiB", kib as f64 / 1024.0)
+        });
+        format!(
+            "classifier: {} readings, {} windows, {} readings missing, {} windows discarded (non-finite readings: {}), {} publisher restarts, {} streams ended, peak resident memory {memory}\n\n{}",
+            t.samples,
+            t.windows,
+            t.samples_missing,
+            t.windows_discarded,
+            t.non_finite_samples,
+            t.publisher_restarts,
+            t.streams_ended,
+            LatencySummary::markdown(&self.latency)
+        )
+    }
+}
+
+/// The process's peak resident set (VmHWM), in KiB, where the kernel tells it.
+pub fn peak_resident_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// Loads the model, connects to the recorder and the publisher, and classifies until SIGINT or
+/// SIGTERM. A publisher may come, end its streams, and be followed by another.
+pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, ClassifierError> {
+    // The model first: a wrong model fails before anything waits for a peer.
+    let model = TerrainModel::load(&settings.model, 1)?;
+    let windower = WindowerConfig::for_model(model.metadata(), &settings.thresholds).map_err(|reason| {
+        ClassifierError::Windowing {
+            model: settings.model.display().to_string(),
+            reason,
+        }
+    })?;
+    eprintln!(
+        "classifier: {} ({} classes, window {} x {}, {:?})",
+        model.metadata().display_name(),
+        model.metadata().class_count(),
+        model.metadata().window_length,
+        model.metadata().channel_count(),
+        windower
+    );
+    let mut engine = ClassifierEngine::new(model, windower);
+
+    let config = transport::config(&settings.prefix)?;
+    let (node, cleaned) = transport::create_node("classifier", &config)?;
+    if cleaned > 0 {
+        eprintln!("classifier: removed {cleaned} dead node(s) left by a crashed run");
+    }
+    let prediction_services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
+    let predictions = prediction_services.writer(settings.stalled_reader_timeout)?;
+    if settings.readers > 0 {
+        eprintln!(
+            "classifier: waiting for {} recorder(s) on {:?}",
+            settings.readers, PREDICTION_TOPIC.name
+        );
+    }
+    predictions.wait_for_readers(&node, settings.readers, None)?;
+    let sensor_services = SensorServices::open(&node, SENSOR_TOPIC)?;
+    let readings = sensor_services.reader()?;
+    if sensor_services.writer_count() == 0 {
+        eprintln!(
+            "classifier: no publisher on {:?} yet; waiting for one",
+            SENSOR_TOPIC.name
+        );
+    }
+    // The launcher waits for this line.
+    println!("ready");
+
+    let mut status = Status::new(settings.status_every);
+    // Takes every pending reading, then every end of stream (an end follows its stream's last
+    // reading, so this order never loses one).
+    let drain = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
+        if readings.handle_wakeups()? {
+            eprintln!("classifier: a publisher connected");
+            // A new run may come with a new recorder: attach it before the first prediction.
+            // The publisher's readings wait in the buffer meanwhile.
+            if let Err(e) = predictions.wait_for_readers(&node, settings.readers, Some(RECORDER_GRACE)) {
+                eprintln!("classifier: warning: {e}; predictions go nowhere until a recorder connects");
+            }
+        }
+        while let Some(sample) = readings.receive()? {
+            let receive_ns = monotonic_ns();
+            let origin = sample.header().publisher_id().value();
+            if let Some(mut prediction) = engine.on_sample(&sample, origin, receive_ns)? {
+                drop(sample);
+                prediction.publish_time_ns = monotonic_ns();
+                predictions.send(prediction)?;
+                predictions.notify()?;
+                engine.record_publish(&prediction);
+            }
+        }
+        while let Some(end) = readings.receive_end()? {
+            let closing = engine.on_end(end);
+            predictions.send_end(closing)?;
+        }
+        Ok(())
+    };
+
+    if settings.spin {
+        while node.wait(Duration::ZERO).is_ok() {
+            drain(&mut engine)?;
+            status.maybe_print(&engine);
+        }
+    } else {
+        let waitset = WaitSetBuilder::new()
+            .create::<transport::Ipc>()
+            .map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
+        let wakeup = waitset
+            .attach_notification(readings.listener())
+            .map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
+        let tick = waitset
+            .attach_interval(settings.status_every.unwrap_or(Duration::from_secs(1)))
+            .map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
+        let mut failure = None;
+        let outcome = waitset.wait_and_process(|id| {
+            if id.has_event_from(&wakeup)
+                && let Err(e) = drain(&mut engine)
+            {
+                failure = Some(e);
+                return CallbackProgression::Stop;
+            }
+            if id.has_event_from(&tick) {
+                status.maybe_print(&engine);
+            }
+            CallbackProgression::Continue
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        outcome.map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
+    }
+    Ok(summary(&engine))
+}
+
+fn summary(engine: &ClassifierEngine) -> ClassifierSummary {
+    let l = engine.latency();
+    ClassifierSummary {
+        totals: engine.totals(),
+        latency: vec![
+            ("transport (reading)", LatencySummary::from_nanos(&l.transport)),
+            ("wait for inference", LatencySummary::from_nanos(&l.wait)),
+            ("inference", LatencySummary::from_nanos(&l.inference)),
+            ("publish", LatencySummary::from_nanos(&l.publish)),
+        ],
+        peak_resident_kib: peak_resident_kib(),
+    }
+}
+
+/// The periodic one-line status.
+struct Status {
+    every: Option<Duration>,
+    last: Instant,
+    last_totals: EngineTotals,
+}
+
+impl Status {
+    fn new(every: Option<Duration>) -> Self {
+        Self {
+            every,
+            last: Instant::now(),
+            last_totals: EngineTotals::default(),
+        }
+    }
+
+    fn maybe_print(&mut self, engine: &ClassifierEngine) {
+        let Some(every) = self.every else { return };
+        let elapsed = self.last.elapsed();
+        if elapsed < every {
+            return;
+        }
+        let totals = engine.totals();
+        if totals == self.last_totals {
+            self.last = Instant::now();
+            return;
+        }
+        let seconds = elapsed.as_secs_f64();
+        let inference = &engine.latency().inference;
+        eprintln!(
+            "classifier: {:.0} readings/s, {:.1} windows/s, {} windows in all; inference p50 {:.3} ms p99 {:.3} ms; missing {}",
+            (totals.samples - self.last_totals.samples) as f64 / seconds,
+            (totals.windows - self.last_totals.windows) as f64 / seconds,
+            totals.windows,
+            inference.value_at_quantile(0.5) as f64 / 1e6,
+            inference.value_at_quantile(0.99) as f64 / 1e6,
+            totals.samples_missing
+        );
+        self.last = Instant::now();
+        self.last_totals = totals;
+    }
+}

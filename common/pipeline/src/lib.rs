@@ -1,0 +1,13 @@
+//! The launcher: one run of publisher, classifier and recorder, each its own process, over
+//! shared memory with the run's own iceoryx2 prefix.
+//!
+//! - [`config`]: the TOML file and the processes' arguments;
+//! - [`supervisor`]: start in order (readers first), wait for readiness, supervise, stop,
+//!   remove the run's files, read the report;
+//! - [`probe`]: a bare iceoryx2 hop between two processes, the yardstick of the overhead;
+//! - [`bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference.
+
+pub mod bench;
+pub mod config;
+pub mod probe;
+pub mod supervisor;

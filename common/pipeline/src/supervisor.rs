@@ -1,0 +1,317 @@
+//! Starting, watching and stopping the three processes of a run.
+
+use std::io::{BufRead, BufReader};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use common::transport::{self, PREFIX_ENV};
+use crossbeam::channel::{Receiver, Sender, unbounded};
+use recorder::report::RunReport;
+
+use crate::config::PipelineConfig;
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    #[error("{path}: {reason}")]
+    Binary { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Start(String),
+    #[error("{0}")]
+    Died(String),
+    #[error("{0}")]
+    Setup(String),
+}
+
+/// What a run produced.
+#[derive(Debug)]
+pub struct RunOutcome {
+    pub prefix: String,
+    pub out: PathBuf,
+    pub report: RunReport,
+    /// From the publisher's first reading to the recorder's report.
+    pub streaming: Duration,
+    /// Shared-memory files of the run removed at the end.
+    pub files_removed: usize,
+    /// Stopped by a stop request (Ctrl-C) before the source's end.
+    pub interrupted: bool,
+    /// As the classifier reported when it stopped.
+    pub classifier_peak_resident_kib: Option<u64>,
+}
+
+/// The processes of a run: this executable again, in the role of each process
+/// (`pipeline publisher ...` is the `publisher` binary, from the same library), so that a run
+/// needs nothing but the launcher to be built.
+pub fn launcher_executable() -> Result<PathBuf, LaunchError> {
+    std::env::current_exe().map_err(|e| LaunchError::Setup(format!("cannot find this executable: {e}")))
+}
+
+/// A fresh prefix for a run of this launcher.
+pub fn fresh_prefix() -> String {
+    format!(
+        "trn{}_{}_",
+        std::process::id(),
+        common::clock::monotonic_ns() % 1_000_000
+    )
+}
+
+/// "exited with status 1", "killed by signal 9 (SIGKILL)".
+pub fn describe_exit(status: ExitStatus) -> String {
+    if let Some(code) = status.code() {
+        return format!("exited with status {code}");
+    }
+    let signal = status.signal().unwrap_or(0);
+    let name = match signal {
+        1 => " (SIGHUP)",
+        2 => " (SIGINT)",
+        6 => " (SIGABRT)",
+        9 => " (SIGKILL)",
+        11 => " (SIGSEGV)",
+        15 => " (SIGTERM)",
+        _ => "",
+    };
+    format!("killed by signal {signal}{name}")
+}
+
+enum Event {
+    Ready(&'static str),
+    /// A `summary {json}` line a process printed when it stopped.
+    Summary(&'static str, String),
+}
+
+struct Managed {
+    name: &'static str,
+    child: Child,
+    exit: Option<ExitStatus>,
+    /// Forwards the process's stdout; ends when the process does.
+    stdout: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Managed {
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.exit.is_none() {
+            self.exit = self.child.try_wait().ok().flatten();
+        }
+        self.exit
+    }
+
+    fn signal(&self, signal: rustix::process::Signal) {
+        if self.exit.is_none() {
+            // The process may have exited since the last poll; then there is nothing to stop.
+            let _ = rustix::process::kill_process(rustix::process::Pid::from_child(&self.child), signal);
+        }
+    }
+
+    /// SIGINT (every process ends cleanly on it), then SIGKILL after `grace`.
+    fn stop(&mut self, grace: Duration) {
+        self.signal(rustix::process::Signal::INT);
+        let deadline = Instant::now() + grace;
+        while self.poll().is_none() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if self.poll().is_none() {
+            eprintln!(
+                "pipeline: {} did not stop within {grace:?}; killing it",
+                self.name
+            );
+            self.signal(rustix::process::Signal::KILL);
+            self.exit = self.child.wait().ok();
+        }
+    }
+}
+
+/// The running processes of one run.
+struct Run {
+    prefix: String,
+    executable: PathBuf,
+    processes: Vec<Managed>,
+    events: (Sender<Event>, Receiver<Event>),
+}
+
+impl Run {
+    fn start(
+        &mut self,
+        name: &'static str,
+        args: &[String],
+        ready_timeout: Duration,
+    ) -> Result<(), LaunchError> {
+        let program = &self.executable;
+        let mut child = Command::new(program)
+            .arg(name)
+            .args(args)
+            .env(PREFIX_ENV, &self.prefix)
+            .stdout(Stdio::piped())
+            // Its own process group: a Ctrl-C in the terminal reaches the launcher only, which
+            // then stops the run in order (publisher first, so every stream gets its end).
+            .process_group(0)
+            .spawn()
+            .map_err(|e| LaunchError::Binary {
+                path: program.clone(),
+                reason: format!("cannot start it as the {name}: {e}"),
+            })?;
+        eprintln!("pipeline: started {name} (pid {})", child.id());
+        let stdout = child.stdout.take().expect("stdout was piped");
+        let sender = self.events.0.clone();
+        let forward = std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                // The launcher outlives its processes, so the receiver is still there.
+                if line == "ready" {
+                    let _ = sender.send(Event::Ready(name));
+                } else if let Some(json) = line.strip_prefix("summary ") {
+                    let _ = sender.send(Event::Summary(name, json.to_owned()));
+                } else {
+                    println!("{line}");
+                }
+            }
+        });
+        self.processes.push(Managed {
+            name,
+            child,
+            exit: None,
+            stdout: Some(forward),
+        });
+        let started = Instant::now();
+        loop {
+            if let Ok(Event::Ready(ready)) = self.events.1.recv_timeout(Duration::from_millis(20))
+                && ready == name
+            {
+                return Ok(());
+            }
+            if let Some(status) = self.processes.last_mut().and_then(Managed::poll) {
+                return Err(LaunchError::Start(format!(
+                    "{name} {} during start-up (its message is above)",
+                    describe_exit(status)
+                )));
+            }
+            if started.elapsed() > ready_timeout {
+                return Err(LaunchError::Start(format!(
+                    "{name} was not ready within {ready_timeout:?}"
+                )));
+            }
+        }
+    }
+
+    fn get(&mut self, name: &str) -> Option<&mut Managed> {
+        self.processes.iter_mut().find(|p| p.name == name)
+    }
+
+    /// Stops what still runs, publisher first, and collects the summaries they printed.
+    fn stop_all(&mut self) -> Vec<(&'static str, String)> {
+        for name in ["publisher", "classifier", "recorder"] {
+            if let Some(p) = self.get(name) {
+                p.stop(Duration::from_secs(3));
+                if let Some(forward) = p.stdout.take() {
+                    let _ = forward.join();
+                }
+            }
+        }
+        self.events
+            .1
+            .try_iter()
+            .filter_map(|event| match event {
+                Event::Summary(name, json) => Some((name, json)),
+                Event::Ready(_) => None,
+            })
+            .collect()
+    }
+}
+
+/// Runs the pipeline of `config` to the end of its stream (or until `stop` is set), then
+/// stops every process, removes the run's shared-memory files and reads the report.
+pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOutcome, LaunchError> {
+    let prefix = config.prefix.clone().unwrap_or_else(fresh_prefix);
+    let iceoryx = transport::config(&prefix).map_err(|e| LaunchError::Setup(e.to_string()))?;
+    // Files of an earlier run that crashed with the same prefix would be mistaken for live
+    // services.
+    let stale = transport::remove_run_files(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))?;
+    if !stale.is_empty() {
+        eprintln!(
+            "pipeline: removed {} files left by an earlier run with prefix {prefix:?}",
+            stale.len()
+        );
+    }
+    let ready_timeout = Duration::try_from_secs_f64(config.ready_timeout).map_err(|_| {
+        LaunchError::Setup(format!(
+            "ready_timeout {}: expected seconds",
+            config.ready_timeout
+        ))
+    })?;
+    let args = config.commands();
+    let mut run = Run {
+        prefix: prefix.clone(),
+        executable: launcher_executable()?,
+        processes: Vec::new(),
+        events: unbounded(),
+    };
+    let result = supervise(&mut run, &args, ready_timeout, stop);
+    let summaries = run.stop_all();
+    let classifier_peak_resident_kib = summaries
+        .iter()
+        .filter(|(name, _)| *name == "classifier")
+        .find_map(|(_, json)| serde_json::from_str::<serde_json::Value>(json).ok())
+        .and_then(|summary| summary["peak_resident_kib"].as_u64());
+    let removed = transport::remove_run_files(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))?;
+    let (streaming, interrupted) = result?;
+    let report_path = config.out.join("report.json");
+    let report = std::fs::read_to_string(&report_path)
+        .map_err(|e| e.to_string())
+        .and_then(|text| serde_json::from_str(&text).map_err(|e| e.to_string()))
+        .map_err(|e| LaunchError::Setup(format!("{}: {e}", report_path.display())))?;
+    Ok(RunOutcome {
+        prefix,
+        out: config.out.clone(),
+        report,
+        streaming,
+        files_removed: removed.len(),
+        interrupted,
+        classifier_peak_resident_kib,
+    })
+}
+
+fn supervise(
+    run: &mut Run,
+    args: &crate::config::ProcessArgs,
+    ready_timeout: Duration,
+    stop: &AtomicBool,
+) -> Result<(Duration, bool), LaunchError> {
+    // Readers before writers: each waits for its reader, so no reading is lost.
+    run.start("recorder", &args.recorder, ready_timeout)?;
+    run.start("classifier", &args.classifier, ready_timeout)?;
+    run.start("publisher", &args.publisher, ready_timeout)?;
+    let streaming = Instant::now();
+    let mut stopping: Option<Instant> = None;
+    loop {
+        for p in &mut run.processes {
+            if let Some(status) = p.poll() {
+                let expected_end = status.success() && (p.name == "publisher" || p.name == "recorder");
+                if !expected_end {
+                    return Err(LaunchError::Died(format!(
+                        "{} (pid {}) {}; stopping the others",
+                        p.name,
+                        p.child.id(),
+                        describe_exit(status)
+                    )));
+                }
+            }
+        }
+        if run.get("recorder").and_then(|p| p.exit).is_some() {
+            return Ok((streaming.elapsed(), stopping.is_some()));
+        }
+        if stop.load(Ordering::Relaxed) && stopping.is_none() {
+            eprintln!("pipeline: stopping: the publisher ends its streams, the recorder reports");
+            stopping = Some(Instant::now());
+            if let Some(p) = run.get("publisher") {
+                p.signal(rustix::process::Signal::INT);
+            }
+        }
+        if stopping.is_some_and(|t| t.elapsed() > Duration::from_secs(10)) {
+            return Err(LaunchError::Died(
+                "the run did not end within 10 s of the stop request".into(),
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

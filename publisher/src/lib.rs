@@ -1,0 +1,14 @@
+//! The publisher: replays a multi-stream sensor source into iceoryx2 shared memory, one
+//! message per reading, written in place in shared memory (loan, write, send), then a wake-up
+//! for the readers.
+//!
+//! - [`cli`]: the command line (`publisher --help`);
+//! - [`source`]: the synthetic four-foot stream, or a data set's windows stitched into streams;
+//! - [`perturbation`]: bias and noise for the robustness experiments;
+//! - [`replay`]: the handshake, pacing (real time, faster, or as fast as the readers take it),
+//!   and the end-of-stream messages.
+
+pub mod cli;
+pub mod perturbation;
+pub mod replay;
+pub mod source;

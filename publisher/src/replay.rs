@@ -1,0 +1,160 @@
+//! The replay loop: ticks from a source, perturbed, paced, written into shared memory.
+
+use std::time::{Duration, Instant};
+
+use common::clock::monotonic_ns;
+use common::messages::{EndOfStream, SensorSample};
+use common::transport::{self, SENSOR_TOPIC, SensorServices, TransportError, WaitForReadersError};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::perturbation::Perturbation;
+use crate::source::{Reading, SampleSource};
+
+/// How fast to replay.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pacing {
+    /// The source's sample rate times this factor (1.0 is real time).
+    Speed(f64),
+    /// As fast as the readers take it, losslessly.
+    Max,
+}
+
+/// Everything the replay needs besides the source.
+#[derive(Debug, Clone)]
+pub struct ReplaySettings {
+    pub prefix: String,
+    pub pacing: Pacing,
+    /// Readers to wait for before the first reading.
+    pub readers: usize,
+    /// Give up when no reader came within this time (`None`: wait until stopped).
+    pub reader_timeout: Option<Duration>,
+    /// Give up when a reader has taken nothing for this long (it is stuck or dead).
+    pub stalled_reader_timeout: Duration,
+    pub progress: bool,
+}
+
+/// What a replay did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReplaySummary {
+    pub samples_sent: u64,
+    pub contacts_announced: u64,
+    pub ticks: u64,
+    pub elapsed: Duration,
+    /// The replay was stopped by a termination request before the source's end.
+    pub interrupted: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Readers(#[from] WaitForReadersError),
+}
+
+/// Replays `source` to the end (or until SIGINT / SIGTERM), then sends an end-of-stream per
+/// stream; an interrupted replay still ends its streams, so the readers can report.
+pub fn replay(
+    source: &mut dyn SampleSource,
+    mut perturbation: Option<Perturbation>,
+    settings: &ReplaySettings,
+) -> Result<ReplaySummary, ReplayError> {
+    let config = transport::config(&settings.prefix)?;
+    let (node, cleaned) = transport::create_node("publisher", &config)?;
+    if cleaned > 0 {
+        eprintln!("publisher: removed {cleaned} dead node(s) left by a crashed run");
+    }
+    let services = SensorServices::open(&node, SENSOR_TOPIC)?;
+    let writer = services.writer(settings.stalled_reader_timeout)?;
+    eprintln!(
+        "publisher: {}; waiting for {} reader(s) on {:?} (prefix {:?})",
+        source.describe(),
+        settings.readers,
+        SENSOR_TOPIC.name,
+        settings.prefix
+    );
+    writer.wait_for_readers(&node, settings.readers, settings.reader_timeout)?;
+    // The launcher waits for this line.
+    println!("ready");
+
+    let streams = source.stream_count();
+    let channels = source.channel_count();
+    let period_ns = match settings.pacing {
+        Pacing::Speed(speed) => Some(1e9 / (source.sample_rate_hz() * speed)),
+        Pacing::Max => None,
+    };
+    let bar = if settings.progress {
+        let bar = ProgressBar::new(source.tick_count());
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{elapsed_precise} {bar:40} {pos}/{len} ticks ({per_sec}, eta {eta})",
+            )
+            .expect("the template is valid"),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+
+    let mut readings = vec![Reading::default(); streams];
+    let mut in_stance = vec![false; streams];
+    let mut contacts = vec![0u64; streams];
+    let mut sequence = 0u64;
+    let mut interrupted = false;
+    let started = Instant::now();
+    let start_ns = monotonic_ns();
+    while source.next_tick(&mut readings) {
+        if let Some(period) = period_ns {
+            let due = Duration::from_nanos((sequence as f64 * period) as u64);
+            if let Some(wait) = due.checked_sub(started.elapsed()) {
+                std::thread::sleep(wait);
+            }
+        }
+        if node.wait(Duration::ZERO).is_err() {
+            interrupted = true;
+            break;
+        }
+        let sensor_time_ns = start_ns + period_ns.map_or(0, |p| (sequence as f64 * p) as u64);
+        for (stream, reading) in readings.iter_mut().enumerate() {
+            if let Some(p) = perturbation.as_mut() {
+                p.apply(&mut reading.values[..channels]);
+            }
+            let stance = reading.truth.is_stance();
+            if stance && !in_stance[stream] {
+                contacts[stream] += 1;
+            }
+            in_stance[stream] = stance;
+            writer.send(SensorSample {
+                sequence,
+                sensor_time_ns,
+                publish_time_ns: monotonic_ns(),
+                stream_id: stream as u32,
+                channel_count: channels as u32,
+                values: reading.values,
+                evaluation_truth: reading.truth,
+            })?;
+        }
+        writer.notify()?;
+        sequence += 1;
+        if sequence % 256 == 0 {
+            bar.set_position(sequence);
+        }
+    }
+    bar.finish_and_clear();
+    for (stream, &contacts) in contacts.iter().enumerate() {
+        writer.send_end(EndOfStream {
+            samples_sent: sequence,
+            contacts_announced: contacts,
+            publish_time_ns: monotonic_ns(),
+            stream_id: stream as u32,
+            stream_count: streams as u32,
+        })?;
+    }
+    Ok(ReplaySummary {
+        samples_sent: sequence * streams as u64,
+        contacts_announced: contacts.iter().sum(),
+        ticks: sequence,
+        elapsed: started.elapsed(),
+        interrupted,
+    })
+}

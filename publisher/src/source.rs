@@ -1,0 +1,301 @@
+//! What the publisher replays: a source of ticks, one reading per stream (foot) per tick.
+
+use std::path::Path;
+
+use common::dataset::{ChannelStats, Modality, Split};
+use common::dataset_files::{DataError, LoadedDataset, load_dataset};
+use common::messages::{GroundTruth, MAX_CHANNELS};
+use common::synthetic::{self, SyntheticConfig, SyntheticStream, plan_walks, synthetic_dataset};
+
+/// One stream's reading at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// The first `channel_count` values are meaningful.
+    pub values: [f32; MAX_CHANNELS],
+    pub truth: GroundTruth,
+}
+
+impl Default for Reading {
+    fn default() -> Self {
+        Self {
+            values: [0.0; MAX_CHANNELS],
+            truth: GroundTruth::UNKNOWN,
+        }
+    }
+}
+
+/// Why a source cannot be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Parameter(#[from] common::InvalidParameter),
+    #[error("{0}")]
+    Empty(String),
+}
+
+/// A replayable multi-stream source.
+pub trait SampleSource {
+    /// One line for the start-up message.
+    fn describe(&self) -> String;
+    fn stream_count(&self) -> usize;
+    fn channel_count(&self) -> usize;
+    fn sample_rate_hz(&self) -> f64;
+    fn modalities(&self) -> Vec<Modality>;
+    /// Ticks the replay will have, for the progress bar.
+    fn tick_count(&self) -> u64;
+    /// Per-channel statistics of the source's training data: the unit of the perturbations.
+    fn training_stats(&self) -> Result<ChannelStats, SourceError>;
+    /// Fills one reading per stream with the next tick; `false` once the source is exhausted.
+    fn next_tick(&mut self, readings: &mut [Reading]) -> bool;
+}
+
+/// Which part of the synthetic campaign to replay.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SyntheticSelection {
+    /// Only the walks of this split.
+    pub split: Option<Split>,
+    /// At most this many walks per terrain (the first ones of the campaign).
+    pub walks_per_terrain: Option<usize>,
+    /// Each walk cut to at most this many seconds (a quick tour of the terrains).
+    pub walk_seconds: Option<f64>,
+    /// The replay stops after this many seconds.
+    pub duration_s: Option<f64>,
+}
+
+/// The built-in synthetic four-foot stream, or a selection of its walks.
+pub struct SyntheticSource {
+    config: SyntheticConfig,
+    selection: SyntheticSelection,
+    stream: SyntheticStream,
+    ticks: u64,
+    emitted: u64,
+}
+
+impl SyntheticSource {
+    pub fn new(seed: u64, selection: SyntheticSelection) -> Result<Self, SourceError> {
+        let config = SyntheticConfig::with_seed(seed);
+        config.validate()?;
+        let window_s = config.window_length as f64 / config.sample_rate_hz;
+        if let Some(walk_s) = selection.walk_seconds
+            && !(walk_s.is_finite() && walk_s >= 2.0 * window_s)
+        {
+            return Err(SourceError::Empty(format!(
+                "--walk-seconds {walk_s}: a walk needs at least {:.1} s (two windows)",
+                2.0 * window_s
+            )));
+        }
+        let mut per_terrain = std::collections::HashMap::new();
+        let walks: Vec<_> = plan_walks(&config)
+            .into_iter()
+            .filter(|w| selection.split.is_none_or(|s| w.split == s))
+            .filter(|w| {
+                let taken = per_terrain.entry(w.terrain).or_insert(0usize);
+                *taken += 1;
+                selection.walks_per_terrain.is_none_or(|n| *taken <= n)
+            })
+            .map(|mut w| {
+                if let Some(walk_s) = selection.walk_seconds {
+                    w.duration_s = w.duration_s.min(walk_s);
+                }
+                w
+            })
+            .collect();
+        if walks.is_empty() {
+            return Err(SourceError::Empty(format!(
+                "the synthetic campaign of seed {seed} has no walks in that selection"
+            )));
+        }
+        let campaign_s: f64 = walks.iter().map(|w| w.duration_s).sum();
+        let replay_s = selection.duration_s.map_or(campaign_s, |d| d.min(campaign_s));
+        let ticks = (replay_s * config.sample_rate_hz).ceil() as u64;
+        let stream = SyntheticStream::from_walks(&config, walks);
+        Ok(Self {
+            config,
+            selection,
+            stream,
+            ticks,
+            emitted: 0,
+        })
+    }
+}
+
+impl SampleSource for SyntheticSource {
+    fn describe(&self) -> String {
+        let walks = self.stream.walks().len();
+        let split = self
+            .selection
+            .split
+            .map_or("all".to_owned(), |s| s.name().to_owned());
+        let terrains: std::collections::BTreeSet<&str> =
+            self.stream.walks().iter().map(|w| w.terrain.name()).collect();
+        format!(
+            "synthetic stream, seed {}, {walks} walks (split: {split}; {}), {:.1} s at {} Hz",
+            self.config.seed,
+            terrains.into_iter().collect::<Vec<_>>().join(", "),
+            self.ticks as f64 / self.config.sample_rate_hz,
+            self.config.sample_rate_hz
+        )
+    }
+
+    fn stream_count(&self) -> usize {
+        synthetic::FEET
+    }
+
+    fn channel_count(&self) -> usize {
+        synthetic::CHANNELS
+    }
+
+    fn sample_rate_hz(&self) -> f64 {
+        self.config.sample_rate_hz
+    }
+
+    fn modalities(&self) -> Vec<Modality> {
+        synthetic::modalities()
+    }
+
+    fn tick_count(&self) -> u64 {
+        self.ticks
+    }
+
+    fn training_stats(&self) -> Result<ChannelStats, SourceError> {
+        // The statistics the shipped model normalises with: its campaign's training windows.
+        let data = synthetic_dataset(&self.config)?;
+        Ok(ChannelStats::from_training(&data.dataset.train))
+    }
+
+    fn next_tick(&mut self, readings: &mut [Reading]) -> bool {
+        if self.emitted >= self.ticks {
+            return false;
+        }
+        let Some(tick) = self.stream.next() else {
+            return false;
+        };
+        for (reading, foot) in readings.iter_mut().zip(&tick.feet) {
+            reading.values[..synthetic::CHANNELS].copy_from_slice(&foot.values);
+            reading.truth = foot.truth;
+        }
+        self.emitted += 1;
+        true
+    }
+}
+
+/// The windows of a data set directory (as `terrain synth` writes) stitched into continuous
+/// streams: window after window, each followed by a swing gap of zero readings, dealt round
+/// robin to the streams, so that the classifier must find every contact itself.
+pub struct StitchedWindows {
+    data: LoadedDataset,
+    split: Split,
+    streams: usize,
+    gap: usize,
+    /// Ticks emitted so far; every stream is at the same position.
+    cursor: usize,
+    ticks: u64,
+}
+
+impl StitchedWindows {
+    pub fn open(dir: &Path, split: Split, streams: usize, gap: usize) -> Result<Self, SourceError> {
+        if !dir.is_dir() {
+            return Err(SourceError::Data(DataError::File {
+                path: dir.to_owned(),
+                reason: "expected a data set directory written by `terrain synth`".into(),
+            }));
+        }
+        let data = load_dataset(&dir.to_string_lossy())?;
+        let windows = data.dataset.split(split).len();
+        if windows == 0 {
+            return Err(SourceError::Empty(format!(
+                "{}: the {} split has no windows",
+                dir.display(),
+                split.name()
+            )));
+        }
+        if data.dataset.info.channel_count() > MAX_CHANNELS {
+            return Err(SourceError::Empty(format!(
+                "{}: {} channels, a reading carries at most {MAX_CHANNELS}",
+                dir.display(),
+                data.dataset.info.channel_count()
+            )));
+        }
+        let per_stream = windows.div_ceil(streams);
+        let length = data.dataset.info.window_length;
+        Ok(Self {
+            ticks: (per_stream * (length + gap)) as u64,
+            data,
+            split,
+            streams,
+            gap,
+            cursor: 0,
+        })
+    }
+}
+
+impl SampleSource for StitchedWindows {
+    fn describe(&self) -> String {
+        let info = &self.data.dataset.info;
+        format!(
+            "{} ({} split): {} windows of {} x {} on {} streams, {}-sample swing gaps, at {} Hz",
+            info.name,
+            self.split.name(),
+            self.data.dataset.split(self.split).len(),
+            info.window_length,
+            info.channel_count(),
+            self.streams,
+            self.gap,
+            info.sample_rate_hz
+        )
+    }
+
+    fn stream_count(&self) -> usize {
+        self.streams
+    }
+
+    fn channel_count(&self) -> usize {
+        self.data.dataset.info.channel_count()
+    }
+
+    fn sample_rate_hz(&self) -> f64 {
+        self.data.dataset.info.sample_rate_hz
+    }
+
+    fn modalities(&self) -> Vec<Modality> {
+        self.data.dataset.info.modalities.clone()
+    }
+
+    fn tick_count(&self) -> u64 {
+        self.ticks
+    }
+
+    fn training_stats(&self) -> Result<ChannelStats, SourceError> {
+        Ok(self.data.normalisation.clone())
+    }
+
+    fn next_tick(&mut self, readings: &mut [Reading]) -> bool {
+        if self.cursor as u64 >= self.ticks {
+            return false;
+        }
+        let set = self.data.dataset.split(self.split);
+        let length = set.window_length();
+        let channels = set.channel_count();
+        let (rank, offset) = (
+            self.cursor / (length + self.gap),
+            self.cursor % (length + self.gap),
+        );
+        for (stream, reading) in readings.iter_mut().enumerate() {
+            let index = rank * self.streams + stream;
+            let label = set.labels.get(index).copied().unwrap_or(GroundTruth::NO_TERRAIN);
+            reading.values[..channels].fill(0.0);
+            reading.truth = GroundTruth::swing(label);
+            if index < set.len() && offset < length {
+                let window = set.window(index);
+                for (value, &raw) in reading.values.iter_mut().zip(window.row(offset)) {
+                    *value = raw;
+                }
+                reading.truth = GroundTruth::stance(label, rank as u32);
+            }
+        }
+        self.cursor += 1;
+        true
+    }
+}

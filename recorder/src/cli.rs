@@ -1,0 +1,54 @@
+//! The `recorder` command line, apart from `main` so that the launcher can run the same
+//! process from its own executable (`pipeline recorder ...`).
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use crate::run::{RecorderSettings, run};
+use clap::Parser;
+use common::transport;
+
+/// Logs the classifier's predictions and writes the run's report at the end of the stream.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// The classifier's model file (names the classes; predictions must come from it).
+    #[arg(long, default_value = "models/haptr2-light.onnx")]
+    model: PathBuf,
+    /// Output directory: predictions.jsonl, report.json, report.md.
+    #[arg(long, default_value = "runs/latest")]
+    out: PathBuf,
+    /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
+    #[arg(long)]
+    prefix: Option<String>,
+}
+
+/// Parses `args` (the first is the program name) and runs the process.
+pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    transport::quiet_iceoryx2_log();
+    let args = Args::parse_from(args);
+    let settings = RecorderSettings {
+        prefix: transport::resolve_prefix(args.prefix.as_deref()),
+        model: args.model,
+        out: args.out,
+    };
+    match run(&settings) {
+        Ok(report) => {
+            eprintln!(
+                "recorder: {} predictions; report in {}",
+                report.predictions_received,
+                settings.out.join("report.md").display()
+            );
+            if report.complete {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(3)
+            }
+        }
+        Err(e) => {
+            eprintln!("recorder: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

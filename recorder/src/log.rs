@@ -1,0 +1,145 @@
+//! The append-only predictions log: one JSON object per line, written and flushed as each
+//! prediction arrives, so a crash of the recorder loses nothing it had received.
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use common::messages::{GroundTruth, Prediction};
+use serde::{Deserialize, Serialize};
+
+/// One line of the log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LoggedPrediction {
+    pub stream: u32,
+    pub window: u64,
+    pub first_sample: u64,
+    pub last_sample: u64,
+    pub class: String,
+    /// `null` when the stream carried no ground truth.
+    pub true_class: Option<String>,
+    /// The true contact the window was confirmed in; `null` for a window outside any contact.
+    pub true_contact: Option<u32>,
+    pub probabilities: Vec<f32>,
+    /// Last reading published -> prediction received, in us.
+    pub end_to_end_us: f64,
+    pub inference_us: f64,
+}
+
+impl LoggedPrediction {
+    pub fn new(p: &Prediction, classes: &[String], receive_ns: u64) -> Self {
+        let name = |c: u16| {
+            classes
+                .get(usize::from(c))
+                .cloned()
+                .unwrap_or_else(|| format!("class {c}"))
+        };
+        let truth = p.evaluation_truth;
+        Self {
+            stream: p.stream_id,
+            window: p.window_sequence,
+            first_sample: p.first_sample_sequence,
+            last_sample: p.last_sample_sequence,
+            class: name(p.class),
+            true_class: (truth.terrain != GroundTruth::NO_TERRAIN).then(|| name(truth.terrain)),
+            true_contact: truth.is_stance().then_some(truth.contact),
+            probabilities: p.probabilities().to_vec(),
+            end_to_end_us: receive_ns.saturating_sub(p.last_sample_publish_ns) as f64 / 1e3,
+            inference_us: p.inference_end_ns.saturating_sub(p.inference_start_ns) as f64 / 1e3,
+        }
+    }
+}
+
+pub struct PredictionLog {
+    path: PathBuf,
+    file: File,
+    line: Vec<u8>,
+}
+
+impl PredictionLog {
+    /// Creates (or truncates) the log.
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        let file = OpenOptions::new()
+            .create(true)
+            .write(true)
+            .truncate(true)
+            .open(path)?;
+        Ok(Self {
+            path: path.to_owned(),
+            file,
+            line: Vec::with_capacity(512),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends one line with a single write: the kernel has it once this returns, whatever
+    /// happens to the process next.
+    pub fn append(&mut self, entry: &LoggedPrediction) -> std::io::Result<()> {
+        self.line.clear();
+        serde_json::to_writer(&mut self.line, entry)?;
+        self.line.push(b'\n');
+        self.file.write_all(&self.line)
+    }
+
+    /// Reads a log back (for tests and tools); a last line cut short by a crash mid-write is
+    /// reported as an error naming its line number.
+    pub fn read(path: &Path) -> Result<Vec<LoggedPrediction>, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        text.lines()
+            .enumerate()
+            .map(|(i, line)| {
+                serde_json::from_str(line).map_err(|e| format!("{}:{}: {e}", path.display(), i + 1))
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::messages::{MAX_CLASSES, ModelId};
+
+    #[test]
+    fn every_appended_line_reads_back() {
+        let dir = std::env::temp_dir().join(format!("recorder-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("predictions.jsonl");
+        let classes = vec!["sand".to_owned(), "tiles".to_owned()];
+        let mut probabilities = [0.0; MAX_CLASSES];
+        probabilities[1] = 0.75;
+        probabilities[0] = 0.25;
+        let prediction = Prediction {
+            window_sequence: 3,
+            first_sample_sequence: 100,
+            last_sample_sequence: 259,
+            last_sample_publish_ns: 1_000,
+            last_sample_receive_ns: 2_000,
+            inference_start_ns: 3_000,
+            inference_end_ns: 5_500,
+            publish_time_ns: 6_000,
+            model: ModelId::new("m", 1),
+            stream_id: 2,
+            class: 1,
+            class_count: 2,
+            evaluation_truth: GroundTruth::stance(0, 17),
+            probabilities,
+        };
+        let mut log = PredictionLog::create(&path).unwrap();
+        for _ in 0..3 {
+            log.append(&LoggedPrediction::new(&prediction, &classes, 11_000))
+                .unwrap();
+        }
+        let back = PredictionLog::read(&path).unwrap();
+        assert_eq!(back.len(), 3);
+        assert_eq!(back[0].class, "tiles");
+        assert_eq!(back[0].true_class.as_deref(), Some("sand"));
+        assert_eq!(back[0].true_contact, Some(17));
+        assert_eq!(back[0].end_to_end_us, 10.0);
+        assert_eq!(back[0].inference_us, 2.5);
+        assert_eq!(back[0].probabilities, vec![0.25, 0.75]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,470 @@
+//! The end-of-run report: accuracy against the ground truth that travelled with the data, an
+//! account of every window (expected, published, received, lost), and latency percentiles.
+
+use std::collections::BTreeMap;
+use std::collections::HashMap;
+use std::path::Path;
+
+use common::messages::{GroundTruth, ModelId, Prediction, PredictionsEnd};
+use common::metrics::{
+    ClassificationReport, ConfusionMatrix, LatencySummary, latency_histogram, markdown_table,
+};
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+
+/// Latency percentiles of the run, in microseconds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LatencyReport {
+    /// Window's last reading published -> its prediction received by the recorder.
+    pub end_to_end: LatencySummary,
+    /// Window's last reading published -> received by the classifier.
+    pub transport: LatencySummary,
+    /// Last reading received -> inference started (the classifier was busy or draining).
+    pub wait: LatencySummary,
+    pub inference: LatencySummary,
+    /// Inference ended -> prediction sent.
+    pub publish: LatencySummary,
+    /// Prediction sent -> received by the recorder.
+    pub prediction_transport: LatencySummary,
+}
+
+/// How the windows of the run are accounted for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ContactAccount {
+    /// Distinct true contacts that got at least one window.
+    pub found: u64,
+    /// Announced contacts without a window.
+    pub missed: u64,
+    /// Windows confirmed outside any true contact.
+    pub false_windows: u64,
+    /// Extra windows of a contact that already had one.
+    pub duplicate_windows: u64,
+}
+
+/// `report.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunReport {
+    pub model: String,
+    pub model_digest: String,
+    /// All streams ended; `false` when the recorder was stopped first.
+    pub complete: bool,
+    pub streams: u32,
+    pub classes: Vec<String>,
+    pub accuracy: Option<f64>,
+    pub acc_min: Option<f64>,
+    pub acc_min_class: Option<String>,
+    pub per_class_recall: Vec<Option<f64>>,
+    pub per_class_support: Vec<u64>,
+    pub macro_f1: Option<f64>,
+    /// Rows are the true class.
+    pub confusion: Vec<Vec<u64>>,
+    /// Contacts in the replayed streams according to their ground truth.
+    pub windows_expected: u64,
+    /// Windows the classifier formed and published.
+    pub windows_published: u64,
+    pub predictions_received: u64,
+    /// Published but not received.
+    pub lost: u64,
+    /// Predictions without ground truth (not scored).
+    pub unscored: u64,
+    pub contacts: ContactAccount,
+    pub samples_sent: u64,
+    pub samples_received_by_classifier: u64,
+    pub samples_missing: u64,
+    pub windows_discarded: u64,
+    pub latency_us: LatencyReport,
+}
+
+/// Why a prediction cannot be scored against this report.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(
+        "a prediction comes from model {got} ({got_digest:016x}) but the recorder names the classes of {expected} ({expected_digest:016x}): give the classifier's --model"
+    )]
+    WrongModel {
+        got: String,
+        got_digest: u64,
+        expected: String,
+        expected_digest: u64,
+    },
+    #[error("a prediction has class {class} but the model has {classes} classes")]
+    ClassOutOfRange { class: u16, classes: usize },
+}
+
+/// Everything the recorder accumulates.
+pub struct RunAccumulator {
+    model: ModelId,
+    classes: Vec<String>,
+    confusion: ConfusionMatrix,
+    received: u64,
+    unscored: u64,
+    /// Windows per (stream, true contact).
+    contact_windows: HashMap<(u32, u32), u64>,
+    false_windows: u64,
+    ends: BTreeMap<u32, PredictionsEnd>,
+    stream_count: Option<u32>,
+    end_to_end: Histogram<u64>,
+    transport: Histogram<u64>,
+    wait: Histogram<u64>,
+    inference: Histogram<u64>,
+    publish: Histogram<u64>,
+    prediction_transport: Histogram<u64>,
+}
+
+fn record(h: &mut Histogram<u64>, from_ns: u64, to_ns: u64) {
+    h.saturating_record(to_ns.saturating_sub(from_ns).max(1));
+}
+
+impl RunAccumulator {
+    pub fn new(model: ModelId, classes: Vec<String>) -> Self {
+        Self {
+            model,
+            confusion: ConfusionMatrix::new(classes.len()),
+            classes,
+            received: 0,
+            unscored: 0,
+            contact_windows: HashMap::new(),
+            false_windows: 0,
+            ends: BTreeMap::new(),
+            stream_count: None,
+            end_to_end: latency_histogram(),
+            transport: latency_histogram(),
+            wait: latency_histogram(),
+            inference: latency_histogram(),
+            publish: latency_histogram(),
+            prediction_transport: latency_histogram(),
+        }
+    }
+
+    pub fn classes(&self) -> &[String] {
+        &self.classes
+    }
+
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    pub fn add(&mut self, p: &Prediction, receive_ns: u64) -> Result<(), ReportError> {
+        if p.model != self.model {
+            return Err(ReportError::WrongModel {
+                got: p.model.name().to_owned(),
+                got_digest: p.model.digest,
+                expected: self.model.name().to_owned(),
+                expected_digest: self.model.digest,
+            });
+        }
+        if usize::from(p.class) >= self.classes.len() {
+            return Err(ReportError::ClassOutOfRange {
+                class: p.class,
+                classes: self.classes.len(),
+            });
+        }
+        self.received += 1;
+        let truth = p.evaluation_truth;
+        if truth.terrain == GroundTruth::NO_TERRAIN || usize::from(truth.terrain) >= self.classes.len() {
+            self.unscored += 1;
+        } else {
+            self.confusion
+                .record(usize::from(truth.terrain), usize::from(p.class))
+                .expect("both classes were checked against the class count");
+        }
+        if truth.is_stance() {
+            *self
+                .contact_windows
+                .entry((p.stream_id, truth.contact))
+                .or_default() += 1;
+        } else {
+            self.false_windows += 1;
+        }
+        record(&mut self.end_to_end, p.last_sample_publish_ns, receive_ns);
+        record(
+            &mut self.transport,
+            p.last_sample_publish_ns,
+            p.last_sample_receive_ns,
+        );
+        record(&mut self.wait, p.last_sample_receive_ns, p.inference_start_ns);
+        record(&mut self.inference, p.inference_start_ns, p.inference_end_ns);
+        record(&mut self.publish, p.inference_end_ns, p.publish_time_ns);
+        record(&mut self.prediction_transport, p.publish_time_ns, receive_ns);
+        Ok(())
+    }
+
+    /// Records a stream's end; returns whether every stream of the run has ended.
+    pub fn end(&mut self, end: PredictionsEnd) -> bool {
+        self.stream_count = Some(end.stream.stream_count);
+        self.ends.insert(end.stream.stream_id, end);
+        self.is_complete()
+    }
+
+    pub fn is_complete(&self) -> bool {
+        self.stream_count.is_some_and(|n| self.ends.len() >= n as usize)
+    }
+
+    pub fn report(&self) -> RunReport {
+        let c = ClassificationReport::new(&self.classes, &self.confusion);
+        let sum = |f: fn(&PredictionsEnd) -> u64| self.ends.values().map(f).sum::<u64>();
+        let windows_expected = sum(|e| e.stream.contacts_announced);
+        let windows_published = sum(|e| e.windows_published);
+        let found = self.contact_windows.len() as u64;
+        let duplicate_windows = self.contact_windows.values().map(|n| n - 1).sum();
+        let s = LatencySummary::from_nanos;
+        RunReport {
+            model: self.model.name().to_owned(),
+            model_digest: format!("{:016x}", self.model.digest),
+            complete: self.is_complete(),
+            streams: self.stream_count.unwrap_or(self.ends.len() as u32),
+            classes: c.classes,
+            accuracy: c.accuracy,
+            acc_min: c.acc_min,
+            acc_min_class: c.acc_min_class,
+            per_class_recall: c.per_class_recall,
+            per_class_support: c.per_class_support,
+            macro_f1: c.macro_f1,
+            confusion: c.confusion,
+            windows_expected,
+            windows_published,
+            predictions_received: self.received,
+            lost: windows_published.saturating_sub(self.received),
+            unscored: self.unscored,
+            contacts: ContactAccount {
+                found,
+                missed: windows_expected.saturating_sub(found),
+                false_windows: self.false_windows,
+                duplicate_windows,
+            },
+            samples_sent: sum(|e| e.stream.samples_sent),
+            samples_received_by_classifier: sum(|e| e.samples_received),
+            samples_missing: sum(|e| e.samples_missing),
+            windows_discarded: sum(|e| e.windows_discarded),
+            latency_us: LatencyReport {
+                end_to_end: s(&self.end_to_end),
+                transport: s(&self.transport),
+                wait: s(&self.wait),
+                inference: s(&self.inference),
+                publish: s(&self.publish),
+                prediction_transport: s(&self.prediction_transport),
+            },
+        }
+    }
+}
+
+impl RunReport {
+    pub fn to_markdown(&self) -> String {
+        let mut out = format!(
+            "# Run report: {} ({})\n\n{}\n\n## Accounting\n\n",
+            self.model,
+            self.model_digest,
+            if self.complete {
+                format!("All {} streams ended.", self.streams)
+            } else {
+                "Incomplete: the recorder stopped before every stream ended.".to_owned()
+            }
+        );
+        let row = |name: &str, value: u64, meaning: &str| {
+            vec![name.to_owned(), value.to_string(), meaning.to_owned()]
+        };
+        out.push_str(&markdown_table(
+            &["", "count", "meaning"],
+            &[
+                row(
+                    "windows_expected",
+                    self.windows_expected,
+                    "true contacts in the replayed streams",
+                ),
+                row(
+                    "windows_published",
+                    self.windows_published,
+                    "windows the classifier formed",
+                ),
+                row(
+                    "predictions_received",
+                    self.predictions_received,
+                    "predictions the recorder got",
+                ),
+                row("lost", self.lost, "published but not received"),
+                row(
+                    "contacts found",
+                    self.contacts.found,
+                    "true contacts with a window",
+                ),
+                row(
+                    "contacts missed",
+                    self.contacts.missed,
+                    "true contacts without one",
+                ),
+                row(
+                    "false windows",
+                    self.contacts.false_windows,
+                    "windows outside any true contact",
+                ),
+                row(
+                    "duplicate windows",
+                    self.contacts.duplicate_windows,
+                    "second windows of a contact",
+                ),
+                row("samples_sent", self.samples_sent, "readings the publisher sent"),
+                row(
+                    "samples_missing",
+                    self.samples_missing,
+                    "sequence gaps seen by the classifier",
+                ),
+            ],
+        ));
+        out.push_str("\n## Classification\n\n");
+        let classification = ClassificationReport {
+            classes: self.classes.clone(),
+            total: self.confusion.iter().flatten().sum(),
+            accuracy: self.accuracy,
+            acc_min: self.acc_min,
+            acc_min_class: self.acc_min_class.clone(),
+            per_class_recall: self.per_class_recall.clone(),
+            per_class_support: self.per_class_support.clone(),
+            macro_f1: self.macro_f1,
+            confusion: self.confusion.clone(),
+        };
+        out.push_str(&classification.to_markdown());
+        let l = &self.latency_us;
+        out.push_str("\n## Latency\n\n");
+        out.push_str(&LatencySummary::markdown(&[
+            ("end to end", l.end_to_end),
+            ("transport (last reading)", l.transport),
+            ("wait for inference", l.wait),
+            ("inference", l.inference),
+            ("publish", l.publish),
+            ("transport (prediction)", l.prediction_transport),
+        ]));
+        out
+    }
+
+    /// Writes `report.json` and `report.md` into `dir`, each through a temporary file and a
+    /// rename, so neither is ever seen half-written.
+    pub fn write(&self, dir: &Path) -> std::io::Result<()> {
+        let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
+        write_atomically(&dir.join("report.json"), json.as_bytes())?;
+        write_atomically(&dir.join("report.md"), self.to_markdown().as_bytes())
+    }
+}
+
+fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let temporary = path.with_extension("tmp");
+    std::fs::write(&temporary, bytes)?;
+    std::fs::rename(&temporary, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::messages::{EndOfStream, MAX_CLASSES};
+
+    fn prediction(stream: u32, class: u16, truth: GroundTruth, model: ModelId) -> Prediction {
+        Prediction {
+            window_sequence: 0,
+            first_sample_sequence: 0,
+            last_sample_sequence: 159,
+            last_sample_publish_ns: 1_000,
+            last_sample_receive_ns: 3_000,
+            inference_start_ns: 4_000,
+            inference_end_ns: 1_004_000,
+            publish_time_ns: 1_005_000,
+            model,
+            stream_id: stream,
+            class,
+            class_count: 2,
+            evaluation_truth: truth,
+            probabilities: [0.5; MAX_CLASSES],
+        }
+    }
+
+    fn end(stream: u32, contacts: u64, windows: u64) -> PredictionsEnd {
+        PredictionsEnd {
+            stream: EndOfStream {
+                samples_sent: 1000,
+                contacts_announced: contacts,
+                publish_time_ns: 0,
+                stream_id: stream,
+                stream_count: 2,
+            },
+            samples_received: 1000,
+            samples_missing: 0,
+            windows_published: windows,
+            windows_discarded: 0,
+        }
+    }
+
+    #[test]
+    fn accounts_for_every_window_and_scores_against_the_truth() {
+        let model = ModelId::new("m", 9);
+        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()]);
+        // Stream 0: contacts 1 and 2, contact 2 twice; stream 1: one false window.
+        run.add(&prediction(0, 0, GroundTruth::stance(0, 1), model), 2_000_000)
+            .unwrap();
+        run.add(&prediction(0, 1, GroundTruth::stance(0, 2), model), 2_000_000)
+            .unwrap();
+        run.add(&prediction(0, 0, GroundTruth::stance(0, 2), model), 2_000_000)
+            .unwrap();
+        run.add(&prediction(1, 1, GroundTruth::swing(1), model), 2_000_000)
+            .unwrap();
+        assert!(!run.end(end(0, 3, 3)));
+        assert!(run.end(end(1, 1, 2)));
+        let r = run.report();
+        assert!(r.complete);
+        assert_eq!(r.accuracy, Some(0.75));
+        assert_eq!(r.acc_min, Some(2.0 / 3.0));
+        assert_eq!(r.acc_min_class.as_deref(), Some("sand"));
+        assert_eq!(r.confusion, vec![vec![2, 1], vec![0, 1]]);
+        assert_eq!(
+            (
+                r.windows_expected,
+                r.windows_published,
+                r.predictions_received,
+                r.lost
+            ),
+            (4, 5, 4, 1)
+        );
+        assert_eq!(
+            r.contacts,
+            ContactAccount {
+                found: 2,
+                missed: 2,
+                false_windows: 1,
+                duplicate_windows: 1
+            }
+        );
+        assert_eq!(r.latency_us.end_to_end.count, 4);
+        // 1 us -> 2 ms, at 3 significant digits.
+        assert!((r.latency_us.end_to_end.p50 - 1999.0).abs() < 2.0);
+        assert!((r.latency_us.inference.p50 - 1000.0).abs() < 1.0);
+        let json: serde_json::Value = serde_json::to_value(&r).unwrap();
+        for key in [
+            "accuracy",
+            "acc_min",
+            "acc_min_class",
+            "classes",
+            "per_class_recall",
+            "confusion",
+            "windows_expected",
+            "predictions_received",
+            "lost",
+        ] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
+        for stage in ["inference", "end_to_end", "transport"] {
+            for p in ["p50", "p90", "p99", "p999", "max", "count"] {
+                assert!(json["latency_us"][stage].get(p).is_some(), "{stage}.{p}");
+            }
+        }
+        assert!(r.to_markdown().contains("| lost | 1 |"));
+    }
+
+    #[test]
+    fn predictions_of_another_model_are_refused() {
+        let mut run = RunAccumulator::new(ModelId::new("m", 9), vec!["sand".into(), "tiles".into()]);
+        let other = prediction(0, 0, GroundTruth::stance(0, 1), ModelId::new("m", 10));
+        assert!(matches!(run.add(&other, 0), Err(ReportError::WrongModel { .. })));
+        let out_of_range = prediction(0, 5, GroundTruth::stance(0, 1), ModelId::new("m", 9));
+        assert!(matches!(
+            run.add(&out_of_range, 0),
+            Err(ReportError::ClassOutOfRange { .. })
+        ));
+    }
+}

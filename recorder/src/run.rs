@@ -1,0 +1,106 @@
+//! The recorder process: predictions in, log and report out.
+
+use std::path::PathBuf;
+
+use common::clock::monotonic_ns;
+use common::transport::{self, PREDICTION_TOPIC, PredictionServices, TransportError};
+use iceoryx2::prelude::*;
+use terrain_inference::{ModelError, read_metadata_and_id};
+
+use crate::log::{LoggedPrediction, PredictionLog};
+use crate::report::{ReportError, RunAccumulator, RunReport};
+
+#[derive(Debug, Clone)]
+pub struct RecorderSettings {
+    pub prefix: String,
+    /// The classifier's model file: names the classes, and predictions must come from it.
+    pub model: PathBuf,
+    /// Where `predictions.jsonl`, `report.json` and `report.md` go.
+    pub out: PathBuf,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Report(#[from] ReportError),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("the WaitSet failed: {0}")]
+    WaitSet(String),
+}
+
+/// Records until every stream has ended (or SIGINT / SIGTERM), then writes the report, which
+/// says whether it is complete.
+pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
+    let (metadata, model_id) = read_metadata_and_id(&settings.model)?;
+    let io = |path: &std::path::Path| {
+        let path = path.to_owned();
+        move |source| RecorderError::Io { path, source }
+    };
+    std::fs::create_dir_all(&settings.out).map_err(io(&settings.out))?;
+    let log_path = settings.out.join("predictions.jsonl");
+    let mut log = PredictionLog::create(&log_path).map_err(io(&log_path))?;
+    let mut run = RunAccumulator::new(model_id, metadata.class_names.clone());
+
+    let config = transport::config(&settings.prefix)?;
+    let (node, cleaned) = transport::create_node("recorder", &config)?;
+    if cleaned > 0 {
+        eprintln!("recorder: removed {cleaned} dead node(s) left by a crashed run");
+    }
+    let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
+    let predictions = services.reader()?;
+    eprintln!(
+        "recorder: {} -> {}; waiting for a classifier on {:?}",
+        model_id.name(),
+        settings.out.display(),
+        PREDICTION_TOPIC.name
+    );
+    println!("ready");
+
+    let waitset = WaitSetBuilder::new()
+        .create::<transport::Ipc>()
+        .map_err(|e| RecorderError::WaitSet(format!("{e:?}")))?;
+    let wakeup = waitset
+        .attach_notification(predictions.listener())
+        .map_err(|e| RecorderError::WaitSet(format!("{e:?}")))?;
+    let mut failure = None;
+    let mut drain = || -> Result<bool, RecorderError> {
+        predictions.handle_wakeups()?;
+        while let Some(prediction) = predictions.receive()? {
+            let receive_ns = monotonic_ns();
+            run.add(&prediction, receive_ns)?;
+            log.append(&LoggedPrediction::new(&prediction, run.classes(), receive_ns))
+                .map_err(io(log.path()))?;
+        }
+        let mut complete = false;
+        while let Some(end) = predictions.receive_end()? {
+            complete = run.end(end);
+        }
+        Ok(complete)
+    };
+    let outcome = waitset.wait_and_process(|id| {
+        if !id.has_event_from(&wakeup) {
+            return CallbackProgression::Continue;
+        }
+        match drain() {
+            Ok(false) => CallbackProgression::Continue,
+            Ok(true) => CallbackProgression::Stop,
+            Err(e) => {
+                failure = Some(e);
+                CallbackProgression::Stop
+            }
+        }
+    });
+    // Whatever stopped the loop, what was received is reported.
+    let report = run.report();
+    report.write(&settings.out).map_err(io(&settings.out))?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    outcome.map_err(|e| RecorderError::WaitSet(format!("{e:?}")))?;
+    Ok(report)
+}

@@ -1,0 +1,185 @@
+//! The pipeline end to end: real processes, real shared memory, one iceoryx2 prefix per test.
+
+use std::time::Duration;
+
+use e2e::{
+    Process, kill, read_report, remove_run_files, repository, scratch, shared_memory_files, shipped_model,
+    unique_prefix,
+};
+
+/// The model card's test accuracy (windows cut at the true contacts).
+fn card_accuracy() -> f64 {
+    let text = std::fs::read_to_string(repository().join("models/haptr2-light.json")).unwrap();
+    let card: serde_json::Value = serde_json::from_str(&text).unwrap();
+    card["test"]["accuracy"].as_f64().unwrap()
+}
+
+#[test]
+fn a_max_replay_of_the_test_walks_delivers_every_window_and_matches_the_model_card() {
+    let prefix = unique_prefix("max");
+    let out = scratch("max");
+    let mut run = Process::start(
+        "pipeline",
+        &[
+            "run",
+            "--max",
+            "--split",
+            "test",
+            "--prefix",
+            &prefix,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &prefix,
+    );
+    let status = run.wait(Duration::from_secs(600));
+    let stderr = run.stderr_text();
+    assert!(status.success(), "{stderr}");
+
+    let report = read_report(&out);
+    let published = report["windows_published"].as_u64().unwrap();
+    let expected = report["windows_expected"].as_u64().unwrap();
+    assert_eq!(report["complete"], true);
+    assert_eq!(report["streams"], 4);
+    assert_eq!(report["predictions_received"].as_u64().unwrap(), published);
+    assert_eq!(report["lost"], 0);
+    assert_eq!(report["samples_missing"], 0);
+    assert_eq!(report["samples_sent"], report["samples_received_by_classifier"]);
+    // Every reading of every test walk went through; the segmenter finds (nearly) every contact.
+    assert!(
+        expected > 1500,
+        "the test walks have ~1550 contacts, got {expected}"
+    );
+    let found = report["contacts"]["found"].as_u64().unwrap();
+    assert!(
+        found as f64 >= 0.99 * expected as f64,
+        "found {found} of {expected}"
+    );
+    assert!(report["contacts"]["false_windows"].as_u64().unwrap() <= expected / 100);
+    // Live windows start at the segmenter's onset, 1-2 readings after the true one (more on
+    // soft ground), while the card's test windows are cut at the truth; the model loses about
+    // 6 points to that shift (measured: live 0.665 against the card's 0.724). The band catches
+    // a segmenter or transport regression, which would lose far more.
+    let accuracy = report["accuracy"].as_f64().unwrap();
+    let card = card_accuracy();
+    assert!(
+        accuracy >= card - 0.08 && accuracy <= card + 0.02,
+        "live Acc {accuracy:.3} vs card {card:.3}"
+    );
+    for stage in ["end_to_end", "transport", "inference"] {
+        assert_eq!(
+            report["latency_us"][stage]["count"].as_u64().unwrap(),
+            published,
+            "{stage}"
+        );
+    }
+    // The log has one line per prediction.
+    let log = std::fs::read_to_string(out.join("predictions.jsonl")).unwrap();
+    assert_eq!(log.lines().count() as u64, published);
+    assert!(
+        shared_memory_files(&prefix).is_empty(),
+        "{:?}",
+        shared_memory_files(&prefix)
+    );
+    assert!(
+        stderr.contains(&format!("report: {}", out.join("report.md").display())),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn a_classifier_killed_mid_stream_is_named_and_the_run_is_stopped_and_cleaned_up() {
+    let prefix = unique_prefix("kill");
+    let out = scratch("kill");
+    let mut run = Process::start(
+        "pipeline",
+        &[
+            "run",
+            "--duration",
+            "60",
+            "--prefix",
+            &prefix,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &prefix,
+    );
+    let started = run.wait_for_line("started classifier (pid ", Duration::from_secs(60));
+    let pid: u32 = started
+        .rsplit("(pid ")
+        .next()
+        .and_then(|rest| rest.trim_end_matches(')').parse().ok())
+        .unwrap();
+    run.wait_for_line("started publisher", Duration::from_secs(60));
+    // Let a few contacts go through first.
+    std::thread::sleep(Duration::from_secs(2));
+    kill(pid);
+    let status = run.wait(Duration::from_secs(30));
+    let stderr = run.stderr_text();
+    assert!(!status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!("classifier (pid {pid}) killed by signal 9 (SIGKILL)")),
+        "{stderr}"
+    );
+    // The recorder was stopped, not killed: it reported what it had, marked incomplete.
+    let report = read_report(&out);
+    assert_eq!(report["complete"], false);
+    assert!(
+        shared_memory_files(&prefix).is_empty(),
+        "{:?}",
+        shared_memory_files(&prefix)
+    );
+}
+
+#[test]
+fn the_recorders_log_survives_its_own_sigkill() {
+    let prefix = unique_prefix("log");
+    let out = scratch("log");
+    let model = shipped_model();
+    let model = model.to_str().unwrap();
+    // The three processes by hand, as in three terminals.
+    let mut recorder = Process::start(
+        "recorder",
+        &["--model", model, "--out", out.to_str().unwrap()],
+        &prefix,
+    );
+    recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
+    let mut classifier = Process::start("classifier", &["--model", model, "--status-every", "0"], &prefix);
+    classifier.wait_for_line("waiting for one", Duration::from_secs(30));
+    let _publisher = Process::start("publisher", &["--speed", "4", "--duration", "60"], &prefix);
+
+    let log = out.join("predictions.jsonl");
+    let lines = |path: &std::path::Path| {
+        std::fs::read_to_string(path)
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while lines(&log) < 30 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no 30 predictions within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let before = lines(&log);
+    recorder.signal(rustix::process::Signal::KILL);
+    recorder.wait(Duration::from_secs(10));
+    let text = std::fs::read_to_string(&log).unwrap();
+    let after: Vec<serde_json::Value> = text
+        .lines()
+        .map(|line| serde_json::from_str(line).expect("every line is whole"))
+        .collect();
+    assert!(
+        after.len() >= before,
+        "{} lines after the kill, {before} before",
+        after.len()
+    );
+    assert!(text.ends_with('\n'));
+    let streams: std::collections::BTreeSet<u64> =
+        after.iter().map(|p| p["stream"].as_u64().unwrap()).collect();
+    assert_eq!(streams.len(), 4, "all four feet are in the log");
+    drop(classifier);
+    drop(_publisher);
+    remove_run_files(&prefix);
+}

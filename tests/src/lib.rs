@@ -1,0 +1,193 @@
+//! Helpers of the end-to-end tests: the workspace's binaries, isolated prefixes, processes
+//! that are killed if a test fails half-way, and a look at what a run left in shared memory.
+//!
+//! The binaries are the ones cargo built for this test run (they sit two directories above
+//! the test executable); `cargo test` builds every package's binaries before running a test
+//! because each process crate has command-line tests of its own.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+/// The repository root (models, fixtures).
+pub fn repository() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is inside the repository")
+        .to_owned()
+}
+
+/// The shipped model.
+pub fn shipped_model() -> PathBuf {
+    repository().join("models/haptr2-light.onnx")
+}
+
+/// A binary of the workspace, built for this test run.
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("the test executable has a path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>");
+    let path = dir.join(name);
+    assert!(
+        path.is_file(),
+        "{} is missing: run the tests with `cargo test --workspace`",
+        path.display()
+    );
+    path
+}
+
+/// A prefix no other test (or run) uses.
+pub fn unique_prefix(test: &str) -> String {
+    format!("trne2e_{test}_{}_", std::process::id())
+}
+
+/// A scratch directory, emptied first.
+pub fn scratch(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("terrain-e2e-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Files in /dev/shm with this prefix.
+pub fn shared_memory_files(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|entries| {
+            entries
+                .filter_map(Result::ok)
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|name| name.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Removes whatever a run of this prefix left (for tests that start processes by hand).
+pub fn remove_run_files(prefix: &str) {
+    let config = common::transport::config(prefix).unwrap();
+    common::transport::remove_run_files(&config).unwrap();
+}
+
+/// A child process that is killed when dropped, with its stderr collected line by line.
+pub struct Process {
+    pub name: String,
+    child: Child,
+    stderr: Receiver<String>,
+    pub stderr_lines: Vec<String>,
+}
+
+impl Process {
+    pub fn start(name: &str, args: &[&str], prefix: &str) -> Self {
+        let mut child = Command::new(binary(name))
+            .args(args)
+            .current_dir(repository())
+            .env(common::transport::PREFIX_ENV, prefix)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let (sender, stderr) = channel();
+        let pipe = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                eprintln!("    | {line}");
+                if sender.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        Self {
+            name: name.to_owned(),
+            child,
+            stderr,
+            stderr_lines: Vec::new(),
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    fn collect(&mut self) {
+        self.stderr_lines.extend(self.stderr.try_iter());
+    }
+
+    /// Waits for a stderr line containing `needle`; returns it.
+    pub fn wait_for_line(&mut self, needle: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        if let Some(line) = self.stderr_lines.iter().find(|l| l.contains(needle)) {
+            return line.clone();
+        }
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.stderr.recv_timeout(left.max(Duration::from_millis(1))) {
+                Ok(line) => {
+                    self.stderr_lines.push(line.clone());
+                    if line.contains(needle) {
+                        return line;
+                    }
+                }
+                Err(_) => panic!("{} printed no line with {needle:?} within {timeout:?}", self.name),
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{} printed no line with {needle:?} within {timeout:?}",
+                self.name
+            );
+        }
+    }
+
+    /// Waits for the exit; kills the process and fails the test after `timeout`.
+    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                // The reader thread ends with the pipe; give it a moment to pass the last lines.
+                std::thread::sleep(Duration::from_millis(50));
+                self.collect();
+                return status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{} did not exit within {timeout:?}",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    pub fn signal(&self, signal: rustix::process::Signal) {
+        rustix::process::kill_process(rustix::process::Pid::from_child(&self.child), signal).unwrap();
+    }
+
+    pub fn stderr_text(&mut self) -> String {
+        self.collect();
+        self.stderr_lines.join("\n")
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Sends SIGKILL to a process that is not a child of the test.
+pub fn kill(pid: u32) {
+    let pid = rustix::process::Pid::from_raw(pid as i32).expect("a pid is positive");
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+}
+
+/// Parses a run's report.json.
+pub fn read_report(dir: &Path) -> serde_json::Value {
+    let path = dir.join("report.json");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}

@@ -56,14 +56,13 @@ fn a_max_replay_of_the_test_walks_delivers_every_window_and_matches_the_model_ca
         "found {found} of {expected}"
     );
     assert!(report["contacts"]["false_windows"].as_u64().unwrap() <= expected / 100);
-    // Live windows start at the segmenter's onset, 1-2 readings after the true one (more on
-    // soft ground), while the card's test windows are cut at the truth; the model loses about
-    // 6 points to that shift (measured: live 0.665 against the card's 0.724). The band catches
-    // a segmenter or transport regression, which would lose far more.
+    // The card's test windows are cut at the true onsets, live ones at the segmenter's, and
+    // the replay is another realisation of the same held-out walks: measured live 0.711
+    // against the card's 0.724 (0.665 before the segmenter moved onsets back to 4 N).
     let accuracy = report["accuracy"].as_f64().unwrap();
     let card = card_accuracy();
     assert!(
-        accuracy >= card - 0.08 && accuracy <= card + 0.02,
+        (accuracy - card).abs() <= 0.03,
         "live Acc {accuracy:.3} vs card {card:.3}"
     );
     for stage in ["end_to_end", "transport", "inference"] {
@@ -182,4 +181,73 @@ fn the_recorders_log_survives_its_own_sigkill() {
     drop(classifier);
     drop(_publisher);
     remove_run_files(&prefix);
+}
+
+#[test]
+fn the_classifier_survives_a_publisher_restart_and_a_second_publisher_is_refused() {
+    let prefix = unique_prefix("restart");
+    let model = shipped_model();
+    let model = model.to_str().unwrap();
+    let replay = ["--speed", "4", "--duration", "6", "--split", "test"];
+    let run = |name: &str, classifier: Option<&mut Process>| -> serde_json::Value {
+        let out = scratch(name);
+        let mut recorder = Process::start(
+            "recorder",
+            &["--model", model, "--out", out.to_str().unwrap()],
+            &prefix,
+        );
+        recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
+        if let Some(classifier) = classifier {
+            classifier.wait_for_line("waiting for one", Duration::from_secs(30));
+        }
+        let mut publisher = Process::start("publisher", &replay, &prefix);
+        publisher.wait_for_line("waiting for 1 reader", Duration::from_secs(30));
+        // The stream is taken: a second publisher is told so and exits.
+        let mut second = Process::start("publisher", &replay, &prefix);
+        assert!(!second.wait(Duration::from_secs(30)).success());
+        assert!(
+            second
+                .stderr_text()
+                .contains("another process is already writing"),
+            "{}",
+            second.stderr_text()
+        );
+        assert!(
+            publisher.wait(Duration::from_secs(60)).success(),
+            "{}",
+            publisher.stderr_text()
+        );
+        assert!(
+            recorder.wait(Duration::from_secs(30)).success(),
+            "{}",
+            recorder.stderr_text()
+        );
+        read_report(&out)
+    };
+    let mut classifier = Process::start("classifier", &["--model", model, "--status-every", "0"], &prefix);
+    let first = run("restart1", Some(&mut classifier));
+    // The same replay again, with a new recorder, through the same classifier.
+    let second = run("restart2", None);
+    for report in [&first, &second] {
+        assert_eq!(report["complete"], true);
+        assert_eq!(report["lost"], 0);
+        assert_eq!(report["predictions_received"], report["windows_published"]);
+    }
+    // Every stream started over: the second run is the first one again, window for window.
+    assert!(first["predictions_received"].as_u64().unwrap() >= 25);
+    assert_eq!(first["predictions_received"], second["predictions_received"]);
+    assert_eq!(first["confusion"], second["confusion"]);
+    classifier.signal(rustix::process::Signal::INT);
+    assert!(classifier.wait(Duration::from_secs(30)).success());
+    assert!(
+        classifier.stderr_text().contains("8 streams ended"),
+        "{}",
+        classifier.stderr_text()
+    );
+    remove_run_files(&prefix);
+    assert!(
+        shared_memory_files(&prefix).is_empty(),
+        "{:?}",
+        shared_memory_files(&prefix)
+    );
 }

@@ -27,6 +27,10 @@ struct Args {
     /// Normal force below which stance ends.
     #[arg(long, default_value_t = ContactThresholds::default().exit_threshold)]
     exit: f32,
+    /// Normal force at which a touchdown begins (the window's first reading), just above the
+    /// swing noise; at most --exit.
+    #[arg(long, default_value_t = ContactThresholds::default().onset_threshold)]
+    onset: f32,
     /// Readings the force must stay above / below a threshold to change state.
     #[arg(long, default_value_t = ContactThresholds::default().enter_dwell)]
     dwell: usize,
@@ -63,6 +67,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
                 normal_channel: args.normal_channel,
                 enter_threshold: args.enter,
                 exit_threshold: args.exit,
+                onset_threshold: args.onset,
                 enter_dwell: args.dwell,
                 exit_dwell: args.dwell,
             },

@@ -14,6 +14,7 @@ pub struct ContactThresholds {
     pub normal_channel: Option<usize>,
     pub enter_threshold: f32,
     pub exit_threshold: f32,
+    pub onset_threshold: f32,
     pub enter_dwell: usize,
     pub exit_dwell: usize,
 }
@@ -26,6 +27,7 @@ impl Default for ContactThresholds {
             normal_channel: None,
             enter_threshold: c.enter_threshold,
             exit_threshold: c.exit_threshold,
+            onset_threshold: c.onset_threshold,
             enter_dwell: c.enter_dwell,
             exit_dwell: c.exit_dwell,
         }
@@ -63,6 +65,7 @@ impl WindowerConfig {
                     normal_channel,
                     enter_threshold: thresholds.enter_threshold,
                     exit_threshold: thresholds.exit_threshold,
+                    onset_threshold: thresholds.onset_threshold,
                     enter_dwell: thresholds.enter_dwell,
                     exit_dwell: thresholds.exit_dwell,
                     window_length,

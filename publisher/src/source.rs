@@ -299,3 +299,106 @@ impl SampleSource for StitchedWindows {
         true
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use common::dataset::{Dataset, DatasetInfo, WindowSet};
+    use common::dataset_files::write_dataset;
+
+    use super::*;
+
+    /// Three test windows of 4 x 2, window `w` holding `10 * w + t` on channel 0 at time `t`.
+    fn write_tiny_dataset(dir: &Path) {
+        let mut test = WindowSet::empty(4, 2);
+        for w in 0..3u16 {
+            let values: Vec<f32> = (0..4).flat_map(|t| [f32::from(10 * w + t), -1.0]).collect();
+            test.push(&values, w % 2, u32::from(w));
+        }
+        let mut train = WindowSet::empty(4, 2);
+        train.push(&[1.0; 8], 0, 0);
+        train.push(&[3.0; 8], 1, 1);
+        let info = DatasetInfo {
+            name: "tiny".into(),
+            class_names: vec!["a".into(), "b".into()],
+            channel_names: vec!["fz".into(), "tx".into()],
+            modalities: vec![Modality::new("force", 0..1), Modality::new("torque", 1..2)],
+            sample_rate_hz: 400.0,
+            window_length: 4,
+        };
+        let dataset = Dataset {
+            info,
+            train,
+            validation: WindowSet::empty(4, 2),
+            test,
+        };
+        write_dataset(&LoadedDataset::from_dataset(dataset), dir).unwrap();
+    }
+
+    #[test]
+    fn windows_are_dealt_to_streams_with_swing_gaps_and_truth() {
+        let dir = std::env::temp_dir().join(format!("publisher-stitch-{}", std::process::id()));
+        write_tiny_dataset(&dir);
+        let mut source = StitchedWindows::open(&dir, Split::Test, 2, 3).unwrap();
+        assert_eq!(
+            (source.stream_count(), source.channel_count(), source.tick_count()),
+            (2, 2, 14)
+        );
+        let mut readings = vec![Reading::default(); 2];
+        let mut ticks = Vec::new();
+        while source.next_tick(&mut readings) {
+            ticks.push(readings.clone());
+        }
+        assert_eq!(ticks.len(), 14);
+        // Stream 0 has windows 0 and 2, stream 1 window 1 and then swing.
+        let stream0: Vec<f32> = ticks.iter().map(|t| t[0].values[0]).collect();
+        assert_eq!(
+            stream0,
+            [
+                0.0, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 20.0, 21.0, 22.0, 23.0, 0.0, 0.0, 0.0
+            ]
+        );
+        let stream1: Vec<f32> = ticks.iter().map(|t| t[1].values[0]).collect();
+        assert_eq!(stream1[..4], [10.0, 11.0, 12.0, 13.0]);
+        assert!(stream1[4..].iter().all(|&v| v == 0.0));
+        assert_eq!(ticks[8][0].truth, GroundTruth::stance(0, 1));
+        assert_eq!(ticks[1][1].truth, GroundTruth::stance(1, 0));
+        assert!(!ticks[5][0].truth.is_stance());
+        assert_eq!(source.training_stats().unwrap().mean, vec![2.0, 2.0]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_missing_directory_and_an_empty_split_are_named() {
+        let missing = StitchedWindows::open(Path::new("/nonexistent/set"), Split::Test, 4, 80);
+        assert!(missing.err().unwrap().to_string().contains("/nonexistent/set"));
+        let dir = std::env::temp_dir().join(format!("publisher-empty-{}", std::process::id()));
+        write_tiny_dataset(&dir);
+        let empty = StitchedWindows::open(&dir, Split::Validation, 4, 80);
+        assert!(
+            empty
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("validation split has no windows")
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_tour_takes_one_short_walk_per_terrain() {
+        let selection = SyntheticSelection {
+            split: Some(Split::Test),
+            walks_per_terrain: Some(1),
+            walk_seconds: Some(2.5),
+            duration_s: None,
+        };
+        let source = SyntheticSource::new(0, selection).unwrap();
+        assert_eq!(source.tick_count(), 8 * 1000);
+        assert!(source.describe().contains("8 walks"), "{}", source.describe());
+        let too_short = SyntheticSelection {
+            walk_seconds: Some(0.5),
+            ..selection
+        };
+        assert!(SyntheticSource::new(0, too_short).is_err());
+    }
+}

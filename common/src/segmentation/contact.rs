@@ -15,6 +15,10 @@ pub struct ContactSegmenterConfig {
     pub enter_threshold: f32,
     /// Force below which the foot may be leaving stance; lower than `enter_threshold`.
     pub exit_threshold: f32,
+    /// Force at which a touchdown begins, between 0 and `exit_threshold`, just above the
+    /// sensor's swing noise: the onset is moved back over the readings of the rising edge that
+    /// reach it. Equal to `exit_threshold`: the onset is the first reading above that.
+    pub onset_threshold: f32,
     /// Samples the force must stay above `enter_threshold` before a stance is confirmed.
     pub enter_dwell: usize,
     /// Samples the force must stay below `exit_threshold` before a stance is over.
@@ -26,13 +30,17 @@ pub struct ContactSegmenterConfig {
 impl ContactSegmenterConfig {
     /// Settings for the synthetic ANYmal-like robot (about 30 kg, 150-250 N per stance foot,
     /// swing readings under 12 N) at 400 Hz: pronto's HyQ thresholds (200 N / 60 N for 85 kg)
-    /// scaled down, and 10-sample (25 ms) dwells that ride out touchdown chatter.
+    /// scaled down, and 10-sample (25 ms) dwells that ride out touchdown chatter. The onset
+    /// threshold, 4 N, is four times the sensor's bias spread: on soft ground the force needs
+    /// several readings to reach 15 N, and a window that starts there starts late (HAPTR2
+    /// Light lost 5 points of accuracy to it on the held-out walks).
     pub fn synthetic_ft() -> Self {
         Self {
             channels: crate::synthetic::CHANNELS,
             normal_channel: crate::synthetic::NORMAL_FORCE_CHANNEL,
             enter_threshold: 40.0,
             exit_threshold: 15.0,
+            onset_threshold: 4.0,
             enter_dwell: 10,
             exit_dwell: 10,
             window_length: 160,
@@ -54,6 +62,13 @@ impl ContactSegmenterConfig {
                 "exit_threshold",
                 self.exit_threshold,
                 format!("a finite force below enter_threshold ({})", self.enter_threshold),
+            ));
+        }
+        if !(self.onset_threshold >= 0.0 && self.onset_threshold <= self.exit_threshold) {
+            return Err(InvalidParameter::new(
+                "onset_threshold",
+                self.onset_threshold,
+                format!("a force from 0 to exit_threshold ({})", self.exit_threshold),
             ));
         }
         if self.window_length < 2 {
@@ -98,7 +113,9 @@ enum State {
 /// hysteresis and dwells ignore noise and touchdown bounces). The window starts at the onset:
 /// the first sample above the exit threshold after the foot was last quiet (below it for the
 /// exit dwell), so a touchdown that bounces a few times before the load builds up is one
-/// contact that starts at its first impact, not a dwell later nor after the last bounce. The
+/// contact that starts at its first impact, not a dwell later nor after the last bounce; then
+/// moved back over the rising edge's readings at or above the onset threshold (at most the
+/// exit dwell, which stays within the quiet stretch before the contact). The
 /// window holds `window_length` samples and is handed out as soon as its last sample arrives,
 /// whether the stance has ended or not.
 ///
@@ -252,12 +269,18 @@ impl ContactSegmenter {
         }
         let length = self.config.window_length as u64;
         let earliest = (index + 1).saturating_sub(length);
-        let onset = self
-            .episode_start
-            .unwrap_or(index)
-            .max(self.last_non_finite.map_or(0, |i| i + 1))
-            .max(earliest);
+        let floor = self.last_non_finite.map_or(0, |i| i + 1).max(earliest);
+        let mut onset = self.episode_start.unwrap_or(index).max(floor);
         let channels = self.config.channels;
+        let normal = self.config.normal_channel;
+        let back_floor = onset.saturating_sub(self.config.exit_dwell as u64).max(floor);
+        while onset > back_floor {
+            let slot = ((onset - 1) % length) as usize * channels;
+            if self.history[slot + normal] < self.config.onset_threshold {
+                break;
+            }
+            onset -= 1;
+        }
         // Copy the history from the onset up to (not including) `index`; `push` appends
         // `index` itself.
         for (row, i) in (onset..index).enumerate() {
@@ -279,6 +302,7 @@ mod tests {
             normal_channel: 1,
             enter_threshold: 10.0,
             exit_threshold: 4.0,
+            onset_threshold: 4.0,
             enter_dwell: 3,
             exit_dwell: 3,
             window_length: 8,
@@ -311,6 +335,32 @@ mod tests {
         assert_eq!((*first, *confirmed), (3, 6));
         assert_eq!(indices, &(3..11).map(|i| i as f32).collect::<Vec<_>>());
         assert_eq!(seg.stats().contacts, 1);
+    }
+
+    #[test]
+    fn the_onset_moves_back_over_the_rising_edge_down_to_the_onset_threshold() {
+        let mut c = config();
+        c.onset_threshold = 1.5;
+        let mut seg = ContactSegmenter::new(c).unwrap();
+        // Quiet (below 1.5 for the 3-sample exit dwell), then a slow rise: 2 and 3 are above
+        // the onset threshold but below the exit threshold (4).
+        let forces = [
+            0.0, 1.0, 0.0, 2.0, 3.0, 5.0, 12.0, 15.0, 20.0, 20.0, 20.0, 20.0, 20.0, 0.0, 0.0,
+        ];
+        let windows = run(&mut seg, &forces);
+        assert_eq!(windows.len(), 1);
+        assert_eq!(
+            windows[0].0, 3,
+            "the onset is the first reading of the edge above 1.5"
+        );
+        assert_eq!(windows[0].2, (3..11).map(|i| i as f32).collect::<Vec<_>>());
+        // Never further back than the exit dwell: a quiet stretch at 2 (above 1.5, below 4).
+        let mut seg = ContactSegmenter::new(c).unwrap();
+        let forces = [
+            0.0, 2.0, 2.0, 2.0, 2.0, 2.0, 5.0, 12.0, 15.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 0.0,
+        ];
+        let windows = run(&mut seg, &forces);
+        assert_eq!(windows[0].0, 6 - 3);
     }
 
     #[test]
@@ -399,6 +449,8 @@ mod tests {
         assert_eq!(bad(|c| c.normal_channel = 2).parameter, "normal_channel");
         assert_eq!(bad(|c| c.enter_dwell = 8).parameter, "enter_dwell");
         assert_eq!(bad(|c| c.window_length = 1).parameter, "window_length");
+        assert_eq!(bad(|c| c.onset_threshold = 5.0).parameter, "onset_threshold");
+        assert_eq!(bad(|c| c.onset_threshold = -1.0).parameter, "onset_threshold");
         assert!(
             bad(|c| c.exit_threshold = 20.0)
                 .to_string()

@@ -251,3 +251,43 @@ fn the_classifier_survives_a_publisher_restart_and_a_second_publisher_is_refused
         shared_memory_files(&prefix)
     );
 }
+
+#[test]
+fn ctrl_c_on_the_launcher_ends_the_streams_and_leaves_a_complete_report() {
+    let prefix = unique_prefix("stop");
+    let out = scratch("stop");
+    let mut run = Process::start(
+        "pipeline",
+        &[
+            "run",
+            "--duration",
+            "120",
+            "--prefix",
+            &prefix,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &prefix,
+    );
+    run.wait_for_line("started publisher", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(2));
+    run.signal(rustix::process::Signal::INT);
+    let status = run.wait(Duration::from_secs(30));
+    let stderr = run.stderr_text();
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("stopped early"), "{stderr}");
+    let report = read_report(&out);
+    assert_eq!(report["complete"], true);
+    assert_eq!(report["lost"], 0);
+    assert_eq!(report["predictions_received"], report["windows_published"]);
+    let sent = report["samples_sent"].as_u64().unwrap();
+    assert!(
+        sent > 0 && sent < 120 * 1600,
+        "{sent} readings: stopped well before the end"
+    );
+    assert!(
+        shared_memory_files(&prefix).is_empty(),
+        "{:?}",
+        shared_memory_files(&prefix)
+    );
+}

@@ -145,7 +145,9 @@ fn the_recorders_log_survives_its_own_sigkill() {
     recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
     let mut classifier = Process::start("classifier", &["--model", model, "--status-every", "0"], &prefix);
     classifier.wait_for_line("waiting for one", Duration::from_secs(30));
-    let _publisher = Process::start("publisher", &["--speed", "4", "--duration", "60"], &prefix);
+    // About 40 windows a second, so the dead recorder's 256-message buffer fills long before
+    // the end: the classifier must notice and go on.
+    let mut publisher = Process::start("publisher", &["--speed", "8", "--duration", "120"], &prefix);
 
     let log = out.join("predictions.jsonl");
     let lines = |path: &std::path::Path| {
@@ -178,8 +180,19 @@ fn the_recorders_log_survives_its_own_sigkill() {
     let streams: std::collections::BTreeSet<u64> =
         after.iter().map(|p| p["stream"].as_u64().unwrap()).collect();
     assert_eq!(streams.len(), 4, "all four feet are in the log");
-    drop(classifier);
-    drop(_publisher);
+    // The rest of the pipeline carries on without its recorder.
+    assert!(
+        publisher.wait(Duration::from_secs(60)).success(),
+        "{}",
+        publisher.stderr_text()
+    );
+    classifier.wait_for_line("a recorder died; removed 1 dead node(s)", Duration::from_secs(10));
+    classifier.signal(rustix::process::Signal::INT);
+    assert!(
+        classifier.wait(Duration::from_secs(30)).success(),
+        "{}",
+        classifier.stderr_text()
+    );
     remove_run_files(&prefix);
 }
 

@@ -43,8 +43,10 @@ struct Args {
     /// Recorders to wait for before taking readings (0: classify without one).
     #[arg(long, default_value_t = 1)]
     readers: usize,
-    /// Give up on a recorder that has taken nothing for this many seconds.
-    #[arg(long, default_value_t = 2.0)]
+    /// Give up on a recorder that has taken nothing for this many seconds (then a dead one is
+    /// removed and the classifier goes on). Keep it below the publisher's (2 s), so that the
+    /// publisher does not give up on the classifier meanwhile.
+    #[arg(long, default_value_t = 0.5)]
     stalled_reader_timeout: f64,
     /// Seconds between status lines (0: none).
     #[arg(long, default_value_t = 1.0)]

@@ -304,3 +304,53 @@ fn ctrl_c_on_the_launcher_ends_the_streams_and_leaves_a_complete_report() {
         shared_memory_files(&prefix)
     );
 }
+
+/// Whether a process runs (a zombie waiting for its new parent to reap it does not).
+fn is_running(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|stat| {
+            let state = stat.rsplit(')').next().unwrap_or("").trim_start().chars().next();
+            !matches!(state, Some('Z') | Some('X') | None)
+        })
+        .unwrap_or(false)
+}
+
+#[test]
+fn the_processes_do_not_outlive_a_killed_launcher() {
+    let prefix = unique_prefix("orphans");
+    let out = scratch("orphans");
+    let mut run = Process::start(
+        "pipeline",
+        &[
+            "run",
+            "--duration",
+            "60",
+            "--prefix",
+            &prefix,
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &prefix,
+    );
+    run.wait_for_line("started publisher", Duration::from_secs(60));
+    let pids: Vec<u32> = run
+        .stderr_text()
+        .lines()
+        .filter_map(|line| line.split("(pid ").nth(1))
+        .filter_map(|rest| rest.trim_end_matches(')').parse().ok())
+        .collect();
+    assert_eq!(pids.len(), 3, "{}", run.stderr_text());
+    std::thread::sleep(Duration::from_secs(1));
+    run.signal(rustix::process::Signal::KILL);
+    run.wait(Duration::from_secs(10));
+    let deadline = std::time::Instant::now() + Duration::from_secs(15);
+    while pids.iter().any(|&pid| is_running(pid)) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "still running: {:?}",
+            pids.iter().filter(|&&p| is_running(p)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    remove_run_files(&prefix);
+}

@@ -139,19 +139,34 @@ impl Run {
         ready_timeout: Duration,
     ) -> Result<(), LaunchError> {
         let program = &self.executable;
-        let mut child = Command::new(program)
+        let launcher = rustix::process::getpid();
+        let mut command = Command::new(program);
+        command
             .arg(name)
             .args(args)
             .env(PREFIX_ENV, &self.prefix)
             .stdout(Stdio::piped())
             // Its own process group: a Ctrl-C in the terminal reaches the launcher only, which
             // then stops the run in order (publisher first, so every stream gets its end).
-            .process_group(0)
-            .spawn()
-            .map_err(|e| LaunchError::Binary {
-                path: program.clone(),
-                reason: format!("cannot start it as the {name}: {e}"),
-            })?;
+            .process_group(0);
+        // If the launcher dies (even by SIGKILL), its processes get SIGTERM and end cleanly
+        // rather than run on unsupervised.
+        // SAFETY: the closure runs in the forked child before exec and only makes the prctl
+        // and getppid system calls, which are async-signal-safe.
+        unsafe {
+            command.pre_exec(move || {
+                rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::TERM))?;
+                // The launcher may have died between fork and prctl.
+                if rustix::process::getppid() != Some(launcher) {
+                    return Err(std::io::Error::other("the launcher is gone"));
+                }
+                Ok(())
+            });
+        }
+        let mut child = command.spawn().map_err(|e| LaunchError::Binary {
+            path: program.clone(),
+            reason: format!("cannot start it as the {name}: {e}"),
+        })?;
         eprintln!("pipeline: started {name} (pid {})", child.id());
         let stdout = child.stdout.take().expect("stdout was piped");
         let sender = self.events.0.clone();

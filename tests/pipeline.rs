@@ -3,8 +3,8 @@
 use std::time::Duration;
 
 use e2e::{
-    Process, kill, read_report, remove_run_files, repository, scratch, shared_memory_files, shipped_model,
-    unique_prefix,
+    Process, RunFiles, kill, read_report, remove_run_files, repository, scratch, shared_memory_files,
+    shipped_model, unique_prefix,
 };
 
 /// The model card's test accuracy (windows cut at the true contacts).
@@ -17,6 +17,7 @@ fn card_accuracy() -> f64 {
 #[test]
 fn a_max_replay_of_the_test_walks_delivers_every_window_and_matches_the_model_card() {
     let prefix = unique_prefix("max");
+    let _cleanup = RunFiles(prefix.clone());
     let out = scratch("max");
     let mut run = Process::start(
         "pipeline",
@@ -89,6 +90,7 @@ fn a_max_replay_of_the_test_walks_delivers_every_window_and_matches_the_model_ca
 #[test]
 fn a_classifier_killed_mid_stream_is_named_and_the_run_is_stopped_and_cleaned_up() {
     let prefix = unique_prefix("kill");
+    let _cleanup = RunFiles(prefix.clone());
     let out = scratch("kill");
     let mut run = Process::start(
         "pipeline",
@@ -133,6 +135,7 @@ fn a_classifier_killed_mid_stream_is_named_and_the_run_is_stopped_and_cleaned_up
 #[test]
 fn the_recorders_log_survives_its_own_sigkill() {
     let prefix = unique_prefix("log");
+    let _cleanup = RunFiles(prefix.clone());
     let out = scratch("log");
     let model = shipped_model();
     let model = model.to_str().unwrap();
@@ -199,6 +202,7 @@ fn the_recorders_log_survives_its_own_sigkill() {
 #[test]
 fn the_classifier_survives_a_publisher_restart_and_a_second_publisher_is_refused() {
     let prefix = unique_prefix("restart");
+    let _cleanup = RunFiles(prefix.clone());
     let model = shipped_model();
     let model = model.to_str().unwrap();
     let replay = ["--speed", "4", "--duration", "6", "--split", "test"];
@@ -268,6 +272,7 @@ fn the_classifier_survives_a_publisher_restart_and_a_second_publisher_is_refused
 #[test]
 fn ctrl_c_on_the_launcher_ends_the_streams_and_leaves_a_complete_report() {
     let prefix = unique_prefix("stop");
+    let _cleanup = RunFiles(prefix.clone());
     let out = scratch("stop");
     let mut run = Process::start(
         "pipeline",
@@ -318,6 +323,7 @@ fn is_running(pid: u32) -> bool {
 #[test]
 fn the_processes_do_not_outlive_a_killed_launcher() {
     let prefix = unique_prefix("orphans");
+    let _cleanup = RunFiles(prefix.clone());
     let out = scratch("orphans");
     let mut run = Process::start(
         "pipeline",

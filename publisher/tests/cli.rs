@@ -3,14 +3,17 @@
 use std::process::Command;
 
 fn publisher(args: &[&str]) -> (bool, String) {
+    // One prefix per call: the tests run in parallel.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let prefix = format!("trn_cli_pub{}_{call}_", std::process::id());
     let output = Command::new(env!("CARGO_BIN_EXE_publisher"))
         .args(args)
-        .env(
-            "TERRAIN_IOX2_PREFIX",
-            format!("trn_cli_pub{}_", std::process::id()),
-        )
+        .env("TERRAIN_IOX2_PREFIX", &prefix)
         .output()
         .unwrap();
+    // A publisher that got as far as iceoryx2 leaves the prefix's management file.
+    common::transport::remove_run_files(&common::transport::config(&prefix).unwrap()).unwrap();
     (
         output.status.success(),
         String::from_utf8_lossy(&output.stderr).into_owned(),

@@ -72,6 +72,18 @@ pub fn remove_run_files(prefix: &str) {
     common::transport::remove_run_files(&config).unwrap();
 }
 
+/// Removes the prefix's files when dropped, so that a test that fails half-way leaves none
+/// either. Create it before the test's processes: it is then dropped after them.
+pub struct RunFiles(pub String);
+
+impl Drop for RunFiles {
+    fn drop(&mut self) {
+        if let Ok(config) = common::transport::config(&self.0) {
+            let _ = common::transport::remove_run_files(&config);
+        }
+    }
+}
+
 /// A child process that is killed when dropped, with its stderr collected line by line.
 pub struct Process {
     pub name: String,

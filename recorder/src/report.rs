@@ -49,15 +49,10 @@ pub struct RunReport {
     /// All streams ended; `false` when the recorder was stopped first.
     pub complete: bool,
     pub streams: u32,
-    pub classes: Vec<String>,
-    pub accuracy: Option<f64>,
-    pub acc_min: Option<f64>,
-    pub acc_min_class: Option<String>,
-    pub per_class_recall: Vec<Option<f64>>,
-    pub per_class_support: Vec<u64>,
-    pub macro_f1: Option<f64>,
-    /// Rows are the true class.
-    pub confusion: Vec<Vec<u64>>,
+    /// Acc, Acc_min and its class, per-class recall and support, confusion (rows: true class),
+    /// flattened into the report's top level.
+    #[serde(flatten)]
+    pub classification: ClassificationReport,
     /// Contacts in the replayed streams according to their ground truth.
     pub windows_expected: u64,
     /// Windows the classifier formed and published.
@@ -201,7 +196,6 @@ impl RunAccumulator {
     }
 
     pub fn report(&self) -> RunReport {
-        let c = ClassificationReport::new(&self.classes, &self.confusion);
         let sum = |f: fn(&PredictionsEnd) -> u64| self.ends.values().map(f).sum::<u64>();
         let windows_expected = sum(|e| e.stream.contacts_announced);
         let windows_published = sum(|e| e.windows_published);
@@ -213,14 +207,7 @@ impl RunAccumulator {
             model_digest: format!("{:016x}", self.model.digest),
             complete: self.is_complete(),
             streams: self.stream_count.unwrap_or(self.ends.len() as u32),
-            classes: c.classes,
-            accuracy: c.accuracy,
-            acc_min: c.acc_min,
-            acc_min_class: c.acc_min_class,
-            per_class_recall: c.per_class_recall,
-            per_class_support: c.per_class_support,
-            macro_f1: c.macro_f1,
-            confusion: c.confusion,
+            classification: ClassificationReport::new(&self.classes, &self.confusion),
             windows_expected,
             windows_published,
             predictions_received: self.received,
@@ -245,6 +232,20 @@ impl RunAccumulator {
                 prediction_transport: s(&self.prediction_transport),
             },
         }
+    }
+}
+
+impl LatencyReport {
+    /// The stages in pipeline order, named for tables.
+    pub fn rows(&self) -> Vec<(&'static str, LatencySummary)> {
+        vec![
+            ("end to end", self.end_to_end),
+            ("transport (last reading)", self.transport),
+            ("wait for inference", self.wait),
+            ("inference", self.inference),
+            ("publish", self.publish),
+            ("transport (prediction)", self.prediction_transport),
+        ]
     }
 }
 
@@ -311,28 +312,10 @@ impl RunReport {
             ],
         ));
         out.push_str("\n## Classification\n\n");
-        let classification = ClassificationReport {
-            classes: self.classes.clone(),
-            total: self.confusion.iter().flatten().sum(),
-            accuracy: self.accuracy,
-            acc_min: self.acc_min,
-            acc_min_class: self.acc_min_class.clone(),
-            per_class_recall: self.per_class_recall.clone(),
-            per_class_support: self.per_class_support.clone(),
-            macro_f1: self.macro_f1,
-            confusion: self.confusion.clone(),
-        };
-        out.push_str(&classification.to_markdown());
+        out.push_str(&self.classification.to_markdown());
         let l = &self.latency_us;
         out.push_str("\n## Latency\n\n");
-        out.push_str(&LatencySummary::markdown(&[
-            ("end to end", l.end_to_end),
-            ("transport (last reading)", l.transport),
-            ("wait for inference", l.wait),
-            ("inference", l.inference),
-            ("publish", l.publish),
-            ("transport (prediction)", l.prediction_transport),
-        ]));
+        out.push_str(&LatencySummary::markdown(&l.rows()));
         out
     }
 
@@ -408,10 +391,10 @@ mod tests {
         assert!(run.end(end(1, 1, 2)));
         let r = run.report();
         assert!(r.complete);
-        assert_eq!(r.accuracy, Some(0.75));
-        assert_eq!(r.acc_min, Some(2.0 / 3.0));
-        assert_eq!(r.acc_min_class.as_deref(), Some("sand"));
-        assert_eq!(r.confusion, vec![vec![2, 1], vec![0, 1]]);
+        assert_eq!(r.classification.accuracy, Some(0.75));
+        assert_eq!(r.classification.acc_min, Some(2.0 / 3.0));
+        assert_eq!(r.classification.acc_min_class.as_deref(), Some("sand"));
+        assert_eq!(r.classification.confusion, vec![vec![2, 1], vec![0, 1]]);
         assert_eq!(
             (
                 r.windows_expected,

@@ -8,6 +8,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use common::metrics::{LatencySummary, latency_histogram, markdown_table};
+use recorder::report::LatencyReport;
 use serde::{Deserialize, Serialize};
 use terrain_inference::TerrainModel;
 
@@ -19,12 +20,7 @@ pub struct BenchReport {
     pub model: String,
     pub realtime_seconds: f64,
     /// Per stage, from the real-time run's report.
-    pub end_to_end: LatencySummary,
-    pub transport: LatencySummary,
-    pub wait: LatencySummary,
-    pub inference: LatencySummary,
-    pub publish: LatencySummary,
-    pub prediction_transport: LatencySummary,
+    pub pipeline: LatencyReport,
     /// One reading, publish + notify -> WaitSet wake-up -> receive, between two processes.
     pub bare_iceoryx2: LatencySummary,
     /// end_to_end.p99 / (inference.p99 + 2 * bare.p99); target <= 1.
@@ -137,12 +133,7 @@ pub fn bench(model: &Path, seconds: f64, out: &Path) -> Result<BenchReport, Stri
     let report = BenchReport {
         model: realtime.report.model.clone(),
         realtime_seconds: seconds,
-        end_to_end: l.end_to_end,
-        transport: l.transport,
-        wait: l.wait,
-        inference: l.inference,
-        publish: l.publish,
-        prediction_transport: l.prediction_transport,
+        pipeline: l.clone(),
         bare_iceoryx2: bare,
         end_to_end_p99_budget_ratio: l.end_to_end.p99 / (l.inference.p99 + 2.0 * bare.p99),
         max_replay_windows: max.report.predictions_received,
@@ -165,16 +156,10 @@ impl BenchReport {
             "# Pipeline benchmark: {}, real time for {} s\n\n",
             self.model, self.realtime_seconds
         );
-        out.push_str(&LatencySummary::markdown(&[
-            ("end to end", self.end_to_end),
-            ("transport (last reading)", self.transport),
-            ("wait for inference", self.wait),
-            ("inference", self.inference),
-            ("publish", self.publish),
-            ("transport (prediction)", self.prediction_transport),
-            ("bare iceoryx2 hop", self.bare_iceoryx2),
-            ("standalone inference", self.standalone_inference),
-        ]));
+        let mut rows = self.pipeline.rows();
+        rows.push(("bare iceoryx2 hop", self.bare_iceoryx2));
+        rows.push(("standalone inference", self.standalone_inference));
+        out.push_str(&LatencySummary::markdown(&rows));
         let memory = self
             .classifier_peak_resident_mib
             .map_or("unknown".to_owned(), |m| format!("{m:.1} MiB"));

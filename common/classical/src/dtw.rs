@@ -1,0 +1,541 @@
+//! k-nearest neighbours under multivariate dynamic time warping, the paper's DTW-KNN baseline
+//! (sktime's `KNeighborsTimeSeriesClassifier` with `distance="dtw"`, k = 3), made fast without
+//! changing its answer.
+//!
+//! The distance is dependent DTW: one warping path for all channels, the cost of aligning step
+//! `i` of one window with step `j` of the other being the squared Euclidean distance between
+//! their channel vectors, summed along the path (no square root, as sktime). A Sakoe-Chiba band
+//! limits `|i - j|` to a radius; [`Band::Full`] is the paper's unconstrained setting.
+//!
+//! The pruned search returns exactly the brute-force neighbours, ordered by (distance, training
+//! index). Candidates are visited in order of LB_Kim (first and last steps aligned, which every
+//! path does), so the search stops at the first candidate whose LB_Kim exceeds the k-th best
+//! distance so far. Each remaining candidate must also pass LB_Keogh both ways (the query
+//! against the candidate's envelope, then the candidate against the query's), each abandoned as
+//! soon as its partial sum exceeds the k-th best, and then DTW itself is abandoned as soon as a
+//! whole row of the cost matrix exceeds it. Only strict excess prunes, so ties resolve as in the
+//! brute force. The bounds hold in floating point too: rounding is monotone, the bounds add a
+//! subset of smaller non-negative terms than the path does, with the channels summed in the same
+//! order.
+//!
+//! Written by hand: no Rust crate offers multivariate DTW with these bounds.
+
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use rayon::prelude::*;
+
+/// The warping window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Band {
+    /// Any alignment (the paper's setting).
+    Full,
+    /// Sakoe-Chiba band: step `i` aligns only with steps `j`, `|i - j| <= radius`.
+    SakoeChiba { radius: usize },
+}
+
+impl Band {
+    fn radius(self, length: usize) -> usize {
+        match self {
+            Band::Full => length.saturating_sub(1),
+            Band::SakoeChiba { radius } => radius.min(length.saturating_sub(1)),
+        }
+    }
+
+    /// `full`, or `band-R`.
+    pub fn name(self) -> String {
+        match self {
+            Band::Full => "full".into(),
+            Band::SakoeChiba { radius } => format!("band-{radius}"),
+        }
+    }
+}
+
+/// One neighbour: a training window and its distance to the query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Neighbour {
+    pub index: usize,
+    pub distance: f32,
+}
+
+impl Neighbour {
+    /// The order neighbours are ranked by: distance, then training index.
+    fn precedes(&self, other: &Neighbour) -> bool {
+        (self.distance, self.index) < (other.distance, other.index)
+    }
+}
+
+/// How much of the search the bounds saved, for the benchmark.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SearchCounts {
+    /// Candidates never looked at past LB_Kim (the search stopped before them).
+    pub stopped_by_kim: usize,
+    pub pruned_by_keogh_query: usize,
+    pub pruned_by_keogh_candidate: usize,
+    /// DTW computations started, and those abandoned before their last row.
+    pub dtw_started: usize,
+    pub dtw_abandoned: usize,
+}
+
+impl std::ops::AddAssign for SearchCounts {
+    fn add_assign(&mut self, o: Self) {
+        self.stopped_by_kim += o.stopped_by_kim;
+        self.pruned_by_keogh_query += o.pruned_by_keogh_query;
+        self.pruned_by_keogh_candidate += o.pruned_by_keogh_candidate;
+        self.dtw_started += o.dtw_started;
+        self.dtw_abandoned += o.dtw_abandoned;
+    }
+}
+
+/// The training windows (z-scored, row-major `count x length x channels`), their labels and
+/// the envelopes LB_Keogh needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DtwKnn {
+    length: usize,
+    channels: usize,
+    classes: usize,
+    k: usize,
+    band: Band,
+    windows: Vec<f32>,
+    labels: Vec<u16>,
+    upper: Vec<f32>,
+    lower: Vec<f32>,
+}
+
+impl DtwKnn {
+    /// Keeps the training windows. Errors name what does not fit.
+    pub fn new(
+        windows: Vec<f32>,
+        labels: Vec<u16>,
+        shape: (usize, usize),
+        classes: usize,
+        k: usize,
+        band: Band,
+    ) -> Result<Self, String> {
+        let (length, channels) = shape;
+        let per_window = length * channels;
+        if per_window == 0 || windows.len() != labels.len() * per_window {
+            return Err(format!(
+                "{} values for {} windows of {length} x {channels}",
+                windows.len(),
+                labels.len()
+            ));
+        }
+        if k == 0 || k > labels.len() {
+            return Err(format!("k = {k} with {} training windows", labels.len()));
+        }
+        if let Some(&l) = labels.iter().find(|&&l| usize::from(l) >= classes) {
+            return Err(format!("label {l} with {classes} classes"));
+        }
+        if let Some(i) = windows.iter().position(|v| !v.is_finite()) {
+            return Err(format!(
+                "training window {} holds a non-finite value ({})",
+                i / per_window,
+                windows[i]
+            ));
+        }
+        let radius = band.radius(length);
+        let (mut upper, mut lower) = (
+            Vec::with_capacity(windows.len()),
+            Vec::with_capacity(windows.len()),
+        );
+        for window in windows.chunks(per_window) {
+            let (u, l) = envelope(window, length, channels, radius);
+            upper.extend(u);
+            lower.extend(l);
+        }
+        Ok(Self {
+            length,
+            channels,
+            classes,
+            k,
+            band,
+            windows,
+            labels,
+            upper,
+            lower,
+        })
+    }
+
+    pub fn shape(&self) -> (usize, usize) {
+        (self.length, self.channels)
+    }
+
+    pub fn classes(&self) -> usize {
+        self.classes
+    }
+
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    pub fn band(&self) -> Band {
+        self.band
+    }
+
+    pub fn windows(&self) -> &[f32] {
+        &self.windows
+    }
+
+    pub fn labels(&self) -> &[u16] {
+        &self.labels
+    }
+
+    fn window(&self, index: usize) -> &[f32] {
+        let n = self.length * self.channels;
+        &self.windows[index * n..(index + 1) * n]
+    }
+
+    fn slice<'a>(&self, values: &'a [f32], index: usize) -> &'a [f32] {
+        let n = self.length * self.channels;
+        &values[index * n..(index + 1) * n]
+    }
+
+    /// The k nearest training windows by computing every distance in full.
+    pub fn neighbours_brute_force(&self, query: &[f32]) -> Vec<Neighbour> {
+        let radius = self.band.radius(self.length);
+        let mut all: Vec<Neighbour> = (0..self.labels.len())
+            .map(|index| Neighbour {
+                index,
+                distance: dtw(
+                    query,
+                    self.window(index),
+                    self.length,
+                    self.channels,
+                    radius,
+                    f32::INFINITY,
+                ),
+            })
+            .collect();
+        all.sort_by(|a, b| {
+            (a.distance, a.index)
+                .partial_cmp(&(b.distance, b.index))
+                .expect("finite")
+        });
+        all.truncate(self.k);
+        all
+    }
+
+    /// The k nearest training windows, on this thread.
+    #[inline(always)]
+    pub fn neighbours(&self, query: &[f32]) -> (Vec<Neighbour>, SearchCounts) {
+        let order = self.kim_order(query);
+        let shared = SharedBound::new();
+        let query_envelope = envelope(query, self.length, self.channels, self.band.radius(self.length));
+        let (best, counts) = self.search(query, &query_envelope, &order, &shared);
+        (best, counts)
+    }
+
+    /// The k nearest training windows, the training set split over rayon's threads, which share
+    /// the best k-th distance found so far.
+    pub fn neighbours_parallel(&self, query: &[f32]) -> Vec<Neighbour> {
+        let order = self.kim_order(query);
+        let shared = SharedBound::new();
+        let query_envelope = envelope(query, self.length, self.channels, self.band.radius(self.length));
+        let threads = rayon::current_num_threads().max(1);
+        // Interleaved, so that every thread starts with candidates of small LB_Kim.
+        let parts: Vec<Vec<(f32, usize)>> = (0..threads)
+            .map(|t| order.iter().copied().skip(t).step_by(threads).collect())
+            .collect();
+        let mut merged: Vec<Neighbour> = parts
+            .par_iter()
+            .flat_map_iter(|part| self.search(query, &query_envelope, part, &shared).0)
+            .collect();
+        merged.sort_by(|a, b| {
+            (a.distance, a.index)
+                .partial_cmp(&(b.distance, b.index))
+                .expect("finite")
+        });
+        merged.truncate(self.k);
+        merged
+    }
+
+    /// Candidates with their LB_Kim, smallest first (ties by index).
+    #[inline(always)]
+    fn kim_order(&self, query: &[f32]) -> Vec<(f32, usize)> {
+        let (l, c) = (self.length, self.channels);
+        let mut order: Vec<(f32, usize)> = (0..self.labels.len())
+            .map(|i| {
+                let w = self.window(i);
+                let first = step_cost(&query[..c], &w[..c]);
+                let kim = if l > 1 {
+                    first + step_cost(&query[(l - 1) * c..], &w[(l - 1) * c..])
+                } else {
+                    first
+                };
+                (kim, i)
+            })
+            .collect();
+        order.sort_by(|a, b| a.partial_cmp(b).expect("finite bounds"));
+        order
+    }
+
+    /// The search over `order` (candidates sorted by LB_Kim).
+    #[inline(always)]
+    fn search(
+        &self,
+        query: &[f32],
+        query_envelope: &(Vec<f32>, Vec<f32>),
+        order: &[(f32, usize)],
+        shared: &SharedBound,
+    ) -> (Vec<Neighbour>, SearchCounts) {
+        let radius = self.band.radius(self.length);
+        let mut best: Vec<Neighbour> = Vec::with_capacity(self.k + 1);
+        let mut counts = SearchCounts::default();
+        for (position, &(kim, index)) in order.iter().enumerate() {
+            let local = if best.len() == self.k {
+                best[self.k - 1].distance
+            } else {
+                f32::INFINITY
+            };
+            let bound = local.min(shared.get());
+            if kim > bound {
+                counts.stopped_by_kim = order.len() - position;
+                break;
+            }
+            let candidate = self.window(index);
+            if lb_keogh(
+                query,
+                self.slice(&self.upper, index),
+                self.slice(&self.lower, index),
+                self.channels,
+                bound,
+            ) > bound
+            {
+                counts.pruned_by_keogh_query += 1;
+                continue;
+            }
+            if lb_keogh(
+                candidate,
+                &query_envelope.0,
+                &query_envelope.1,
+                self.channels,
+                bound,
+            ) > bound
+            {
+                counts.pruned_by_keogh_candidate += 1;
+                continue;
+            }
+            counts.dtw_started += 1;
+            let distance = dtw(query, candidate, self.length, self.channels, radius, bound);
+            if distance == f32::INFINITY {
+                counts.dtw_abandoned += 1;
+                continue;
+            }
+            let found = Neighbour { index, distance };
+            if best.len() < self.k || found.precedes(&best[self.k - 1]) {
+                let at = best.iter().position(|b| found.precedes(b)).unwrap_or(best.len());
+                best.insert(at, found);
+                best.truncate(self.k);
+                if best.len() == self.k {
+                    shared.lower_to(best[self.k - 1].distance);
+                }
+            }
+        }
+        (best, counts)
+    }
+
+    /// Class votes of the k neighbours as fractions (they sum to 1), and the winning class: the
+    /// most votes, a tie going to the class of the nearest neighbour among the tied.
+    pub fn vote(&self, neighbours: &[Neighbour]) -> (Vec<f32>, usize) {
+        let mut votes = vec![0usize; self.classes];
+        for n in neighbours {
+            votes[usize::from(self.labels[n.index])] += 1;
+        }
+        let most = votes.iter().copied().max().unwrap_or(0);
+        let winner = neighbours
+            .iter()
+            .map(|n| usize::from(self.labels[n.index]))
+            .find(|&c| votes[c] == most)
+            .unwrap_or(0);
+        let total = neighbours.len().max(1) as f32;
+        (votes.iter().map(|&v| v as f32 / total).collect(), winner)
+    }
+}
+
+/// The k-th best distance any thread has found, as f32 bits: for non-negative floats the bit
+/// patterns order as the values do, so an integer `fetch_min` lowers it.
+struct SharedBound(AtomicU32);
+
+impl SharedBound {
+    fn new() -> Self {
+        Self(AtomicU32::new(f32::INFINITY.to_bits()))
+    }
+
+    fn get(&self) -> f32 {
+        f32::from_bits(self.0.load(Ordering::Relaxed))
+    }
+
+    fn lower_to(&self, distance: f32) {
+        self.0.fetch_min(distance.to_bits(), Ordering::Relaxed);
+    }
+}
+
+/// Squared Euclidean distance between two steps' channel vectors.
+#[inline(always)]
+fn step_cost(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// Upper and lower envelope of a window within `radius` steps, per channel.
+#[inline(always)]
+fn envelope(window: &[f32], length: usize, channels: usize, radius: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut upper = vec![f32::NEG_INFINITY; window.len()];
+    let mut lower = vec![f32::INFINITY; window.len()];
+    for i in 0..length {
+        let (from, to) = (i.saturating_sub(radius), (i + radius).min(length - 1));
+        for j in from..=to {
+            for c in 0..channels {
+                let v = window[j * channels + c];
+                upper[i * channels + c] = upper[i * channels + c].max(v);
+                lower[i * channels + c] = lower[i * channels + c].min(v);
+            }
+        }
+    }
+    (upper, lower)
+}
+
+/// LB_Keogh of `series` against an envelope: per step, the squared distance of each channel to
+/// the envelope, summed per step like [`step_cost`] and then over the steps (the grouping the
+/// floating-point argument needs). Stops once the sum exceeds `abandon_above`.
+#[inline(always)]
+fn lb_keogh(series: &[f32], upper: &[f32], lower: &[f32], channels: usize, abandon_above: f32) -> f32 {
+    let mut sum = 0f32;
+    for ((s, u), l) in series
+        .chunks_exact(channels)
+        .zip(upper.chunks_exact(channels))
+        .zip(lower.chunks_exact(channels))
+    {
+        let step: f32 = s
+            .iter()
+            .zip(u.iter().zip(l))
+            .map(|(&v, (&u, &l))| {
+                let d = if v > u {
+                    v - u
+                } else if v < l {
+                    l - v
+                } else {
+                    0.0
+                };
+                d * d
+            })
+            .sum();
+        sum += step;
+        if sum > abandon_above {
+            return sum;
+        }
+    }
+    sum
+}
+
+/// DTW between two windows within `radius`; `f32::INFINITY` once every cell of a row exceeds
+/// `abandon_above` (the final distance could only be larger).
+#[inline(always)]
+fn dtw(a: &[f32], b: &[f32], length: usize, channels: usize, radius: usize, abandon_above: f32) -> f32 {
+    // Rolling rows: `row[j + 1]` is the cumulative cost of aligning the current step of `a`
+    // with step `j` of `b`; index 0 is the virtual column before the first step.
+    let mut previous = vec![f32::INFINITY; length + 1];
+    let mut current = vec![f32::INFINITY; length + 1];
+    previous[0] = 0.0;
+    for i in 0..length {
+        let (from, to) = (i.saturating_sub(radius), (i + radius).min(length - 1));
+        let ai = &a[i * channels..(i + 1) * channels];
+        current[from] = f32::INFINITY;
+        let mut row_min = f32::INFINITY;
+        for j in from..=to {
+            let best_before = previous[j].min(previous[j + 1]).min(current[j]);
+            let cell = step_cost(ai, &b[j * channels..(j + 1) * channels]) + best_before;
+            current[j + 1] = cell;
+            row_min = row_min.min(cell);
+        }
+        // The next row reads one cell past this row's band: it must be out of reach.
+        if to + 2 <= length {
+            current[to + 2] = f32::INFINITY;
+        }
+        if row_min > abandon_above {
+            return f32::INFINITY;
+        }
+        std::mem::swap(&mut previous, &mut current);
+    }
+    previous[length]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn dtw_of_hand_checked_series() {
+        // One channel: a = [0, 1, 2], b = [0, 2, 2]. Best path (0,0) (1,1) (2,1) (2,2)... the
+        // cheapest is (0,0)=0, (1,0)=1 or (1,1)=1, (2,1)=0, (2,2)=0: total 1.
+        assert_eq!(
+            dtw(&[0.0, 1.0, 2.0], &[0.0, 2.0, 2.0], 3, 1, 2, f32::INFINITY),
+            1.0
+        );
+        // Without warping (radius 0) it is the squared Euclidean distance: 0 + 1 + 0.
+        assert_eq!(
+            dtw(&[0.0, 1.0, 2.0], &[0.0, 2.0, 2.0], 3, 1, 0, f32::INFINITY),
+            1.0
+        );
+        // A shifted step: DTW aligns it for free, Euclidean pays 2 x 1.
+        let (a, b) = ([0.0, 0.0, 1.0, 1.0], [0.0, 1.0, 1.0, 1.0]);
+        assert_eq!(dtw(&a, &b, 4, 1, 3, f32::INFINITY), 0.0);
+        assert_eq!(dtw(&a, &b, 4, 1, 0, f32::INFINITY), 1.0);
+        // Two channels: the cost of a step is the squared distance of its vector.
+        assert_eq!(dtw(&[0.0, 0.0], &[3.0, 4.0], 1, 2, 0, f32::INFINITY), 25.0);
+        // Abandoned once a row exceeds the bound.
+        assert_eq!(dtw(&[0.0, 0.0], &[3.0, 4.0], 1, 2, 0, 24.0), f32::INFINITY);
+    }
+
+    #[test]
+    fn votes_take_the_majority_and_break_ties_by_the_nearest() {
+        let knn = DtwKnn::new(vec![0.0, 1.0, 2.0], vec![0, 1, 2], (1, 1), 3, 3, Band::Full).unwrap();
+        let n = |index, distance| Neighbour { index, distance };
+        let (votes, winner) = knn.vote(&[n(2, 0.1), n(1, 0.2), n(0, 0.3)]);
+        assert_eq!((votes, winner), (vec![1.0 / 3.0; 3], 2));
+        let knn = DtwKnn::new(vec![0.0, 1.0, 2.0], vec![0, 1, 1], (1, 1), 2, 3, Band::Full).unwrap();
+        assert_eq!(knn.vote(&[n(0, 0.1), n(1, 0.2), n(2, 0.3)]).1, 1);
+    }
+
+    #[test]
+    fn bad_training_data_is_refused() {
+        assert!(DtwKnn::new(vec![0.0; 5], vec![0, 1], (1, 2), 2, 1, Band::Full).is_err());
+        let err = DtwKnn::new(vec![0.0, f32::NAN], vec![0, 1], (1, 1), 2, 1, Band::Full).unwrap_err();
+        assert!(err.contains("window 1"), "{err}");
+        assert!(DtwKnn::new(vec![0.0; 2], vec![0, 1], (1, 1), 2, 3, Band::Full).is_err());
+        assert!(DtwKnn::new(vec![0.0; 2], vec![0, 4], (1, 1), 2, 1, Band::Full).is_err());
+    }
+
+    fn windows(count: usize, length: usize, channels: usize) -> impl Strategy<Value = Vec<f32>> {
+        // A few whole values make equal distances (ties) common, the hard case for exactness.
+        proptest::collection::vec((-2i8..3).prop_map(f32::from), count * length * channels)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        /// The pruned search, sequential and parallel, returns exactly the brute-force
+        /// neighbours (same windows, same distances, same order) for any band.
+        #[test]
+        fn pruned_search_returns_the_brute_force_neighbours(
+            (length, channels, count) in (2usize..8, 1usize..3, 4usize..40),
+            radius in 0usize..12,
+            full in any::<bool>(),
+            k in 1usize..4,
+            seed_values in windows(40, 12, 4),
+            query_values in windows(1, 12, 4),
+        ) {
+            let n = length * channels;
+            let train = seed_values[..count * n].to_vec();
+            let labels: Vec<u16> = (0..count).map(|i| (i % 3) as u16).collect();
+            let band = if full { Band::Full } else { Band::SakoeChiba { radius } };
+            let knn = DtwKnn::new(train, labels, (length, channels), 3, k.min(count), band).unwrap();
+            let query = &query_values[..n];
+            let expected = knn.neighbours_brute_force(query);
+            let (found, _) = knn.neighbours(query);
+            prop_assert_eq!(&found, &expected);
+            prop_assert_eq!(&knn.neighbours_parallel(query), &expected);
+        }
+    }
+}

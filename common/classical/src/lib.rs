@@ -1,0 +1,137 @@
+//! The classical baselines of the HAPTR2 paper, as the robot runs them: DTW-KNN, ROCKET and
+//! MiniRocket (SPEC 4.5, 4.6), and the model file they are stored in ([`file`]).
+//!
+//! Fitting the ridge heads needs linear algebra and lives in the training tool; everything a
+//! fitted model needs to classify a window is here, with no dependency beyond `common`.
+//! Windows are z-scored (the model file's normalisation) and row-major `length x channels`.
+
+pub mod dtw;
+pub mod file;
+pub mod linear;
+pub mod minirocket;
+pub mod rocket;
+mod simd;
+
+pub use dtw::{Band, DtwKnn, Neighbour};
+pub use file::{ClassicalError, read_model, write_model};
+pub use linear::LinearHead;
+pub use minirocket::MiniRocket;
+pub use rocket::RocketKernels;
+
+/// ROCKET with its head: every kernel on every channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Rocket {
+    pub kernels: RocketKernels,
+    pub channels: usize,
+    pub head: LinearHead,
+}
+
+/// MiniRocket with its head.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MiniRocketClassifier {
+    pub transform: MiniRocket,
+    pub head: LinearHead,
+}
+
+/// A classical model, ready to classify.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ClassicalModel {
+    DtwKnn(DtwKnn),
+    Rocket(Rocket),
+    MiniRocket(MiniRocketClassifier),
+}
+
+/// One window's answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Classification {
+    pub class: usize,
+    /// For DTW-KNN the neighbours' votes; for the ridge heads the softmax of the class scores
+    /// (a ranking, not a calibrated probability).
+    pub probabilities: Vec<f32>,
+}
+
+impl ClassicalModel {
+    /// The architecture name a model file's metadata carries.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ClassicalModel::DtwKnn(_) => "dtw-knn",
+            ClassicalModel::Rocket(_) => "rocket",
+            ClassicalModel::MiniRocket(_) => "minirocket",
+        }
+    }
+
+    /// `(length, channels)` of the windows it takes.
+    pub fn window_shape(&self) -> (usize, usize) {
+        match self {
+            ClassicalModel::DtwKnn(m) => m.shape(),
+            ClassicalModel::Rocket(m) => (m.kernels.input_length, m.channels),
+            ClassicalModel::MiniRocket(m) => (m.transform.input_length, m.transform.channels),
+        }
+    }
+
+    pub fn classes(&self) -> usize {
+        match self {
+            ClassicalModel::DtwKnn(m) => m.classes(),
+            ClassicalModel::Rocket(m) => m.head.classes(),
+            ClassicalModel::MiniRocket(m) => m.head.classes(),
+        }
+    }
+
+    /// Values the model keeps: its "size" beside a network's parameter count.
+    pub fn stored_values(&self) -> usize {
+        let head = |h: &LinearHead| h.weights.len() + h.intercepts.len() + 2 * h.features();
+        match self {
+            ClassicalModel::DtwKnn(m) => m.windows().len() + m.labels().len(),
+            ClassicalModel::Rocket(m) => m.kernels.weights.len() + 4 * m.kernels.count() + head(&m.head),
+            ClassicalModel::MiniRocket(m) => {
+                let t = &m.transform;
+                t.biases.len() + t.channel_indices.len() + t.channels_per_combination.len() + head(&m.head)
+            }
+        }
+    }
+
+    /// Classifies one z-scored window, on this thread.
+    pub fn classify(&self, window: &[f32]) -> Classification {
+        match self {
+            ClassicalModel::DtwKnn(m) => {
+                let (neighbours, _) = simd::wide(|| m.neighbours(window));
+                let (probabilities, class) = m.vote(&neighbours);
+                Classification { class, probabilities }
+            }
+            ClassicalModel::Rocket(m) => {
+                let scores = simd::wide(|| {
+                    let mut scores = m.head.start();
+                    m.kernels
+                        .transform(window, m.channels, &mut |f, v| m.head.add(&mut scores, f, v));
+                    scores
+                });
+                ridge_classification(&scores)
+            }
+            ClassicalModel::MiniRocket(m) => {
+                let scores = simd::wide(|| {
+                    let mut scores = m.head.start();
+                    m.transform
+                        .transform(window, &mut |f, v| m.head.add(&mut scores, f, v));
+                    scores
+                });
+                ridge_classification(&scores)
+            }
+        }
+    }
+}
+
+/// The highest score wins; the scores' softmax ranks the classes.
+fn ridge_classification(scores: &[f32]) -> Classification {
+    let class = scores
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(0, |(i, _)| i);
+    let top = scores[class];
+    let exp: Vec<f32> = scores.iter().map(|s| (s - top).exp()).collect();
+    let total: f32 = exp.iter().sum();
+    Classification {
+        class,
+        probabilities: exp.iter().map(|e| e / total).collect(),
+    }
+}

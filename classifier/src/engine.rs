@@ -223,11 +223,7 @@ impl ClassifierEngine {
         let inference_end_ns = monotonic_ns();
         record(&mut self.latency.inference, inference_end_ns - inference_start_ns);
         let probabilities = &inference.probabilities;
-        let class = probabilities
-            .iter()
-            .enumerate()
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map_or(0, |(class, _)| class);
+        let class = inference.classes[0];
         let mut padded = [0.0f32; MAX_CLASSES];
         padded[..probabilities.len()].copy_from_slice(probabilities);
         Ok(Some(Prediction {

@@ -193,6 +193,11 @@ impl DtwKnn {
 
     /// The k nearest training windows by computing every distance in full.
     pub fn neighbours_brute_force(&self, query: &[f32]) -> Vec<Neighbour> {
+        crate::simd::wide(|| self.brute_force(query))
+    }
+
+    #[inline(always)]
+    fn brute_force(&self, query: &[f32]) -> Vec<Neighbour> {
         let radius = self.band.radius(self.length);
         let mut all: Vec<Neighbour> = (0..self.labels.len())
             .map(|index| Neighbour {
@@ -216,9 +221,13 @@ impl DtwKnn {
         all
     }
 
-    /// The k nearest training windows, on this thread.
-    #[inline(always)]
+    /// The k nearest training windows, on this thread, and how much the bounds pruned.
     pub fn neighbours(&self, query: &[f32]) -> (Vec<Neighbour>, SearchCounts) {
+        crate::simd::wide(|| self.pruned(query))
+    }
+
+    #[inline(always)]
+    fn pruned(&self, query: &[f32]) -> (Vec<Neighbour>, SearchCounts) {
         let order = self.kim_order(query);
         let shared = SharedBound::new();
         let query_envelope = envelope(query, self.length, self.channels, self.band.radius(self.length));

@@ -12,7 +12,7 @@ pub mod minirocket;
 pub mod rocket;
 mod simd;
 
-pub use dtw::{Band, DtwKnn, Neighbour};
+pub use dtw::{Band, DtwKnn, Neighbour, SearchCounts};
 pub use file::{ClassicalError, read_model, write_model};
 pub use linear::LinearHead;
 pub use minirocket::MiniRocket;
@@ -94,7 +94,7 @@ impl ClassicalModel {
     pub fn classify(&self, window: &[f32]) -> Classification {
         match self {
             ClassicalModel::DtwKnn(m) => {
-                let (neighbours, _) = simd::wide(|| m.neighbours(window));
+                let (neighbours, _) = m.neighbours(window);
                 let (probabilities, class) = m.vote(&neighbours);
                 Classification { class, probabilities }
             }
@@ -133,5 +133,34 @@ fn ridge_classification(scores: &[f32]) -> Classification {
     Classification {
         class,
         probabilities: exp.iter().map(|e| e / total).collect(),
+    }
+}
+
+/// The feature transform of a ROCKET model, for fitting its head.
+#[derive(Debug, Clone, Copy)]
+pub enum FeatureTransform<'a> {
+    Rocket {
+        kernels: &'a RocketKernels,
+        channels: usize,
+    },
+    MiniRocket(&'a MiniRocket),
+}
+
+impl FeatureTransform<'_> {
+    pub fn feature_count(&self) -> usize {
+        match self {
+            FeatureTransform::Rocket { kernels, channels } => kernels.features_per_channel() * channels,
+            FeatureTransform::MiniRocket(m) => m.feature_count(),
+        }
+    }
+
+    /// Writes the features of one z-scored window into `out` (`feature_count` values).
+    pub fn features_into(&self, window: &[f32], out: &mut [f32]) {
+        simd::wide(|| match self {
+            FeatureTransform::Rocket { kernels, channels } => {
+                kernels.transform(window, *channels, &mut |f, v| out[f] = v)
+            }
+            FeatureTransform::MiniRocket(m) => m.transform(window, &mut |f, v| out[f] = v),
+        })
     }
 }

@@ -1,9 +1,12 @@
-//! A terrain model file, loaded and run through tract: the one facade the classifier and the
-//! offline evaluation share.
+//! A terrain model file, loaded and run: the one facade the classifier and the offline
+//! evaluation share, whatever the model is.
 //!
-//! A model file is ONNX whose `metadata_props` carry a [`ModelMetadata`] (classes, channels,
-//! window, normalisation). Loading checks that the graph takes what the metadata declares, so a
-//! file that does not fit fails here, with its name, rather than at the first window.
+//! A model file is either ONNX whose `metadata_props` carry a [`ModelMetadata`] (classes,
+//! channels, window, normalisation), run through tract (the networks), or a classical model
+//! file (`terrain_classical::file`, safetensors with the same metadata: DTW-KNN, ROCKET,
+//! MiniRocket). The file's first bytes say which. Loading checks that the model takes what the
+//! metadata declares, so a file that does not fit fails here, with its name, rather than at the
+//! first window.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -11,6 +14,8 @@ use std::sync::Arc;
 use common::messages::ModelId;
 use common::model::ModelMetadata;
 use sha2::{Digest, Sha256};
+use terrain_classical::ClassicalModel;
+use terrain_classical::file::looks_like_safetensors;
 use tract_onnx::prelude::*;
 use tract_onnx::tract_hir::infer::Factoid;
 
@@ -34,6 +39,11 @@ pub enum ModelError {
     BadMetadata { path: PathBuf, reason: String },
     #[error("{path}: the graph does not fit its metadata: {reason}")]
     GraphMismatch { path: PathBuf, reason: String },
+    #[error("{path}: not a usable classical model file: {source}")]
+    Classical {
+        path: PathBuf,
+        source: terrain_classical::ClassicalError,
+    },
     #[error("{path}: tract cannot run this model: {reason}")]
     Tract { path: PathBuf, reason: String },
     #[error(
@@ -52,22 +62,33 @@ pub enum ModelError {
 /// One inference's results, row-major.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Inference {
+    /// The class each window is given: the most probable, or for DTW-KNN the vote's winner
+    /// (whose ties go to the nearest neighbour).
+    pub classes: Vec<usize>,
     /// `batch x classes`.
     pub probabilities: Vec<f32>,
     /// `batch x length x modalities`, for models with a Modality Attention Layer.
     pub modality_weights: Option<Vec<f32>>,
 }
 
-/// A loaded model, optimised by tract for a fixed batch size.
+/// A loaded model, prepared for a fixed batch size.
 pub struct TerrainModel {
     path: PathBuf,
     metadata: ModelMetadata,
     id: ModelId,
     batch: usize,
-    plan: Arc<TypedRunnableModel>,
-    /// Output indices of the probabilities and, if present, the modality weights.
-    probabilities: usize,
-    modality_weights: Option<usize>,
+    runtime: Runtime,
+}
+
+enum Runtime {
+    /// A network, optimised by tract.
+    Onnx {
+        plan: Arc<TypedRunnableModel>,
+        /// Output indices of the probabilities and, if present, the modality weights.
+        probabilities: usize,
+        modality_weights: Option<usize>,
+    },
+    Classical(ClassicalModel),
 }
 
 impl std::fmt::Debug for TerrainModel {
@@ -82,15 +103,21 @@ impl std::fmt::Debug for TerrainModel {
 
 /// Reads just the metadata of a model file.
 pub fn read_metadata(path: &Path) -> Result<ModelMetadata, ModelError> {
-    let bytes = read(path)?;
-    Ok(parse(path, &bytes)?.1)
+    Ok(read_metadata_and_id(path)?.0)
 }
 
 /// A model file's metadata and the id its predictions carry, without building the model (the
 /// recorder names the classes and checks that predictions come from this file).
 pub fn read_metadata_and_id(path: &Path) -> Result<(ModelMetadata, ModelId), ModelError> {
     let bytes = read(path)?;
-    let metadata = parse(path, &bytes)?.1;
+    let metadata = if looks_like_safetensors(&bytes) {
+        terrain_classical::file::read_metadata(&bytes).map_err(|source| ModelError::Classical {
+            path: path.to_owned(),
+            source,
+        })?
+    } else {
+        parse(path, &bytes)?.1
+    };
     let id = model_id(&metadata, &bytes);
     Ok((metadata, id))
 }
@@ -145,6 +172,20 @@ impl TerrainModel {
     /// Loads `path` and prepares it to classify `batch` windows per call.
     pub fn load(path: &Path, batch: usize) -> Result<Self, ModelError> {
         let bytes = read(path)?;
+        if looks_like_safetensors(&bytes) {
+            let (metadata, model) =
+                terrain_classical::read_model(&bytes).map_err(|source| ModelError::Classical {
+                    path: path.to_owned(),
+                    source,
+                })?;
+            return Ok(Self {
+                path: path.to_owned(),
+                id: model_id(&metadata, &bytes),
+                metadata,
+                batch,
+                runtime: Runtime::Classical(model),
+            });
+        }
         let (proto, metadata) = parse(path, &bytes)?;
         let id = model_id(&metadata, &bytes);
         let tract_error = |e: TractError| ModelError::Tract {
@@ -221,14 +262,24 @@ impl TerrainModel {
             metadata,
             id,
             batch,
-            plan,
-            probabilities,
-            modality_weights,
+            runtime: Runtime::Onnx {
+                plan,
+                probabilities,
+                modality_weights,
+            },
         })
     }
 
     pub fn metadata(&self) -> &ModelMetadata {
         &self.metadata
+    }
+
+    /// The classical model behind this file, if it is one (for benchmarks of its parts).
+    pub fn classical(&self) -> Option<&ClassicalModel> {
+        match &self.runtime {
+            Runtime::Classical(model) => Some(model),
+            Runtime::Onnx { .. } => None,
+        }
     }
 
     pub fn id(&self) -> ModelId {
@@ -256,6 +307,14 @@ impl TerrainModel {
                 channels: self.metadata.channel_count(),
             });
         }
+        let (plan, probabilities, modality_weights) = match &self.runtime {
+            Runtime::Onnx {
+                plan,
+                probabilities,
+                modality_weights,
+            } => (plan, *probabilities, *modality_weights),
+            Runtime::Classical(model) => return Ok(self.classify_classical(model, windows)),
+        };
         let tract_error = |e: TractError| ModelError::Tract {
             path: self.path.clone(),
             reason: format!("{e:#}"),
@@ -266,7 +325,7 @@ impl TerrainModel {
             self.metadata.channel_count(),
         ];
         let input = Tensor::from_shape(&shape, windows).map_err(tract_error)?;
-        let outputs = self.plan.run(tvec!(input.into())).map_err(tract_error)?;
+        let outputs = plan.run(tvec!(input.into())).map_err(tract_error)?;
         let flat = |index: usize| -> Result<Vec<f32>, ModelError> {
             Ok(outputs[index]
                 .to_plain_array_view::<f32>()
@@ -275,9 +334,42 @@ impl TerrainModel {
                 .copied()
                 .collect())
         };
+        let probabilities = flat(probabilities)?;
+        let classes = probabilities
+            .chunks(self.metadata.class_count())
+            .map(|row| {
+                row.iter()
+                    .enumerate()
+                    .max_by(|a, b| a.1.total_cmp(b.1))
+                    .map_or(0, |(i, _)| i)
+            })
+            .collect();
         Ok(Inference {
-            probabilities: flat(self.probabilities)?,
-            modality_weights: self.modality_weights.map(flat).transpose()?,
+            classes,
+            probabilities,
+            modality_weights: modality_weights.map(flat).transpose()?,
         })
+    }
+
+    /// Z-scores each window with the file's normalisation (as the ONNX graphs do inside) and
+    /// classifies it.
+    fn classify_classical(&self, model: &ClassicalModel, windows: &[f32]) -> Inference {
+        let per_window = windows.len() / self.batch;
+        let channels = self.metadata.channel_count();
+        let mut z = vec![0f32; per_window];
+        let mut inference = Inference {
+            classes: Vec::with_capacity(self.batch),
+            probabilities: Vec::with_capacity(self.batch * self.metadata.class_count()),
+            modality_weights: None,
+        };
+        for window in windows.chunks(per_window) {
+            z.copy_from_slice(window);
+            z.chunks_mut(channels)
+                .for_each(|sample| self.metadata.normalisation.normalise_sample(sample));
+            let answer = model.classify(&z);
+            inference.classes.push(answer.class);
+            inference.probabilities.extend(answer.probabilities);
+        }
+        inference
     }
 }

@@ -11,17 +11,32 @@ use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use serde::Serialize;
 use terrain_inference::TerrainModel;
 
+use rayon::prelude::*;
+use terrain_classical::Band;
+
+use crate::classical::{ClassicalFit, ClassicalSpec, classical_metadata, fit_classical};
 use crate::haptr2::{Haptr2Config, Variant};
-use crate::onnx_export::{export_haptr2, haptr2_metadata};
-use crate::train::{EpochRecord, TrainConfig, train_haptr2};
+use crate::network::{Architecture, NetworkConfig};
+use crate::onnx_export::{export_network, network_metadata};
+use crate::train::{EpochRecord, TrainConfig, train_network};
 use common::dataset_files::{LoadedDataset, load_dataset, write_dataset};
 
 type CommandResult = Result<(), Box<dyn Error>>;
 
-/// The architectures the tool trains.
+/// The architectures the tool trains or fits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ModelKind {
     Haptr2,
+    /// HAPTR (v1): learned positional embedding, no MAL, no BatchNorm head.
+    Haptr,
+    /// Temporal convolutional network (Light / Base / Large as in SPEC 4.3).
+    Tcn,
+    /// k-nearest neighbours under multivariate DTW (a classical model file).
+    DtwKnn,
+    /// ROCKET, every kernel on every channel, with a ridge head (a classical model file).
+    Rocket,
+    /// MiniRocket, multivariate, with a ridge head (a classical model file).
+    Minirocket,
 }
 
 /// Reference data shapes for `terrain params`.
@@ -52,12 +67,18 @@ pub fn synth(seed: u64, out: &Path) -> CommandResult {
 }
 
 pub fn params(model: ModelKind, variant: Variant, modality_attention: bool, shape: Shape) -> CommandResult {
-    let ModelKind::Haptr2 = model;
+    if model != ModelKind::Haptr2 {
+        return Err(format!(
+            "{model:?} has no fixed parameter count: its size depends on the training data (fit one and read `parameters` in its metadata)"
+        )
+        .into());
+    }
     let (window_length, channels, modalities, classes) = match shape {
         Shape::Putany => (160, 6, vec![0..3, 3..6], 8),
         Shape::Qcat => (662, 22, vec![0..12, 12..22], 6),
     };
     let config = Haptr2Config {
+        version: crate::haptr2::HaptrVersion::V2,
         variant,
         modality_attention,
         window_length,
@@ -88,9 +109,21 @@ pub struct TrainArgs {
     /// A directory written by `terrain synth`, or synthetic:SEED.
     #[arg(long)]
     pub data: String,
-    /// The ONNX file to write.
+    /// The model file to write (ONNX for networks, safetensors for classical models).
     #[arg(long)]
     pub out: PathBuf,
+    /// DTW-KNN: neighbours that vote.
+    #[arg(long, default_value_t = 3)]
+    pub k: usize,
+    /// DTW-KNN: Sakoe-Chiba band radius in samples (default: the full window, as the paper).
+    #[arg(long)]
+    pub band: Option<usize>,
+    /// ROCKET: random kernels, each applied to every channel.
+    #[arg(long, default_value_t = 10_000)]
+    pub kernels: usize,
+    /// MiniRocket: features (rounded down to a multiple of 84).
+    #[arg(long, default_value_t = 10_000)]
+    pub features: usize,
     #[arg(long, default_value_t = 40)]
     pub epochs: usize,
     #[arg(long, default_value_t = 0)]
@@ -129,10 +162,109 @@ struct TrainingRecord<'a> {
 }
 
 pub fn train(args: &TrainArgs) -> CommandResult {
-    let ModelKind::Haptr2 = args.model;
+    let spec = match args.model {
+        ModelKind::Haptr2 => return train_network_model(args, Architecture::Haptr2),
+        ModelKind::Haptr => return train_network_model(args, Architecture::HaptrV1),
+        ModelKind::Tcn => return train_network_model(args, Architecture::Tcn),
+        ModelKind::DtwKnn => ClassicalSpec::DtwKnn {
+            k: args.k,
+            band: args.band.map_or(Band::Full, |radius| Band::SakoeChiba { radius }),
+        },
+        ModelKind::Rocket => ClassicalSpec::Rocket {
+            kernels: args.kernels,
+            seed: args.seed,
+        },
+        ModelKind::Minirocket => ClassicalSpec::MiniRocket {
+            features: args.features,
+            seed: args.seed,
+        },
+    };
+    fit_classical_model(args, spec)
+}
+
+/// The JSON record written next to a classical model.
+#[derive(Debug, Serialize)]
+struct FitRecord<'a> {
+    command: &'a str,
+    data: &'a str,
+    fit: &'a ClassicalFit,
+    metadata: &'a ModelMetadata,
+    test: &'a ClassificationReport,
+}
+
+fn fit_classical_model(args: &TrainArgs, spec: ClassicalSpec) -> CommandResult {
     let data = load_dataset(&args.data)?;
     let info = &data.dataset.info;
-    let config = Haptr2Config::for_data(args.variant, !args.no_mal, info);
+    let (model, fit) = fit_classical(spec, &data, true)?;
+    let metadata = classical_metadata(&model, spec, info, &data);
+    write_model_file(&args.out, &terrain_classical::write_model(&model, &metadata))?;
+    let model = TerrainModel::load(&args.out, 1)?;
+    let test = ClassificationReport::new(&info.class_names, &evaluate(&model, &data.dataset.test)?);
+    println!(
+        "\nfitted {} in {:.0} s{}; test split:\n",
+        metadata.display_name(),
+        fit.seconds,
+        fit.penalty
+            .map(|p| format!(" (ridge penalty {p:.3e} chosen by leave-one-out)"))
+            .unwrap_or_default()
+    );
+    print!("{}", test.to_markdown());
+    let record = FitRecord {
+        command: &args.command_line,
+        data: &args.data,
+        fit: &fit,
+        metadata: &metadata,
+        test: &test,
+    };
+    let json_path = args.out.with_extension("json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&record)?)?;
+    let card_path = args.out.with_extension("md");
+    let mut card = format!(
+        "# {name}\n\n`{file}`: {model} ({variant}), {values} stored values, fitted on {dataset} in {seconds:.0} s.\n\n\
+         ## How it was made\n\n```sh\n{command}\n```\n\n",
+        name = metadata.display_name(),
+        file = args
+            .out
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+            .unwrap_or_default(),
+        model = metadata.model,
+        variant = metadata.variant,
+        values = metadata.parameters,
+        dataset = metadata.dataset,
+        seconds = fit.seconds,
+        command = args.command_line,
+    );
+    if let Some(penalty) = fit.penalty {
+        card.push_str(&format!(
+            "{} features; ridge penalty {penalty:.3e}, chosen on the training split by leave-one-out \
+             over logspace(-3, 3, 10).\n\n",
+            fit.features.unwrap_or(0)
+        ));
+    }
+    card.push_str("## Test split (evaluated once, through the classifier's runtime)\n\n");
+    card.push_str(&test.to_markdown());
+    std::fs::write(&card_path, card)?;
+    println!(
+        "\nwrote {}, {} and {}",
+        args.out.display(),
+        card_path.display(),
+        json_path.display()
+    );
+    Ok(())
+}
+
+fn write_model_file(path: &Path, bytes: &[u8]) -> CommandResult {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)?;
+    }
+    std::fs::write(path, bytes).map_err(|e| format!("cannot write {}: {e}", path.display()).into())
+}
+
+fn train_network_model(args: &TrainArgs, architecture: Architecture) -> CommandResult {
+    let data = load_dataset(&args.data)?;
+    let info = &data.dataset.info;
+    let config = NetworkConfig::for_data(architecture, args.variant, !args.no_mal, info);
     let train_config = TrainConfig {
         epochs: args.epochs,
         batch_size: args.batch_size,
@@ -145,7 +277,7 @@ pub fn train(args: &TrainArgs) -> CommandResult {
         .checkpoint_dir
         .clone()
         .unwrap_or_else(|| args.out.with_extension("checkpoint"));
-    let outcome = train_haptr2(
+    let outcome = train_network(
         &config,
         &data,
         &train_config,
@@ -153,12 +285,8 @@ pub fn train(args: &TrainArgs) -> CommandResult {
         args.resume,
         true,
     )?;
-    let metadata = haptr2_metadata(&config, &outcome.model, info, &data.normalisation);
-    if let Some(parent) = args.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)?;
-    }
-    std::fs::write(&args.out, export_haptr2(&outcome.model, &metadata))
-        .map_err(|e| format!("cannot write {}: {e}", args.out.display()))?;
+    let metadata = network_metadata(&config, &outcome.model, info, &data.normalisation);
+    write_model_file(&args.out, &export_network(&outcome.model, &metadata))?;
 
     // The test split, once, for the model chosen on validation, through the exported file.
     let model = TerrainModel::load(&args.out, 1)?;
@@ -258,24 +386,23 @@ fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {
     card
 }
 
-/// Classifies every window of `set` through the model file, one window at a time.
+/// Classifies every window of `set` through the model file, one window per call (the
+/// windows shared out over rayon's threads).
 pub fn evaluate(model: &TerrainModel, set: &WindowSet) -> Result<ConfusionMatrix, Box<dyn Error>> {
+    let predicted: Vec<usize> = (0..set.len())
+        .into_par_iter()
+        .map(|i| {
+            let window = set.window(i);
+            model
+                .infer(window.as_slice().expect("contiguous windows"))
+                .map(|inference| inference.classes[0])
+        })
+        .collect::<Result<_, _>>()?;
     let mut matrix = ConfusionMatrix::new(model.metadata().class_count());
-    for (i, &label) in set.labels.iter().enumerate() {
-        let window = set.window(i);
-        let inference = model.infer(window.as_slice().expect("contiguous windows"))?;
-        let predicted = argmax(&inference.probabilities);
-        matrix.record(usize::from(label), predicted)?;
+    for (&label, &class) in set.labels.iter().zip(&predicted) {
+        matrix.record(usize::from(label), class)?;
     }
     Ok(matrix)
-}
-
-fn argmax(values: &[f32]) -> usize {
-    values
-        .iter()
-        .enumerate()
-        .max_by(|a, b| a.1.total_cmp(b.1))
-        .map_or(0, |(i, _)| i)
 }
 
 /// Checks that a model takes the data set's windows and names its classes.
@@ -321,52 +448,143 @@ pub fn eval(model_path: &Path, data: &str, json: Option<&Path>) -> CommandResult
     Ok(())
 }
 
-/// `terrain bench`: tract single-window latency of a model file and the burn training step of
-/// its architecture, measured in this one process on windows of a small synthetic campaign.
-pub fn bench(model_path: &Path, inferences: usize, train_steps: usize, batch_size: usize) -> CommandResult {
-    let model = TerrainModel::load(model_path, 1)?;
-    let meta = model.metadata().clone();
-    let mut config = SyntheticConfig::with_seed(99);
-    config.walks_per_terrain = [3; 8];
-    config.walk_duration_s = (8.0, 10.0);
-    let data = LoadedDataset::from_dataset(synthetic_dataset(&config)?.dataset);
-    check_fit(&model, &data.dataset.info, "synthetic (seed 99)")?;
-    let windows = &data.dataset.train;
-
+/// Single-window inference latency on this thread, in nanoseconds: `inferences` calls on the
+/// windows of `set` in turn, after 100 untimed calls that warm caches and scratch buffers.
+pub fn time_inference(
+    model: &TerrainModel,
+    set: &WindowSet,
+    inferences: usize,
+) -> Result<hdrhistogram::Histogram<u64>, Box<dyn Error>> {
     let mut latency = common::metrics::latency_histogram();
     for i in 0..inferences + 100 {
-        let window = windows.window(i % windows.len());
+        let window = set.window(i % set.len());
         let input = window.as_slice().expect("contiguous windows");
         let started = std::time::Instant::now();
         let inference = model.infer(input)?;
         let elapsed = started.elapsed();
         std::hint::black_box(inference);
-        // The first 100 calls warm caches and tract's scratch buffers.
         if i >= 100 {
             latency.saturating_record(elapsed.as_nanos() as u64);
         }
     }
-    let haptr2 = Haptr2Config::from_metadata(&meta).map_err(|e| format!("{}: {e}", model_path.display()))?;
-    let steps = crate::train::time_training_steps(&haptr2, &data, batch_size, train_steps);
+    Ok(latency)
+}
+
+/// Windows of a synthetic campaign no model was trained on (seed 99), for benchmarks.
+pub fn benchmark_windows() -> Result<LoadedDataset, Box<dyn Error>> {
+    let mut config = SyntheticConfig::with_seed(99);
+    config.walks_per_terrain = [3; 8];
+    config.walk_duration_s = (8.0, 10.0);
+    Ok(LoadedDataset::from_dataset(synthetic_dataset(&config)?.dataset))
+}
+
+/// What the DTW benchmark saw.
+struct DtwCounts {
+    queries: usize,
+    search: terrain_classical::SearchCounts,
+    /// Queries whose pruned neighbours equal the brute force's.
+    identical: usize,
+}
+
+/// Times the pruned and the brute-force neighbour search on the first `queries` windows of
+/// `set` (z-scored as the model file says), and checks they agree.
+fn time_dtw_search(
+    knn: &terrain_classical::DtwKnn,
+    meta: &ModelMetadata,
+    set: &WindowSet,
+    queries: usize,
+) -> (
+    hdrhistogram::Histogram<u64>,
+    hdrhistogram::Histogram<u64>,
+    DtwCounts,
+) {
+    let mut pruned = common::metrics::latency_histogram();
+    let mut brute = common::metrics::latency_histogram();
+    let mut counts = DtwCounts {
+        queries: 0,
+        search: Default::default(),
+        identical: 0,
+    };
+    for i in 0..queries.min(set.len()) {
+        let mut query: Vec<f32> = set.window(i).iter().copied().collect();
+        query
+            .chunks_mut(meta.channel_count())
+            .for_each(|s| meta.normalisation.normalise_sample(s));
+        let started = std::time::Instant::now();
+        let (found, search) = knn.neighbours(&query);
+        pruned.saturating_record(started.elapsed().as_nanos() as u64);
+        let started = std::time::Instant::now();
+        let expected = knn.neighbours_brute_force(&query);
+        brute.saturating_record(started.elapsed().as_nanos() as u64);
+        counts.queries += 1;
+        counts.search += search;
+        counts.identical += usize::from(found == expected);
+    }
+    (pruned, brute, counts)
+}
+
+/// `terrain bench`: single-window latency of a model file and the burn training step of
+/// its architecture, measured in this one process on windows of a small synthetic campaign.
+pub fn bench(model_path: &Path, inferences: usize, train_steps: usize, batch_size: usize) -> CommandResult {
+    let model = TerrainModel::load(model_path, 1)?;
+    let meta = model.metadata().clone();
+    let data = benchmark_windows()?;
+    check_fit(&model, &data.dataset.info, "synthetic (seed 99)")?;
+    let windows = &data.dataset.train;
+
+    let latency = time_inference(&model, windows, inferences)?;
     let inference = common::metrics::LatencySummary::from_nanos(&latency);
-    let training = common::metrics::LatencySummary::from_nanos(&steps);
     println!(
         "{} ({}), one thread:\n",
         meta.display_name(),
         model_path.display()
     );
-    print!(
-        "{}",
-        common::metrics::LatencySummary::markdown(&[
-            ("tract inference, 1 window", inference),
-            (&format!("burn training step, batch {batch_size}"), training),
-        ])
-    );
+    let mut rows = vec![("inference, 1 window".to_owned(), inference)];
+    // Networks: also the training step of the architecture (classical models have none).
+    let training = match NetworkConfig::from_metadata(&meta) {
+        Ok(network) if train_steps > 0 => {
+            let steps = crate::train::time_training_steps(&network, &data, batch_size, train_steps);
+            let training = common::metrics::LatencySummary::from_nanos(&steps);
+            rows.push((format!("burn training step, batch {batch_size}"), training));
+            Some(training)
+        }
+        _ => None,
+    };
+    let mut notes = String::new();
+    if let Some(terrain_classical::ClassicalModel::DtwKnn(knn)) = model.classical() {
+        let (pruned, brute, counts) = time_dtw_search(knn, &meta, windows, inferences.min(50));
+        let summary = |h| common::metrics::LatencySummary::from_nanos(h);
+        let (pruned, brute) = (summary(&pruned), summary(&brute));
+        rows.push(("DTW search, pruned".to_owned(), pruned));
+        rows.push(("DTW search, brute force".to_owned(), brute));
+        let n = knn.labels().len() as f64 * counts.queries as f64;
+        notes = format!(
+            "\nDTW-KNN over {} training windows, {} queries: brute force / pruned p50 = {:.1}x. \
+             Per query and candidate: {:.1} % never looked at past LB_Kim, {:.1} % pruned by LB_Keogh \
+             (query envelope), {:.1} % by LB_Keogh (candidate envelope), {:.1} % DTW started of which \
+             {:.1} % abandoned early; the same neighbours as the brute force in every query: {}.\n",
+            knn.labels().len(),
+            counts.queries,
+            brute.p50 / pruned.p50,
+            100.0 * counts.search.stopped_by_kim as f64 / n,
+            100.0 * counts.search.pruned_by_keogh_query as f64 / n,
+            100.0 * counts.search.pruned_by_keogh_candidate as f64 / n,
+            100.0 * counts.search.dtw_started as f64 / n,
+            100.0 * counts.search.dtw_abandoned as f64 / counts.search.dtw_started.max(1) as f64,
+            counts.identical == counts.queries,
+        );
+    }
+    let rows: Vec<(&str, common::metrics::LatencySummary)> =
+        rows.iter().map(|(n, s)| (n.as_str(), *s)).collect();
+    print!("{}", common::metrics::LatencySummary::markdown(&rows));
+    print!("{notes}");
     println!(
-        "\ninference p50 {:.3} ms, p99 {:.3} ms; training step median {:.3} s",
+        "\ninference p50 {:.3} ms, p99 {:.3} ms{}",
         inference.p50 / 1e3,
         inference.p99 / 1e3,
-        training.p50 / 1e6
+        training
+            .map(|t| format!("; training step median {:.3} s", t.p50 / 1e6))
+            .unwrap_or_default()
     );
     Ok(())
 }

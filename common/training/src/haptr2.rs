@@ -1,9 +1,12 @@
 //! HAPTR2 (Bednarek et al., 2022; the authors' `HAPTR_ModAtt`) in burn, exactly as SPEC 4.1:
 //! the Modality Attention Layer, a sinusoidal-position transformer encoder, feature-wise average
-//! pooling and a BatchNorm head.
+//! pooling and a BatchNorm head. Its predecessor HAPTR (v1, SPEC 4.2) is the same encoder with a
+//! learned positional embedding and a head of Dropout(0.2) and Linear, no BatchNorm and no MAL:
+//! one struct serves both, [`HaptrVersion`] says which.
 
 use std::ops::Range;
 
+use burn::module::Param;
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
 use burn::nn::{
     BatchNorm, BatchNormConfig, Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig,
@@ -54,9 +57,31 @@ impl Variant {
     }
 }
 
-/// The shape of the data and the choices that make one HAPTR2.
+/// HAPTR (2021) or HAPTR2 (2022).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HaptrVersion {
+    V1,
+    V2,
+}
+
+impl HaptrVersion {
+    /// The architecture name in a model file's metadata.
+    pub fn model_name(self) -> &'static str {
+        match self {
+            HaptrVersion::V1 => "haptr",
+            HaptrVersion::V2 => "haptr2",
+        }
+    }
+}
+
+/// Dropout before HAPTR v1's classifier.
+pub const V1_HEAD_DROPOUT: f64 = 0.2;
+
+/// The shape of the data and the choices that make one HAPTR2 (or HAPTR).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Haptr2Config {
+    pub version: HaptrVersion,
     pub variant: Variant,
     /// With the Modality Attention Layer (the paper's default) or without (its ablation).
     pub modality_attention: bool,
@@ -71,6 +96,7 @@ impl Haptr2Config {
     /// The model for a data set's windows, classes and modalities.
     pub fn for_data(variant: Variant, modality_attention: bool, info: &common::dataset::DatasetInfo) -> Self {
         Self {
+            version: HaptrVersion::V2,
             variant,
             modality_attention,
             window_length: info.window_length,
@@ -82,10 +108,14 @@ impl Haptr2Config {
 
     /// The architecture a model file declares, to build it again (for benchmarks).
     pub fn from_metadata(meta: &common::model::ModelMetadata) -> Result<Self, String> {
-        let variant = Variant::from_name(&meta.variant)
-            .filter(|_| meta.model == "haptr2")
-            .ok_or_else(|| format!("not a HAPTR2 model: {} {}", meta.model, meta.variant))?;
+        let version = [HaptrVersion::V1, HaptrVersion::V2]
+            .into_iter()
+            .find(|v| v.model_name() == meta.model);
+        let (version, variant) = version
+            .zip(Variant::from_name(&meta.variant))
+            .ok_or_else(|| format!("not a HAPTR model: {} {}", meta.model, meta.variant))?;
         Ok(Self {
+            version,
             variant,
             modality_attention: meta.modality_attention,
             window_length: meta.window_length,
@@ -97,13 +127,29 @@ impl Haptr2Config {
 
     pub fn init(&self, device: &Device) -> Haptr2 {
         let (layers, heads) = self.variant.layers_and_heads();
-        let attention = self
-            .modality_attention
-            .then(|| ModalityAttention::new(self, device));
-        let attended = if self.modality_attention {
+        let v2 = self.version == HaptrVersion::V2;
+        let modality_attention = self.modality_attention && v2;
+        let attention = modality_attention.then(|| ModalityAttention::new(self, device));
+        let attended = if modality_attention {
             self.modalities.len()
         } else {
             0
+        };
+        let positions = if v2 {
+            Positions::Sinusoidal(Tensor::from_data(
+                TensorData::new(
+                    sinusoidal_positions(self.window_length, MODEL_WIDTH),
+                    [1, self.window_length, MODEL_WIDTH],
+                ),
+                device,
+            ))
+        } else {
+            // PyTorch's nn.Parameter(torch.randn(...)) for a learned embedding.
+            Positions::Learned(Param::from_tensor(Tensor::random(
+                [1, self.window_length, MODEL_WIDTH],
+                burn::tensor::Distribution::Normal(0.0, 1.0),
+                device,
+            )))
         };
         Haptr2 {
             attention,
@@ -111,13 +157,7 @@ impl Haptr2Config {
             embedding_norm: LayerNormConfig::new(MODEL_WIDTH)
                 .with_epsilon(NORM_EPSILON)
                 .init(device),
-            positions: Tensor::from_data(
-                TensorData::new(
-                    sinusoidal_positions(self.window_length, MODEL_WIDTH),
-                    [1, self.window_length, MODEL_WIDTH],
-                ),
-                device,
-            ),
+            positions,
             encoder: TransformerEncoderConfig::new(MODEL_WIDTH, FEED_FORWARD, heads, layers)
                 .with_dropout(DROPOUT)
                 .with_layer_norm_eps(NORM_EPSILON)
@@ -125,10 +165,12 @@ impl Haptr2Config {
             final_norm: LayerNormConfig::new(MODEL_WIDTH)
                 .with_epsilon(NORM_EPSILON)
                 .init(device),
-            head_norm: BatchNormConfig::new(self.window_length)
-                .with_epsilon(NORM_EPSILON)
-                .init(device),
-            head_dropout: DropoutConfig::new(DROPOUT).init(),
+            head_norm: v2.then(|| {
+                BatchNormConfig::new(self.window_length)
+                    .with_epsilon(NORM_EPSILON)
+                    .init(device)
+            }),
+            head_dropout: DropoutConfig::new(if v2 { DROPOUT } else { V1_HEAD_DROPOUT }).init(),
             classifier: LinearConfig::new(self.window_length, self.classes).init(device),
         }
     }
@@ -225,17 +267,35 @@ impl ModalityAttention {
     }
 }
 
-/// HAPTR2; see the module documentation.
+/// The positional encoding added after the signal encoder, `[1, length, width]`.
+#[derive(Module, Debug)]
+pub enum Positions {
+    /// HAPTR2's fixed sinusoids (a constant, not a parameter).
+    Sinusoidal(Tensor<3>),
+    /// HAPTR's learned embedding.
+    Learned(Param<Tensor<3>>),
+}
+
+impl Positions {
+    pub fn value(&self) -> Tensor<3> {
+        match self {
+            Positions::Sinusoidal(table) => table.clone(),
+            Positions::Learned(table) => table.val(),
+        }
+    }
+}
+
+/// HAPTR2 or HAPTR; see the module documentation.
 #[derive(Module, Debug)]
 pub struct Haptr2 {
     pub attention: Option<ModalityAttention>,
     pub embedding: Linear,
     pub embedding_norm: LayerNorm,
-    /// `[1, length, width]`, a constant (not a parameter).
-    pub positions: Tensor<3>,
+    pub positions: Positions,
     pub encoder: TransformerEncoder,
     pub final_norm: LayerNorm,
-    pub head_norm: BatchNorm,
+    /// HAPTR2 only.
+    pub head_norm: Option<BatchNorm>,
     pub head_dropout: Dropout,
     pub classifier: Linear,
 }
@@ -260,7 +320,7 @@ impl Haptr2 {
             .flat_map(|a| &a.squeeze_norm)
             .map(running)
             .sum();
-        self.num_params() - running(&self.head_norm) - mal_running
+        self.num_params() - self.head_norm.as_ref().map_or(0, running) - mal_running
     }
 
     /// `x`: z-scored windows `[batch, length, channels]`.
@@ -272,15 +332,17 @@ impl Haptr2 {
             }
             None => (x, None),
         };
-        let encoded = self.embedding_norm.forward(self.embedding.forward(input)) + self.positions.clone();
+        let encoded = self.embedding_norm.forward(self.embedding.forward(input)) + self.positions.value();
         let encoded = self
             .final_norm
             .forward(self.encoder.forward(TransformerEncoderInput::new(encoded)));
         // Feature-wise average pooling: one value per time step.
         let pooled: Tensor<2> = encoded.mean_dim(2).squeeze_dim(2);
-        let logits = self
-            .classifier
-            .forward(self.head_dropout.forward(self.head_norm.forward(pooled)));
+        let pooled = match &self.head_norm {
+            Some(norm) => norm.forward(pooled),
+            None => pooled,
+        };
+        let logits = self.classifier.forward(self.head_dropout.forward(pooled));
         Haptr2Output {
             logits,
             modality_weights,
@@ -301,6 +363,7 @@ mod tests {
         classes: usize,
     ) -> usize {
         Haptr2Config {
+            version: HaptrVersion::V2,
             variant,
             modality_attention: mal,
             window_length: length,
@@ -339,6 +402,25 @@ mod tests {
     }
 
     #[test]
+    fn haptr_v1_has_a_learned_embedding_and_no_batch_norm() {
+        let config = Haptr2Config {
+            version: HaptrVersion::V1,
+            variant: Variant::Light,
+            modality_attention: false,
+            window_length: 160,
+            channels: 6,
+            modalities: vec![0..3, 3..6],
+            classes: 8,
+        };
+        // HAPTR2 Light without MAL (12,568), less the head's BatchNorm (2 x 160), plus the
+        // learned embedding (160 x 16).
+        assert_eq!(
+            config.init(&Device::flex()).parameter_count(),
+            12_568 - 320 + 2_560
+        );
+    }
+
+    #[test]
     fn positional_encoding_follows_the_formula() {
         let table = sinusoidal_positions(3, 16);
         assert_eq!(table[0], 0.0);
@@ -353,6 +435,7 @@ mod tests {
     fn forward_shapes() {
         let device = Device::flex();
         let model = Haptr2Config {
+            version: HaptrVersion::V2,
             variant: Variant::Light,
             modality_attention: true,
             window_length: 160,

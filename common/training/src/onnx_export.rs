@@ -1,5 +1,6 @@
-//! HAPTR2 written out as an ONNX graph, by hand, through `tract_onnx::pb` (the ONNX protobuf
-//! structs) and prost: burn has no ONNX exporter, and the graph is small enough to spell out.
+//! The networks written out as ONNX graphs, by hand, through `tract_onnx::pb` (the ONNX
+//! protobuf structs) and prost: burn has no ONNX exporter, and the graphs are small enough to
+//! spell out.
 //!
 //! The graph takes raw sensor windows `windows: [batch, length, channels]` and applies the
 //! training normalisation itself, then the eval-mode network (dropout is the identity; every
@@ -20,7 +21,9 @@ use tract_onnx::pb::{
     tensor_proto::DataType, tensor_shape_proto, type_proto,
 };
 
-use crate::haptr2::{Haptr2, Haptr2Config, ModalityAttention, NORM_EPSILON};
+use crate::haptr2::{Haptr2, ModalityAttention, NORM_EPSILON};
+use crate::network::{Network, NetworkConfig};
+use crate::tcn::{Tcn, WeightNormConv1d};
 
 pub const INPUT: &str = "windows";
 pub const PROBABILITIES: &str = "probabilities";
@@ -28,18 +31,18 @@ pub const LOGITS: &str = "logits";
 pub const MODALITY_WEIGHTS: &str = "modality_weights";
 const OPSET: i64 = 17;
 
-/// The metadata a HAPTR2 trained on `info` (normalised with `normalisation`) carries.
-pub fn haptr2_metadata(
-    config: &Haptr2Config,
-    model: &Haptr2,
+/// The metadata a network trained on `info` (normalised with `normalisation`) carries.
+pub fn network_metadata(
+    config: &NetworkConfig,
+    model: &Network,
     info: &DatasetInfo,
     normalisation: &ChannelStats,
 ) -> ModelMetadata {
     ModelMetadata {
         format_version: ModelMetadata::FORMAT_VERSION,
-        model: "haptr2".into(),
-        variant: config.variant.name().into(),
-        modality_attention: config.modality_attention,
+        model: config.model_name().into(),
+        variant: config.variant().name().into(),
+        modality_attention: model.has_modality_attention(),
         parameters: model.parameter_count(),
         class_names: info.class_names.clone(),
         channel_names: info.channel_names.clone(),
@@ -53,7 +56,7 @@ pub fn haptr2_metadata(
 }
 
 /// Encodes `model` (switched to eval mode here) with its metadata as ONNX bytes.
-pub fn export_haptr2(model: &Haptr2, metadata: &ModelMetadata) -> Vec<u8> {
+pub fn export_network(model: &Network, metadata: &ModelMetadata) -> Vec<u8> {
     let model = model.valid();
     let mut g = GraphBuilder::default();
     let stats = &metadata.normalisation;
@@ -64,45 +67,126 @@ pub fn export_haptr2(model: &Haptr2, metadata: &ModelMetadata) -> Vec<u8> {
     let z = g.op("Div", &[&centred, &std], vec![]);
 
     let mut outputs = vec![];
-    let encoder_input = match &model.attention {
-        Some(mal) => {
-            let (attended, weights) = modality_attention(&mut g, mal, &z);
-            g.rename(&weights, MODALITY_WEIGHTS);
-            outputs.push((
-                MODALITY_WEIGHTS,
-                vec![metadata.window_length, mal.modality_start.len()],
-            ));
-            g.op("Concat", &[&z, &attended], vec![int("axis", 2)])
-        }
-        None => z,
+    let logits = match &model {
+        Network::Haptr(haptr) => haptr_graph(&mut g, haptr, &z, metadata, &mut outputs),
+        Network::Tcn(tcn) => tcn_graph(&mut g, tcn, &z),
     };
-    let embedded = linear(&mut g, &model.embedding, &encoder_input);
-    let embedded = layer_norm(&mut g, &model.embedding_norm, &embedded);
-    let positions = model.positions.clone();
-    let dims = positions.dims();
-    let positions = g.constant("positions", &dims, &values(positions));
-    let mut x = g.op("Add", &[&embedded, &positions], vec![]);
-
-    for layer in &model.encoder.layers {
-        let attended = self_attention(&mut g, &layer.mha, &x);
-        let residual = g.op("Add", &[&x, &attended], vec![]);
-        x = layer_norm(&mut g, &layer.norm_1, &residual);
-        let inner = linear(&mut g, &layer.pwff.linear_inner, &x);
-        let inner = gelu(&mut g, &inner);
-        let outer = linear(&mut g, &layer.pwff.linear_outer, &inner);
-        let residual = g.op("Add", &[&x, &outer], vec![]);
-        x = layer_norm(&mut g, &layer.norm_2, &residual);
-    }
-    let x = layer_norm(&mut g, &model.final_norm, &x);
-    let pooled = g.op("ReduceMean", &[&x], vec![ints("axes", &[2]), int("keepdims", 0)]);
-    let normed = batch_norm_last_axis(&mut g, &model.head_norm, &pooled);
-    let logits = linear(&mut g, &model.classifier, &normed);
     g.rename(&logits, LOGITS);
     let probabilities = g.op("Softmax", &[LOGITS], vec![int("axis", -1)]);
     g.rename(&probabilities, PROBABILITIES);
     let classes = metadata.class_count();
     outputs.insert(0, (LOGITS, vec![classes]));
     outputs.insert(0, (PROBABILITIES, vec![classes]));
+    encode(g, metadata, &outputs)
+}
+
+/// HAPTR2 or HAPTR on the z-scored input; returns the logits (and adds the MAL's weights to
+/// `outputs`).
+fn haptr_graph(
+    g: &mut GraphBuilder,
+    model: &Haptr2,
+    z: &str,
+    metadata: &ModelMetadata,
+    outputs: &mut Vec<(&'static str, Vec<usize>)>,
+) -> String {
+    let encoder_input = match &model.attention {
+        Some(mal) => {
+            let (attended, weights) = modality_attention(g, mal, z);
+            g.rename(&weights, MODALITY_WEIGHTS);
+            outputs.push((
+                MODALITY_WEIGHTS,
+                vec![metadata.window_length, mal.modality_start.len()],
+            ));
+            g.op("Concat", &[z, &attended], vec![int("axis", 2)])
+        }
+        None => z.to_owned(),
+    };
+    let embedded = linear(g, &model.embedding, &encoder_input);
+    let embedded = layer_norm(g, &model.embedding_norm, &embedded);
+    let positions = model.positions.value();
+    let dims = positions.dims();
+    let positions = g.constant("positions", &dims, &values(positions));
+    let mut x = g.op("Add", &[&embedded, &positions], vec![]);
+
+    for layer in &model.encoder.layers {
+        let attended = self_attention(g, &layer.mha, &x);
+        let residual = g.op("Add", &[&x, &attended], vec![]);
+        x = layer_norm(g, &layer.norm_1, &residual);
+        let inner = linear(g, &layer.pwff.linear_inner, &x);
+        let inner = gelu(g, &inner);
+        let outer = linear(g, &layer.pwff.linear_outer, &inner);
+        let residual = g.op("Add", &[&x, &outer], vec![]);
+        x = layer_norm(g, &layer.norm_2, &residual);
+    }
+    let x = layer_norm(g, &model.final_norm, &x);
+    let pooled = g.op("ReduceMean", &[&x], vec![ints("axes", &[2]), int("keepdims", 0)]);
+    let normed = match &model.head_norm {
+        Some(norm) => batch_norm_last_axis(g, norm, &pooled),
+        None => pooled,
+    };
+    linear(g, &model.classifier, &normed)
+}
+
+/// The TCN on the z-scored input; returns the logits.
+fn tcn_graph(g: &mut GraphBuilder, model: &Tcn, z: &str) -> String {
+    // [batch, channels, length], as the convolutions take it.
+    let mut x = g.op("Transpose", &[z], vec![ints("perm", &[0, 2, 1])]);
+    for block in &model.blocks {
+        let y = causal_conv(g, &block.first, &x);
+        let y = g.op("Relu", &[&y], vec![]);
+        let y = causal_conv(g, &block.second, &y);
+        let y = g.op("Relu", &[&y], vec![]);
+        let skip = match &block.downsample {
+            // The skip path's Linear over channels is a kernel-1 convolution: W[o, i, 0] =
+            // weight[i, o] (burn stores [in, out]).
+            Some(layer) => {
+                let weight = layer.weight.val();
+                let [inputs, outs] = weight.dims();
+                let weight = values(weight.swap_dims(0, 1));
+                let weight = g.constant("skip_weight", &[outs, inputs, 1], &weight);
+                let bias = layer
+                    .bias
+                    .as_ref()
+                    .map(|b| values(b.val()))
+                    .unwrap_or_else(|| vec![0.0; outs]);
+                let bias = g.constant("skip_bias", &[outs], &bias);
+                g.op("Conv", &[&x, &weight, &bias], vec![ints("kernel_shape", &[1])])
+            }
+            None => x.clone(),
+        };
+        let sum = g.op("Add", &[&y, &skip], vec![]);
+        x = g.op("Relu", &[&sum], vec![]);
+    }
+    // Flattened channel-major, as burn (and PyTorch) reshape [batch, channels, length].
+    let shape = g.int_constant("flat_shape", &[0, -1]);
+    let flat = g.op("Reshape", &[&x, &shape], vec![]);
+    let hidden = linear(g, &model.hidden, &flat);
+    let hidden = g.op("Relu", &[&hidden], vec![]);
+    linear(g, &model.classifier, &hidden)
+}
+
+/// A weight-normalised causal convolution, its weight computed once: `g v / |v|`.
+fn causal_conv(g: &mut GraphBuilder, conv: &WeightNormConv1d, x: &str) -> String {
+    let weight = conv.weight();
+    let dims = weight.dims();
+    let weight = g.constant("conv_weight", &dims, &values(weight));
+    let bias = conv.bias.val();
+    let bias = g.constant("conv_bias", &[dims[0]], &values(bias));
+    let padding = conv.causal_padding() as i64;
+    g.op(
+        "Conv",
+        &[x, &weight, &bias],
+        vec![
+            ints("kernel_shape", &[dims[2] as i64]),
+            ints("dilations", &[conv.dilation as i64]),
+            ints("pads", &[padding, 0]),
+        ],
+    )
+}
+
+/// The model proto around the graph `g` built, with its input, outputs and metadata.
+fn encode(g: GraphBuilder, metadata: &ModelMetadata, outputs: &[(&str, Vec<usize>)]) -> Vec<u8> {
+    let channels = metadata.channel_count();
 
     let graph = GraphProto {
         name: metadata.display_name(),

@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::haptr2::{Haptr2, Haptr2Config};
+use crate::network::{Network, NetworkConfig};
 use common::dataset_files::LoadedDataset;
 
 /// How to train.
@@ -63,7 +63,7 @@ pub struct EpochRecord {
 #[derive(Debug)]
 pub struct TrainOutcome {
     /// The model of the best validation epoch, in eval mode.
-    pub model: Haptr2,
+    pub model: Network,
     pub best_epoch: usize,
     pub history: Vec<EpochRecord>,
     pub steps: usize,
@@ -88,7 +88,7 @@ pub enum TrainError {
 /// The resumable state written after every epoch.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct CheckpointState {
-    config: Haptr2Config,
+    config: NetworkConfig,
     train: TrainConfig,
     next_epoch: usize,
     best_epoch: usize,
@@ -153,7 +153,7 @@ pub fn class_weights(labels: &[u16], classes: usize) -> Vec<f32> {
 
 /// Classifies a whole set in eval mode, in batches.
 pub fn confusion(
-    model: &Haptr2,
+    model: &Network,
     set: &WindowSet,
     stats: &ChannelStats,
     classes: usize,
@@ -184,8 +184,8 @@ pub fn confusion(
 
 /// Trains `config` on `data`; writes a checkpoint after every epoch into `checkpoint_dir` and,
 /// with `resume`, continues from the checkpoint found there.
-pub fn train_haptr2(
-    config: &Haptr2Config,
+pub fn train_network(
+    config: &NetworkConfig,
     data: &LoadedDataset,
     train: &TrainConfig,
     checkpoint_dir: Option<&Path>,
@@ -193,10 +193,11 @@ pub fn train_haptr2(
     progress: bool,
 ) -> Result<TrainOutcome, TrainError> {
     let d = &data.dataset;
+    let (window_length, channels, classes) = config.shape();
     for (what, found, expected) in [
-        ("window length", d.info.window_length, config.window_length),
-        ("channel count", d.info.channel_count(), config.channels),
-        ("class count", d.info.class_count(), config.classes),
+        ("window length", d.info.window_length, window_length),
+        ("channel count", d.info.channel_count(), channels),
+        ("class count", d.info.class_count(), classes),
     ] {
         if found != expected {
             return Err(TrainError::Shape {
@@ -214,11 +215,11 @@ pub fn train_haptr2(
     let mut model = config.init(&device);
     let mut optimizer = AdamWConfig::new().with_weight_decay(train.weight_decay).init();
     let loss_fn = CrossEntropyLossConfig::new()
-        .with_weights(Some(class_weights(&d.train.labels, config.classes)))
+        .with_weights(Some(class_weights(&d.train.labels, classes)))
         .init(&device);
 
     let train_set = Prepared::new(&d.train, &data.normalisation);
-    let shape = [config.window_length, config.channels];
+    let shape = [window_length, channels];
     let steps_per_epoch = d.train.len().div_ceil(train.batch_size);
     let total_steps = steps_per_epoch * train.epochs;
 
@@ -283,7 +284,7 @@ pub fn train_haptr2(
             &eval_model,
             &d.validation,
             &data.normalisation,
-            config.classes,
+            classes,
             &Device::flex(),
         );
         let accuracy = matrix.accuracy().unwrap_or(0.0);
@@ -332,7 +333,7 @@ pub fn train_haptr2(
 /// One optimiser step on the windows `batch` of `set`; returns the updated model and the loss.
 #[allow(clippy::too_many_arguments)]
 fn train_step(
-    model: Haptr2,
+    model: Network,
     optimizer: &mut burn::optim::ModuleOptimizer,
     loss_fn: &burn::nn::loss::CrossEntropyLoss,
     set: &Prepared,
@@ -340,7 +341,7 @@ fn train_step(
     shape: [usize; 2],
     lr: f64,
     device: &Device,
-) -> (Haptr2, f64) {
+) -> (Network, f64) {
     let (x, y) = set.batch(batch, shape, device);
     let loss = loss_fn.forward(model.forward(x).logits, y);
     let value = f64::from(loss.clone().into_scalar::<f32>());
@@ -351,7 +352,7 @@ fn train_step(
 /// Times `steps` training steps of `config` at `batch_size` on the training split of `data`
 /// (after three untimed warm-up steps), in nanoseconds per step.
 pub fn time_training_steps(
-    config: &Haptr2Config,
+    config: &NetworkConfig,
     data: &LoadedDataset,
     batch_size: usize,
     steps: usize,
@@ -362,7 +363,8 @@ pub fn time_training_steps(
     let mut optimizer = AdamWConfig::new().init();
     let loss_fn = CrossEntropyLossConfig::new().init(&device);
     let set = Prepared::new(&data.dataset.train, &data.normalisation);
-    let shape = [config.window_length, config.channels];
+    let (window_length, channels, _) = config.shape();
+    let shape = [window_length, channels];
     let mut histogram = common::metrics::latency_histogram();
     let windows = data.dataset.train.len();
     for step in 0..steps + 3 {
@@ -409,9 +411,9 @@ const STATE_FILE: &str = "state.json";
 
 fn save_checkpoint(
     dir: &Path,
-    model: &Haptr2,
+    model: &Network,
     optimizer: &burn::optim::ModuleOptimizer,
-    best: &Haptr2,
+    best: &Network,
     state: &CheckpointState,
 ) -> Result<(), TrainError> {
     let fail = |path: &Path, e: &dyn std::fmt::Display| TrainError::Checkpoint {
@@ -441,13 +443,13 @@ fn save_checkpoint(
     .map_err(|e| fail(&path, &e))
 }
 
-type Resumed = (Haptr2, burn::optim::ModuleOptimizer, Haptr2, CheckpointState);
+type Resumed = (Network, burn::optim::ModuleOptimizer, Network, CheckpointState);
 
 fn load_checkpoint(
     dir: &Path,
-    model: Haptr2,
+    model: Network,
     optimizer: burn::optim::ModuleOptimizer,
-    config: &Haptr2Config,
+    config: &NetworkConfig,
     train: &TrainConfig,
     device: &Device,
 ) -> Result<Resumed, TrainError> {

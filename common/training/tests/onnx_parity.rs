@@ -8,9 +8,10 @@ use common::dataset_files::LoadedDataset;
 use common::model::ModelMetadata;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::{ModelError, TerrainModel};
-use terrain_training::haptr2::{Haptr2, Haptr2Config, Variant};
-use terrain_training::onnx_export::{export_haptr2, haptr2_metadata};
-use terrain_training::train::{TrainConfig, train_haptr2};
+use terrain_training::haptr2::Variant;
+use terrain_training::network::{Architecture, Network, NetworkConfig};
+use terrain_training::onnx_export::{export_network, network_metadata};
+use terrain_training::train::{TrainConfig, train_network};
 
 fn small_data() -> LoadedDataset {
     let mut config = SyntheticConfig::with_seed(21);
@@ -19,8 +20,8 @@ fn small_data() -> LoadedDataset {
     LoadedDataset::from_dataset(synthetic_dataset(&config).unwrap().dataset)
 }
 
-fn metadata(data: &LoadedDataset, config: &Haptr2Config, model: &Haptr2) -> ModelMetadata {
-    haptr2_metadata(config, model, &data.dataset.info, &data.normalisation)
+fn metadata(data: &LoadedDataset, config: &NetworkConfig, model: &Network) -> ModelMetadata {
+    network_metadata(config, model, &data.dataset.info, &data.normalisation)
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -29,25 +30,25 @@ fn scratch(name: &str) -> PathBuf {
 
 /// Trains briefly (so BatchNorm statistics and weights are not at their initial values), exports,
 /// and compares tract with burn on real windows at batch 1 and 16.
-fn check_parity(mal: bool) {
+fn check_parity(architecture: Architecture, mal: bool, parameters: usize) {
     let data = small_data();
     let info = &data.dataset.info;
-    let config = Haptr2Config::for_data(Variant::Light, mal, info);
+    let config = NetworkConfig::for_data(architecture, Variant::Light, mal, info);
     let train = TrainConfig {
         epochs: 1,
         ..TrainConfig::default()
     };
-    let model = train_haptr2(&config, &data, &train, None, false, false)
+    let model = train_network(&config, &data, &train, None, false, false)
         .unwrap()
         .model;
-    let path = scratch(if mal { "mal" } else { "nomal" });
-    std::fs::write(&path, export_haptr2(&model, &metadata(&data, &config, &model))).unwrap();
+    let path = scratch(&format!("{}-{mal}", architecture.model_name()));
+    std::fs::write(&path, export_network(&model, &metadata(&data, &config, &model))).unwrap();
 
     let test = &data.dataset.test;
     let device = Device::flex();
     for batch in [1usize, 16] {
         let onnx = TerrainModel::load(&path, batch).unwrap();
-        assert_eq!(onnx.metadata().parameters, if mal { 13_268 } else { 12_568 });
+        assert_eq!(onnx.metadata().parameters, parameters);
         let raw: Vec<f32> = (0..batch)
             .flat_map(|i| test.window(i * 3).iter().copied().collect::<Vec<_>>())
             .collect();
@@ -85,12 +86,23 @@ fn check_parity(mal: bool) {
 
 #[test]
 fn tract_matches_burn_with_modality_attention() {
-    check_parity(true);
+    check_parity(Architecture::Haptr2, true, 13_268);
 }
 
 #[test]
 fn tract_matches_burn_without_modality_attention() {
-    check_parity(false);
+    check_parity(Architecture::Haptr2, false, 12_568);
+}
+
+#[test]
+fn tract_matches_burn_for_haptr_v1() {
+    check_parity(Architecture::HaptrV1, false, 12_568 - 320 + 2_560);
+}
+
+#[test]
+fn tract_matches_burn_for_the_tcn() {
+    // Light: 4 levels of 8 channels, an MLP of 128 over 8 x 160 values, 8 classes.
+    check_parity(Architecture::Tcn, false, 312 + 3 * 288 + 163_968 + 1_032);
 }
 
 #[test]
@@ -118,20 +130,20 @@ fn files_that_are_not_terrain_models_are_refused_by_name() {
 #[test]
 fn a_graph_that_does_not_fit_its_metadata_is_refused() {
     let data = small_data();
-    let config = Haptr2Config::for_data(Variant::Light, true, &data.dataset.info);
+    let config = NetworkConfig::for_data(Architecture::Haptr2, Variant::Light, true, &data.dataset.info);
     let model = config.init(&Device::flex());
     let mut meta = metadata(&data, &config, &model);
     // The metadata claims a longer window than the graph takes.
     meta.window_length = 200;
     let path = scratch("misfit");
-    std::fs::write(&path, export_haptr2(&model, &meta)).unwrap();
+    std::fs::write(&path, export_network(&model, &meta)).unwrap();
     let err = TerrainModel::load(&path, 1).unwrap_err();
     assert!(matches!(err, ModelError::GraphMismatch { .. }), "{err}");
     std::fs::remove_file(&path).unwrap();
 
     // And a fitting model refuses input of the wrong size.
     let path = scratch("fit");
-    std::fs::write(&path, export_haptr2(&model, &metadata(&data, &config, &model))).unwrap();
+    std::fs::write(&path, export_network(&model, &metadata(&data, &config, &model))).unwrap();
     let onnx = TerrainModel::load(&path, 1).unwrap();
     let err = onnx.infer(&[0.0; 10]).unwrap_err().to_string();
     assert!(err.contains("given 10 input values, expected 960"), "{err}");

@@ -6,8 +6,9 @@ use common::dataset_files::LoadedDataset;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::TerrainModel;
 use terrain_training::commands::check_fit;
-use terrain_training::haptr2::{Haptr2Config, Variant};
-use terrain_training::train::{TrainConfig, train_haptr2};
+use terrain_training::haptr2::Variant;
+use terrain_training::network::{Architecture, NetworkConfig};
+use terrain_training::train::{TrainConfig, train_network};
 
 fn small_data() -> LoadedDataset {
     let mut config = SyntheticConfig::with_seed(31);
@@ -19,7 +20,7 @@ fn small_data() -> LoadedDataset {
 #[test]
 fn a_resumed_run_continues_the_interrupted_one() {
     let data = small_data();
-    let config = Haptr2Config::for_data(Variant::Light, true, &data.dataset.info);
+    let config = NetworkConfig::for_data(Architecture::Haptr2, Variant::Light, true, &data.dataset.info);
     let dir = std::env::temp_dir().join(format!("terrain-resume-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let train = TrainConfig {
@@ -27,10 +28,10 @@ fn a_resumed_run_continues_the_interrupted_one() {
         ..TrainConfig::default()
     };
     // Two epochs in one go...
-    let whole = train_haptr2(&config, &data, &train, None, false, false).unwrap();
+    let whole = train_network(&config, &data, &train, None, false, false).unwrap();
     // ...and the same two epochs, interrupted after the first (the checkpoint of epoch 0 is
     // what a killed run leaves) and resumed.
-    let first = train_haptr2(
+    let first = train_network(
         &config,
         &data,
         &TrainConfig {
@@ -47,14 +48,14 @@ fn a_resumed_run_continues_the_interrupted_one() {
         .unwrap()
         .replace("\"epochs\": 1", "\"epochs\": 2");
     std::fs::write(&state, text).unwrap();
-    let resumed = train_haptr2(&config, &data, &train, Some(&dir), true, false).unwrap();
+    let resumed = train_network(&config, &data, &train, Some(&dir), true, false).unwrap();
     assert_eq!(resumed.history.len(), 2);
     assert_eq!(resumed.steps, whole.steps);
     // The cosine schedule continued: the second epoch ran at the same learning rate.
     assert_eq!(resumed.history[1].learning_rate, whole.history[1].learning_rate);
     // Resuming with other settings is refused, naming the checkpoint.
     let other = TrainConfig { seed: 9, ..train };
-    let err = train_haptr2(&config, &data, &other, Some(&dir), true, false)
+    let err = train_network(&config, &data, &other, Some(&dir), true, false)
         .unwrap_err()
         .to_string();
     assert!(

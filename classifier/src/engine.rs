@@ -309,9 +309,76 @@ mod tests {
     }
 
     fn engine() -> ClassifierEngine {
-        let model = shipped_model();
+        engine_for(shipped_model())
+    }
+
+    fn engine_for(model: TerrainModel) -> ClassifierEngine {
         let windower = WindowerConfig::for_model(model.metadata(), &ContactThresholds::default()).unwrap();
         ClassifierEngine::new(model, windower)
+    }
+
+    /// A DTW-KNN model file over windows of a small synthetic campaign, with the shipped
+    /// model's channels, classes and normalisation.
+    fn classical_model_file() -> std::path::PathBuf {
+        use terrain_classical::{Band, ClassicalModel, DtwKnn, write_model};
+        let mut meta = shipped_model().metadata().clone();
+        meta.model = "dtw-knn".into();
+        meta.variant = "band-8".into();
+        let mut config = SyntheticConfig::with_seed(5);
+        config.walks_per_terrain = [1; 8];
+        config.walk_duration_s = (3.0, 3.0);
+        let mut train = common::synthetic::synthetic_dataset(&config)
+            .unwrap()
+            .dataset
+            .train;
+        meta.normalisation.normalise(&mut train);
+        let shape = (train.window_length(), train.channel_count());
+        let knn = DtwKnn::new(
+            train.windows.iter().copied().collect(),
+            train.labels.clone(),
+            shape,
+            meta.class_count(),
+            3,
+            Band::SakoeChiba { radius: 8 },
+        )
+        .unwrap();
+        let path = std::env::temp_dir().join(format!("classifier-dtw-{}.safetensors", std::process::id()));
+        std::fs::write(&path, write_model(&ClassicalModel::DtwKnn(knn), &meta)).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_classical_model_file_runs_with_no_code_change() {
+        let path = classical_model_file();
+        let mut engine = engine_for(TerrainModel::load(&path, 1).unwrap());
+        let reference = TerrainModel::load(&path, 1).unwrap();
+        let mut segmenters: Vec<ContactSegmenter> = (0..FEET)
+            .map(|_| ContactSegmenter::new(ContactSegmenterConfig::synthetic_ft()).unwrap())
+            .collect();
+        let mut expected = Vec::new();
+        let mut predictions = Vec::new();
+        for sample in samples(3.0) {
+            if let Some(window) = segmenters[sample.stream_id as usize].push(sample.channels()) {
+                expected.push(reference.infer(window.values).unwrap());
+            }
+            if let Some(p) = engine.on_sample(&sample, 7, 1).unwrap() {
+                predictions.push(p);
+            }
+        }
+        std::fs::remove_file(&path).unwrap();
+        assert!(expected.len() >= 10, "{} contacts", expected.len());
+        assert_eq!(predictions.len(), expected.len());
+        for (p, e) in predictions.iter().zip(&expected) {
+            assert_eq!(usize::from(p.class), e.classes[0]);
+            assert_eq!(p.probabilities(), e.probabilities.as_slice());
+            // Votes of three neighbours.
+            assert!(
+                p.probabilities()
+                    .iter()
+                    .all(|v| [0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0].contains(v))
+            );
+        }
+        assert_eq!(engine.model().metadata().display_name(), "dtw-knn-band-8");
     }
 
     fn samples(seconds: f64) -> Vec<SensorSample> {

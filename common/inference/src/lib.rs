@@ -373,3 +373,70 @@ impl TerrainModel {
         inference
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use common::dataset::{ChannelStats, Modality};
+    use common::model::Windowing;
+    use terrain_classical::{Band, DtwKnn, write_model};
+
+    fn metadata(window_length: usize) -> ModelMetadata {
+        ModelMetadata {
+            format_version: ModelMetadata::FORMAT_VERSION,
+            model: "dtw-knn".into(),
+            variant: "full".into(),
+            modality_attention: false,
+            parameters: 6,
+            class_names: vec!["soft".into(), "hard".into()],
+            channel_names: vec!["fz".into()],
+            modalities: vec![Modality::new("force", 0..1)],
+            window_length,
+            sample_rate_hz: 400.0,
+            windowing: Windowing::Contact,
+            normalisation: ChannelStats {
+                mean: vec![10.0],
+                std: vec![2.0],
+            },
+            dataset: "hand-made".into(),
+        }
+    }
+
+    fn write(name: &str, window_length: usize) -> PathBuf {
+        // Two z-scored training windows of 2 steps: [-1, -1] (soft) and [1, 1] (hard).
+        let knn = DtwKnn::new(vec![-1.0, -1.0, 1.0, 1.0], vec![0, 1], (2, 1), 2, 1, Band::Full).unwrap();
+        let path = std::env::temp_dir().join(format!("inference-{name}-{}.safetensors", std::process::id()));
+        std::fs::write(
+            &path,
+            write_model(&ClassicalModel::DtwKnn(knn), &metadata(window_length)),
+        )
+        .unwrap();
+        path
+    }
+
+    #[test]
+    fn a_classical_file_is_run_on_raw_values_with_its_normalisation() {
+        let path = write("fit", 2);
+        let model = TerrainModel::load(&path, 2).unwrap();
+        assert_eq!(model.metadata().display_name(), "dtw-knn-full");
+        assert_eq!(read_metadata_and_id(&path).unwrap().1, model.id());
+        // Raw 8 N is z = -1 (soft), raw 12.5 N is z = 1.25 (hard).
+        let inference = model.infer(&[8.0, 8.0, 12.5, 12.0]).unwrap();
+        assert_eq!(inference.classes, vec![0, 1]);
+        assert_eq!(inference.probabilities, vec![1.0, 0.0, 0.0, 1.0]);
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn a_classical_file_that_does_not_fit_its_metadata_is_refused_by_name() {
+        let path = write("misfit", 3);
+        let err = TerrainModel::load(&path, 1).unwrap_err();
+        let text = err.to_string();
+        assert!(matches!(err, ModelError::Classical { .. }), "{text}");
+        assert!(
+            text.contains(path.to_str().unwrap()) && text.contains("[count, 3, 1]"),
+            "{text}"
+        );
+        std::fs::remove_file(&path).unwrap();
+    }
+}

@@ -31,6 +31,8 @@ pub enum ModelKind {
     Haptr,
     /// Temporal convolutional network (Light / Base / Large as in SPEC 4.3).
     Tcn,
+    /// Convolutional residual blocks and two bidirectional GRU layers (one size).
+    CnnRnn,
     /// k-nearest neighbours under multivariate DTW (a classical model file).
     DtwKnn,
     /// ROCKET, every kernel on every channel, with a ridge head (a classical model file).
@@ -166,6 +168,7 @@ pub fn train(args: &TrainArgs) -> CommandResult {
         ModelKind::Haptr2 => return train_network_model(args, Architecture::Haptr2),
         ModelKind::Haptr => return train_network_model(args, Architecture::HaptrV1),
         ModelKind::Tcn => return train_network_model(args, Architecture::Tcn),
+        ModelKind::CnnRnn => return train_network_model(args, Architecture::CnnRnn),
         ModelKind::DtwKnn => ClassicalSpec::DtwKnn {
             k: args.k,
             band: args.band.map_or(Band::Full, |radius| Band::SakoeChiba { radius }),

@@ -1,13 +1,15 @@
 //! The offline side of the pipeline: synthetic data sets on disk, network training in burn
-//! (HAPTR2, HAPTR, TCN) with export to ONNX, fitting of the classical baselines (DTW-KNN,
+//! (HAPTR2, HAPTR, TCN, CNN-RNN) with export to ONNX, fitting of the classical baselines (DTW-KNN,
 //! ROCKET, MiniRocket), and evaluation through the classifier's runtime. Only this crate links
 //! burn.
 
 pub mod classical;
+pub mod cnn_rnn;
 pub mod commands;
 pub mod haptr2;
 pub mod network;
 pub mod onnx_export;
 pub mod ridge;
+pub mod table;
 pub mod tcn;
 pub mod train;

@@ -11,7 +11,7 @@ use terrain_training::haptr2::Variant;
 #[command(
     name = "terrain",
     version,
-    about = "Synthetic data sets, HAPTR2 training, ONNX export and offline evaluation"
+    about = "Synthetic data sets, training of HAPTR2 and its baselines, ONNX and classical model files, offline evaluation"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -56,7 +56,23 @@ enum Command {
         #[arg(long, default_value_t = 64)]
         batch_size: usize,
     },
-    /// Evaluate an ONNX model on a data set's test split through tract.
+    /// Evaluate several model files on a data set's test split and time them on single
+    /// windows; a JSON and Markdown table beside the paper's figures.
+    Table {
+        /// Model files (ONNX or classical), in the order of the table's rows.
+        #[arg(required = true)]
+        models: Vec<PathBuf>,
+        /// A directory written by `terrain synth`, or synthetic:SEED.
+        #[arg(long)]
+        data: String,
+        /// Single-window inferences to time per model.
+        #[arg(long, default_value_t = 1000)]
+        inferences: usize,
+        /// Where table.json and table.md go.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluate a model file (ONNX or classical) on a data set's test split.
     Eval {
         #[arg(long)]
         model: PathBuf,
@@ -87,6 +103,12 @@ fn main() -> ExitCode {
                 .join(" ");
             commands::train(&args)
         }
+        Command::Table {
+            models,
+            data,
+            inferences,
+            out,
+        } => terrain_training::table::table(&models, &data, inferences, &out),
         Command::Eval { model, data, json } => commands::eval(&model, &data, json.as_deref()),
         Command::Bench {
             model,

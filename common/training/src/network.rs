@@ -1,10 +1,11 @@
 //! Every network the tool trains behind one type, so that training, checkpoints, export and
-//! benchmarks are written once: HAPTR2 and HAPTR ([`crate::haptr2`]) and the TCN
-//! ([`crate::tcn`]).
+//! benchmarks are written once: HAPTR2 and HAPTR ([`crate::haptr2`]), the TCN ([`crate::tcn`])
+//! and the CNN-RNN ([`crate::cnn_rnn`]).
 
 use burn::prelude::*;
 use common::dataset::DatasetInfo;
 
+use crate::cnn_rnn::{CnnRnn, CnnRnnConfig};
 use crate::haptr2::{Haptr2, Haptr2Config, Haptr2Output, HaptrVersion, Variant};
 use crate::tcn::{Tcn, TcnConfig};
 
@@ -14,12 +15,14 @@ use crate::tcn::{Tcn, TcnConfig};
 pub enum NetworkConfig {
     Haptr(Haptr2Config),
     Tcn(TcnConfig),
+    CnnRnn(CnnRnnConfig),
 }
 
 #[derive(Module, Debug)]
 pub enum Network {
     Haptr(Haptr2),
     Tcn(Tcn),
+    CnnRnn(CnnRnn),
 }
 
 /// The networks by name, as the command line and the metadata spell them.
@@ -28,6 +31,7 @@ pub enum Architecture {
     Haptr2,
     HaptrV1,
     Tcn,
+    CnnRnn,
 }
 
 impl Architecture {
@@ -36,6 +40,7 @@ impl Architecture {
             Architecture::Haptr2 => "haptr2",
             Architecture::HaptrV1 => "haptr",
             Architecture::Tcn => "tcn",
+            Architecture::CnnRnn => "cnn-rnn",
         }
     }
 }
@@ -63,11 +68,23 @@ impl NetworkConfig {
                 channels: info.channel_count(),
                 classes: info.class_count(),
             }),
+            Architecture::CnnRnn => NetworkConfig::CnnRnn(CnnRnnConfig {
+                window_length: info.window_length,
+                channels: info.channel_count(),
+                classes: info.class_count(),
+            }),
         }
     }
 
     /// The architecture a model file declares, to build it again (for benchmarks).
     pub fn from_metadata(meta: &common::model::ModelMetadata) -> Result<Self, String> {
+        if meta.model == Architecture::CnnRnn.model_name() {
+            return Ok(NetworkConfig::CnnRnn(CnnRnnConfig {
+                window_length: meta.window_length,
+                channels: meta.channel_count(),
+                classes: meta.class_count(),
+            }));
+        }
         if meta.model == Architecture::Tcn.model_name() {
             let variant = Variant::from_name(&meta.variant)
                 .ok_or_else(|| format!("unknown TCN variant {}", meta.variant))?;
@@ -85,6 +102,7 @@ impl NetworkConfig {
         match self {
             NetworkConfig::Haptr(c) => Network::Haptr(c.init(device)),
             NetworkConfig::Tcn(c) => Network::Tcn(c.init(device)),
+            NetworkConfig::CnnRnn(c) => Network::CnnRnn(c.init(device)),
         }
     }
 
@@ -93,13 +111,16 @@ impl NetworkConfig {
         match self {
             NetworkConfig::Haptr(c) => (c.window_length, c.channels, c.classes),
             NetworkConfig::Tcn(c) => (c.window_length, c.channels, c.classes),
+            NetworkConfig::CnnRnn(c) => (c.window_length, c.channels, c.classes),
         }
     }
 
-    pub fn variant(&self) -> Variant {
+    /// The size variant's name (the CNN-RNN comes in one size).
+    pub fn variant_name(&self) -> &'static str {
         match self {
-            NetworkConfig::Haptr(c) => c.variant,
-            NetworkConfig::Tcn(c) => c.variant,
+            NetworkConfig::Haptr(c) => c.variant.name(),
+            NetworkConfig::Tcn(c) => c.variant.name(),
+            NetworkConfig::CnnRnn(_) => "standard",
         }
     }
 
@@ -107,6 +128,7 @@ impl NetworkConfig {
         match self {
             NetworkConfig::Haptr(c) => c.version.model_name(),
             NetworkConfig::Tcn(_) => Architecture::Tcn.model_name(),
+            NetworkConfig::CnnRnn(_) => Architecture::CnnRnn.model_name(),
         }
     }
 }
@@ -120,6 +142,10 @@ impl Network {
                 logits: m.forward(x),
                 modality_weights: None,
             },
+            Network::CnnRnn(m) => Haptr2Output {
+                logits: m.forward(x),
+                modality_weights: None,
+            },
         }
     }
 
@@ -128,6 +154,7 @@ impl Network {
         match self {
             Network::Haptr(m) => m.parameter_count(),
             Network::Tcn(m) => m.num_params(),
+            Network::CnnRnn(m) => m.parameter_count(),
         }
     }
 

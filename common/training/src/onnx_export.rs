@@ -21,6 +21,7 @@ use tract_onnx::pb::{
     tensor_proto::DataType, tensor_shape_proto, type_proto,
 };
 
+use crate::cnn_rnn::{CnnRnn, ConvNorm};
 use crate::haptr2::{Haptr2, ModalityAttention, NORM_EPSILON};
 use crate::network::{Network, NetworkConfig};
 use crate::tcn::{Tcn, WeightNormConv1d};
@@ -41,7 +42,7 @@ pub fn network_metadata(
     ModelMetadata {
         format_version: ModelMetadata::FORMAT_VERSION,
         model: config.model_name().into(),
-        variant: config.variant().name().into(),
+        variant: config.variant_name().into(),
         modality_attention: model.has_modality_attention(),
         parameters: model.parameter_count(),
         class_names: info.class_names.clone(),
@@ -70,6 +71,7 @@ pub fn export_network(model: &Network, metadata: &ModelMetadata) -> Vec<u8> {
     let logits = match &model {
         Network::Haptr(haptr) => haptr_graph(&mut g, haptr, &z, metadata, &mut outputs),
         Network::Tcn(tcn) => tcn_graph(&mut g, tcn, &z),
+        Network::CnnRnn(cnn_rnn) => cnn_rnn_graph(&mut g, cnn_rnn, &z),
     };
     g.rename(&logits, LOGITS);
     let probabilities = g.op("Softmax", &[LOGITS], vec![int("axis", -1)]);
@@ -163,6 +165,109 @@ fn tcn_graph(g: &mut GraphBuilder, model: &Tcn, z: &str) -> String {
     let hidden = linear(g, &model.hidden, &flat);
     let hidden = g.op("Relu", &[&hidden], vec![]);
     linear(g, &model.classifier, &hidden)
+}
+
+/// The CNN-RNN on the z-scored input; returns the logits.
+fn cnn_rnn_graph(g: &mut GraphBuilder, model: &CnnRnn, z: &str) -> String {
+    let x = g.op("Transpose", &[z], vec![ints("perm", &[0, 2, 1])]);
+    let x = conv_norm(g, &model.stem, &x);
+    let mut x = g.op("Relu", &[&x], vec![]);
+    for block in &model.blocks {
+        let y = conv_norm(g, &block.first, &x);
+        let y = g.op("Relu", &[&y], vec![]);
+        let y = conv_norm(g, &block.second, &y);
+        let sum = g.op("Add", &[&y, &x], vec![]);
+        let y = g.op("Relu", &[&sum], vec![]);
+        x = g.op(
+            "MaxPool",
+            &[&y],
+            vec![ints("kernel_shape", &[2]), ints("strides", &[2])],
+        );
+    }
+    // ONNX's GRU takes [steps, batch, features].
+    let mut x = g.op("Transpose", &[&x], vec![ints("perm", &[2, 0, 1])]);
+    for gru in &model.recurrent {
+        x = bidirectional_gru(g, gru, &x);
+    }
+    let pooled = g.op("ReduceMean", &[&x], vec![ints("axes", &[0]), int("keepdims", 0)]);
+    linear(g, &model.classifier, &pooled)
+}
+
+/// Conv1d with its eval-mode BatchNorm folded into the weights and bias.
+fn conv_norm(g: &mut GraphBuilder, layer: &ConvNorm, x: &str) -> String {
+    let weight = values(layer.conv.weight.val());
+    let [outs, inputs, kernel] = layer.conv.weight.dims();
+    let bias = layer
+        .conv
+        .bias
+        .as_ref()
+        .map(|b| values(b.val()))
+        .unwrap_or_else(|| vec![0.0; outs]);
+    let (scale, shift) = folded_batch_norm(&layer.norm);
+    let per_out = inputs * kernel;
+    let weight: Vec<f32> = weight
+        .iter()
+        .enumerate()
+        .map(|(i, w)| (f64::from(*w) * f64::from(scale[i / per_out])) as f32)
+        .collect();
+    let bias: Vec<f32> = (0..outs)
+        .map(|o| (f64::from(bias[o]) * f64::from(scale[o]) + f64::from(shift[o])) as f32)
+        .collect();
+    let weight = g.constant("conv_weight", &[outs, inputs, kernel], &weight);
+    let bias = g.constant("conv_bias", &[outs], &bias);
+    let pad = (kernel / 2) as i64;
+    g.op(
+        "Conv",
+        &[x, &weight, &bias],
+        vec![ints("kernel_shape", &[kernel as i64]), ints("pads", &[pad, pad])],
+    )
+}
+
+/// burn's BiGru (reset after, gates update / reset / new) as ONNX's GRU (gates z, r, h,
+/// `linear_before_reset = 1`): `x` and the result are `[steps, batch, features]`, the result's
+/// features the forward direction's then the reverse's, as burn concatenates them.
+fn bidirectional_gru(g: &mut GraphBuilder, gru: &burn::nn::gru::BiGru, x: &str) -> String {
+    let hidden = gru.d_hidden;
+    let (mut w, mut r, mut b) = (Vec::new(), Vec::new(), Vec::new());
+    let mut input_width = 0;
+    for direction in [&gru.forward, &gru.reverse] {
+        let gates = [&direction.update_gate, &direction.reset_gate, &direction.new_gate];
+        // burn's Linear weights are [in, out]; ONNX wants [out, in] per gate.
+        for gate in gates {
+            let weight = gate.input_transform.weight.val();
+            input_width = weight.dims()[0];
+            w.extend(values(weight.swap_dims(0, 1)));
+            r.extend(values(gate.hidden_transform.weight.val().swap_dims(0, 1)));
+        }
+        let bias = |l: &Linear| {
+            l.bias
+                .as_ref()
+                .map(|b| values(b.val()))
+                .unwrap_or_else(|| vec![0.0; hidden])
+        };
+        for gate in gates {
+            b.extend(bias(&gate.input_transform));
+        }
+        for gate in gates {
+            b.extend(bias(&gate.hidden_transform));
+        }
+    }
+    let w = g.constant("gru_w", &[2, 3 * hidden, input_width], &w);
+    let r = g.constant("gru_r", &[2, 3 * hidden, hidden], &r);
+    let b = g.constant("gru_b", &[2, 6 * hidden], &b);
+    let y = g.op(
+        "GRU",
+        &[x, &w, &r, &b],
+        vec![
+            int("hidden_size", hidden as i64),
+            int("linear_before_reset", 1),
+            string("direction", "bidirectional"),
+        ],
+    );
+    // Y: [steps, directions, batch, hidden] -> [steps, batch, directions x hidden].
+    let y = g.op("Transpose", &[&y], vec![ints("perm", &[0, 2, 1, 3])]);
+    let shape = g.int_constant("gru_out_shape", &[0, 0, 2 * hidden as i64]);
+    g.op("Reshape", &[&y, &shape], vec![])
 }
 
 /// A weight-normalised causal convolution, its weight computed once: `g v / |v|`.
@@ -308,9 +413,18 @@ fn layer_norm(g: &mut GraphBuilder, norm: &LayerNorm, x: &str) -> String {
     )
 }
 
-/// Eval-mode BatchNorm over features on the last axis, folded: `x * s + t` with
-/// `s = gamma / sqrt(var + eps)`, `t = beta - mean * s`.
+/// Eval-mode BatchNorm over features on the last axis, folded: `x * s + t`.
 fn batch_norm_last_axis(g: &mut GraphBuilder, norm: &BatchNorm, x: &str) -> String {
+    let (scale, shift) = folded_batch_norm(norm);
+    let scale = g.constant("bn_scale", &[scale.len()], &scale);
+    let shift = g.constant("bn_shift", &[shift.len()], &shift);
+    let scaled = g.op("Mul", &[x, &scale], vec![]);
+    g.op("Add", &[&scaled, &shift], vec![])
+}
+
+/// An eval-mode BatchNorm as a scale and a shift per feature: `s = gamma / sqrt(var + eps)`,
+/// `t = beta - mean * s`.
+fn folded_batch_norm(norm: &BatchNorm) -> (Vec<f32>, Vec<f32>) {
     let gamma = values(norm.gamma.val());
     let beta = values(norm.beta.val());
     let mean = values(norm.running_mean.value());
@@ -325,10 +439,7 @@ fn batch_norm_last_axis(g: &mut GraphBuilder, norm: &BatchNorm, x: &str) -> Stri
         .zip(mean.iter().zip(&scale))
         .map(|(b, (m, s))| (f64::from(*b) - f64::from(*m) * f64::from(*s)) as f32)
         .collect();
-    let scale = g.constant("bn_scale", &[gamma.len()], &scale);
-    let shift = g.constant("bn_shift", &[gamma.len()], &shift);
-    let scaled = g.op("Mul", &[x, &scale], vec![]);
-    g.op("Add", &[&scaled, &shift], vec![])
+    (scale, shift)
 }
 
 /// Exact GELU: `x / 2 (1 + erf(x / sqrt 2))`.
@@ -451,6 +562,15 @@ fn ints(name: &str, values: &[i64]) -> AttributeProto {
         name: name.into(),
         r#type: AttributeType::Ints as i32,
         ints: values.to_vec(),
+        ..Default::default()
+    }
+}
+
+fn string(name: &str, value: &str) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::String as i32,
+        s: value.as_bytes().to_vec(),
         ..Default::default()
     }
 }

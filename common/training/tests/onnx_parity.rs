@@ -100,6 +100,11 @@ fn tract_matches_burn_for_haptr_v1() {
 }
 
 #[test]
+fn tract_matches_burn_for_the_cnn_rnn() {
+    check_parity(Architecture::CnnRnn, false, 313_160);
+}
+
+#[test]
 fn tract_matches_burn_for_the_tcn() {
     // Light: 4 levels of 8 channels, an MLP of 128 over 8 x 160 values, 8 classes.
     check_parity(Architecture::Tcn, false, 312 + 3 * 288 + 163_968 + 1_032);

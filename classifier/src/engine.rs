@@ -325,7 +325,7 @@ mod tests {
         meta.model = "dtw-knn".into();
         meta.variant = "band-8".into();
         let mut config = SyntheticConfig::with_seed(5);
-        config.walks_per_terrain = [1; 8];
+        config.walks_per_terrain = [3; 8];
         config.walk_duration_s = (3.0, 3.0);
         let mut train = common::synthetic::synthetic_dataset(&config)
             .unwrap()

@@ -102,18 +102,13 @@ fn quantile(sorted: &[f32], q: f64) -> f32 {
     (f64::from(sorted[below]) + fraction * (f64::from(sorted[above]) - f64::from(sorted[below]))) as f32
 }
 
-/// Positions combined together in registers.
-const BLOCK: usize = 16;
-
 /// One window's convolutions at one dilation, ready to be combined per kernel.
 struct DilatedWindow {
     length: usize,
     dilation: usize,
-    /// Per channel (`length + BLOCK` apart, zeros past the end): the sum of the nine -1 taps
-    /// at every position.
+    /// Per channel: the sum of the nine -1 taps at every position.
     alpha: Vec<f32>,
-    /// Per channel (`padded_length` apart): 3x the series, with `4 * dilation` zeros before
-    /// and `4 * dilation + BLOCK` after.
+    /// Per channel: 3x the series, with `4 * dilation` zeros each side.
     gamma: Vec<f32>,
     padded_length: usize,
 }
@@ -122,18 +117,17 @@ impl DilatedWindow {
     #[inline(always)]
     fn new(window: &[f32], length: usize, channels: usize, dilation: usize) -> Self {
         let pad = (KERNEL_LENGTH / 2) * dilation;
-        let padded_length = length + 2 * pad + BLOCK;
+        let padded_length = length + 2 * pad;
         let mut negated = vec![0f32; padded_length];
         let mut gamma = vec![0f32; channels * padded_length];
-        let stride = length + BLOCK;
-        let mut alpha = vec![0f32; channels * stride];
+        let mut alpha = vec![0f32; channels * length];
         for c in 0..channels {
             for t in 0..length {
                 let x = window[t * channels + c];
                 negated[pad + t] = -x;
                 gamma[c * padded_length + pad + t] = x + x + x;
             }
-            let a = &mut alpha[c * stride..c * stride + length];
+            let a = &mut alpha[c * length..(c + 1) * length];
             a.copy_from_slice(&negated[pad..pad + length]);
             // The middle tap is already in; add the four before and the four after it.
             for j in (0..KERNEL_LENGTH).filter(|&j| j != KERNEL_LENGTH / 2) {
@@ -151,31 +145,22 @@ impl DilatedWindow {
         }
     }
 
-    /// The convolution of kernel `taps`, summed over `channels`, into `out` (`length`
-    /// values), a block of positions at a time with the channels accumulated in registers.
+    /// The convolution of kernel `taps`, summed over `channels`, into `out`.
     #[inline(always)]
     fn combine(&self, taps: [usize; 3], channels: &[usize], out: &mut [f32]) {
         let (l, d, p) = (self.length, self.dilation, self.padded_length);
-        let stride = l + BLOCK;
-        let block = |values: &[f32], start: usize| -> [f32; BLOCK] {
-            values[start..start + BLOCK].try_into().expect("a block")
-        };
-        for t in (0..l).step_by(BLOCK) {
-            let mut sum = [0f32; BLOCK];
-            for &c in channels {
-                let alpha = block(&self.alpha, c * stride + t);
-                let g = c * p + t;
-                let (g0, g1, g2) = (
-                    block(&self.gamma, g + taps[0] * d),
-                    block(&self.gamma, g + taps[1] * d),
-                    block(&self.gamma, g + taps[2] * d),
-                );
-                for i in 0..BLOCK {
-                    sum[i] += alpha[i] + g0[i] + g1[i] + g2[i];
-                }
+        out.fill(0.0);
+        for &c in channels {
+            let alpha = &self.alpha[c * l..(c + 1) * l];
+            let g = &self.gamma[c * p..(c + 1) * p];
+            let (g0, g1, g2) = (
+                &g[taps[0] * d..taps[0] * d + l],
+                &g[taps[1] * d..taps[1] * d + l],
+                &g[taps[2] * d..taps[2] * d + l],
+            );
+            for t in 0..l {
+                out[t] += alpha[t] + g0[t] + g1[t] + g2[t];
             }
-            let valid = (l - t).min(BLOCK);
-            out[t..t + valid].copy_from_slice(&sum[..valid]);
         }
     }
 }

@@ -109,8 +109,10 @@ impl RocketKernels {
     pub fn transform(&self, window: &[f32], channels: usize, sink: &mut impl FnMut(usize, f32)) {
         let length = self.input_length;
         // Paddings are below `length` (see `validate`): pad every series by `length` zeros each
-        // side once (and a block more at the end), so that the inner loops need no bounds logic.
-        let mut padded = vec![0f32; 3 * length + BLOCK];
+        // side once, so that the inner loops need no bounds logic; no output is longer than
+        // the window.
+        let mut padded = vec![0f32; 3 * length];
+        let mut output = vec![0f32; length];
         let mut feature = 0;
         for channel in 0..channels {
             for (t, value) in padded[length..2 * length].iter_mut().enumerate() {
@@ -123,26 +125,18 @@ impl RocketKernels {
                 let weights = &self.weights[weights_start..weights_start + kernel_length];
                 weights_start += kernel_length;
                 let outputs = length + 2 * padding - (kernel_length - 1) * dilation;
+                let out = &mut output[..outputs];
+                out.fill(self.biases[k]);
                 // Output t reads input t - padding + j * dilation.
                 let first = length - padding;
-                let (mut positive, mut max) = (0u32, f32::NEG_INFINITY);
-                // A block of outputs at a time, accumulated in registers over the taps (in the
-                // taps' order, the same sums as one tap at a time over all outputs).
-                for block_start in (0..outputs).step_by(BLOCK) {
-                    let mut block = [self.biases[k]; BLOCK];
-                    for (j, &w) in weights.iter().enumerate() {
-                        let start = first + j * dilation + block_start;
-                        let source: &[f32; BLOCK] = padded[start..start + BLOCK].try_into().expect("a block");
-                        for (o, &x) in block.iter_mut().zip(source) {
-                            *o += w * x;
-                        }
-                    }
-                    let valid = (outputs - block_start).min(BLOCK);
-                    for &v in &block[..valid] {
-                        positive += u32::from(v > 0.0);
-                        max = max.max(v);
+                for (j, &w) in weights.iter().enumerate() {
+                    let source = &padded[first + j * dilation..first + j * dilation + outputs];
+                    for (o, &x) in out.iter_mut().zip(source) {
+                        *o += w * x;
                     }
                 }
+                let positive = out.iter().filter(|&&v| v > 0.0).count();
+                let max = out.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                 sink(feature, positive as f32 / outputs as f32);
                 sink(feature + 1, max);
                 feature += 2;
@@ -150,9 +144,6 @@ impl RocketKernels {
         }
     }
 }
-
-/// Outputs computed together in registers.
-const BLOCK: usize = 16;
 
 #[cfg(test)]
 mod tests {

@@ -135,14 +135,34 @@ impl RocketKernels {
                         *o += w * x;
                     }
                 }
-                let positive = out.iter().filter(|&&v| v > 0.0).count();
-                let max = out.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let positive: u32 = out.iter().map(|&v| u32::from(v > 0.0)).sum();
+                let max = max_of(out);
                 sink(feature, positive as f32 / outputs as f32);
                 sink(feature + 1, max);
                 feature += 2;
             }
         }
     }
+}
+
+/// The maximum of `values`, kept in 8 independent lanes: the compiler does not vectorise a
+/// float max folded in one chain (it keeps the order of float operations), but max is exact,
+/// so any order gives the same value.
+#[inline(always)]
+fn max_of(values: &[f32]) -> f32 {
+    let mut lanes = [f32::NEG_INFINITY; 8];
+    let chunks = values.chunks_exact(8);
+    let tail = chunks
+        .remainder()
+        .iter()
+        .copied()
+        .fold(f32::NEG_INFINITY, f32::max);
+    for chunk in chunks {
+        for (lane, &v) in lanes.iter_mut().zip(chunk) {
+            *lane = lane.max(v);
+        }
+    }
+    lanes.into_iter().fold(tail, f32::max)
 }
 
 #[cfg(test)]
@@ -183,6 +203,15 @@ mod tests {
         // 0 - 1, 0 - 3, 1 - 6, 3 - 10, 6 - 0, plus bias 0: [-1, -3, -5, -7, 6].
         let k = one_kernel(vec![1.0, -1.0], 0.0, 2, 1, 5);
         assert_eq!(features(&k, &[0.0, 1.0, 3.0, 6.0, 10.0], 1), vec![1.0 / 5.0, 6.0]);
+    }
+
+    #[test]
+    fn the_lane_wise_maximum_is_the_maximum() {
+        let values: Vec<f32> = (0..37).map(|i| ((i * 17) % 23) as f32 - 11.0).collect();
+        for n in [0, 1, 7, 8, 9, 16, 37] {
+            let expected = values[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            assert_eq!(max_of(&values[..n]), expected, "{n} values");
+        }
     }
 
     #[test]

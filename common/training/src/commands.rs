@@ -219,9 +219,6 @@ fn fit_classical_model(args: &TrainArgs, spec: ClassicalSpec) -> CommandResult {
         metadata: &metadata,
         test: &test,
     };
-    let json_path = args.out.with_extension("json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&record)?)?;
-    let card_path = args.out.with_extension("md");
     let mut card = format!(
         "# {name}\n\n`{file}`: {model} ({variant}), {values} stored values, fitted on {dataset} in {seconds:.0} s.\n\n\
          ## How it was made\n\n```sh\n{command}\n```\n\n",
@@ -247,10 +244,18 @@ fn fit_classical_model(args: &TrainArgs, spec: ClassicalSpec) -> CommandResult {
     }
     card.push_str("## Test split (evaluated once, through the classifier's runtime)\n\n");
     card.push_str(&test.to_markdown());
+    write_record_and_card(&args.out, &record, &card)
+}
+
+/// Writes the record (`.json`) and the model card (`.md`) beside the model file.
+fn write_record_and_card(model: &Path, record: &impl Serialize, card: &str) -> CommandResult {
+    let json_path = model.with_extension("json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(record)?)?;
+    let card_path = model.with_extension("md");
     std::fs::write(&card_path, card)?;
     println!(
         "\nwrote {}, {} and {}",
-        args.out.display(),
+        model.display(),
         card_path.display(),
         json_path.display()
     );
@@ -316,17 +321,7 @@ fn train_network_model(args: &TrainArgs, architecture: Architecture) -> CommandR
         history: &outcome.history,
         test: &test,
     };
-    let json_path = args.out.with_extension("json");
-    std::fs::write(&json_path, serde_json::to_string_pretty(&record)?)?;
-    let card_path = args.out.with_extension("md");
-    std::fs::write(&card_path, model_card(&record, &args.out))?;
-    println!(
-        "\nwrote {}, {} and {}",
-        args.out.display(),
-        card_path.display(),
-        json_path.display()
-    );
-    Ok(())
+    write_record_and_card(&args.out, &record, &model_card(&record, &args.out))
 }
 
 fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {

@@ -44,6 +44,18 @@ impl Modality {
     }
 }
 
+/// How a stream is cut into windows: the data set decides, and its models carry it to the
+/// classifier.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Windowing {
+    /// One window per foot contact, from its onset (legged robots with foot sensors).
+    #[default]
+    Contact,
+    /// Fixed windows every `hop` samples (robots without foot contacts).
+    Sliding { hop: usize },
+}
+
 /// What the windows of a data set are: everything a model needs besides the numbers.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DatasetInfo {
@@ -53,6 +65,10 @@ pub struct DatasetInfo {
     pub modalities: Vec<Modality>,
     pub sample_rate_hz: f64,
     pub window_length: usize,
+    /// Contact windows for the legged data sets; manifests written before this field existed
+    /// held only those.
+    #[serde(default)]
+    pub windowing: Windowing,
 }
 
 impl DatasetInfo {
@@ -115,6 +131,15 @@ impl WindowSet {
         self.windows.push(Axis(0), view).expect("shapes agree");
         self.labels.push(label);
         self.groups.push(group);
+    }
+
+    /// The windows at `indices`, in that order.
+    pub fn select(&self, indices: &[usize]) -> WindowSet {
+        Self {
+            windows: self.windows.select(Axis(0), indices),
+            labels: indices.iter().map(|&i| self.labels[i]).collect(),
+            groups: indices.iter().map(|&i| self.groups[i]).collect(),
+        }
     }
 
     /// Windows per class, for `class_count` classes.
@@ -243,5 +268,9 @@ mod tests {
             (2, 2, 2)
         );
         assert_eq!(data.window(1)[[1, 0]], 7.0);
+        let picked = data.select(&[1, 1, 0]);
+        assert_eq!(picked.labels, [1, 1, 0]);
+        assert_eq!(picked.groups, [1, 1, 0]);
+        assert_eq!(picked.window(2), data.window(0));
     }
 }

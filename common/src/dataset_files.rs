@@ -34,7 +34,7 @@ pub enum DataError {
     Parameter(#[from] crate::InvalidParameter),
 }
 
-fn file_error(path: &Path, reason: impl std::fmt::Display) -> DataError {
+pub(crate) fn file_error(path: &Path, reason: impl std::fmt::Display) -> DataError {
     DataError::File {
         path: path.to_owned(),
         reason: reason.to_string(),
@@ -258,6 +258,7 @@ mod tests {
             modalities: vec![Modality::new("x", 0..1), Modality::new("y", 1..2)],
             sample_rate_hz: 100.0,
             window_length: 3,
+            windowing: Default::default(),
         };
         let mut set = WindowSet::empty(3, 2);
         set.push(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 1, 7);

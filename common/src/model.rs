@@ -6,17 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::{ChannelStats, Modality};
-
-/// How the classifier cuts its input stream into windows for this model.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum Windowing {
-    /// One window per foot contact, from its onset (legged robots with foot sensors).
-    Contact,
-    /// Fixed windows every `hop` samples (robots without foot contacts).
-    Sliding { hop: usize },
-}
+pub use crate::dataset::Windowing;
+use crate::dataset::{ChannelStats, DatasetInfo, Modality};
 
 /// The self-description every model file carries.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -47,6 +38,34 @@ impl ModelMetadata {
     /// The `metadata_props` key under which the JSON is stored.
     pub const KEY: &'static str = "terrain.model_metadata";
     pub const FORMAT_VERSION: u32 = 1;
+
+    /// The metadata of a model of `info`'s data (normalised with `normalisation`): the data
+    /// set decides the classes, channels, window and windowing; the model its own name, size
+    /// and options.
+    pub fn for_data(
+        model: &str,
+        variant: &str,
+        modality_attention: bool,
+        parameters: usize,
+        info: &DatasetInfo,
+        normalisation: &ChannelStats,
+    ) -> Self {
+        Self {
+            format_version: Self::FORMAT_VERSION,
+            model: model.to_owned(),
+            variant: variant.to_owned(),
+            modality_attention,
+            parameters,
+            class_names: info.class_names.clone(),
+            channel_names: info.channel_names.clone(),
+            modalities: info.modalities.clone(),
+            window_length: info.window_length,
+            sample_rate_hz: info.sample_rate_hz,
+            windowing: info.windowing,
+            normalisation: normalisation.clone(),
+            dataset: info.name.clone(),
+        }
+    }
 
     pub fn channel_count(&self) -> usize {
         self.channel_names.len()

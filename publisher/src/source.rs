@@ -2,9 +2,10 @@
 
 use std::path::Path;
 
-use common::dataset::{ChannelStats, Modality, Split};
+use common::dataset::{ChannelStats, Modality, Split, WindowSet};
 use common::dataset_files::{DataError, LoadedDataset, load_dataset};
 use common::messages::{GroundTruth, MAX_CHANNELS};
+use common::published::borealtc::{self, BorealRun, BorealTc, BorealTcProtocol};
 use common::synthetic::{self, SyntheticConfig, SyntheticStream, plan_walks, synthetic_dataset};
 
 /// One stream's reading at one tick.
@@ -13,6 +14,9 @@ pub struct Reading {
     /// The first `channel_count` values are meaningful.
     pub values: [f32; MAX_CHANNELS],
     pub truth: GroundTruth,
+    /// `false` once the stream has ended (a recording shorter than the others): nothing is sent
+    /// for it from then on.
+    pub present: bool,
 }
 
 impl Default for Reading {
@@ -20,6 +24,7 @@ impl Default for Reading {
         Self {
             values: [0.0; MAX_CHANNELS],
             truth: GroundTruth::UNKNOWN,
+            present: true,
         }
     }
 }
@@ -300,6 +305,139 @@ impl SampleSource for StitchedWindows {
     }
 }
 
+/// Which BorealTC runs to replay.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunSelection {
+    /// Runs by name (`SNOW/03`).
+    Named(Vec<String>),
+    /// The test runs of fold `fold` of `folds` of the recording-disjoint protocol of
+    /// `terrain cv`: the runs its fold model was trained without.
+    Fold { fold: usize, folds: usize },
+}
+
+/// BorealTC runs replayed at their 100 Hz, one stream per run, all starting together; a run's
+/// stream ends with the run. Wheel data is held onto the IMU timestamps as in training.
+pub struct BorealTcRuns {
+    dir: std::path::PathBuf,
+    runs: Vec<BorealRun>,
+    class_names: Vec<String>,
+    /// Of the runs not replayed (all runs when every run is): the perturbations' unit.
+    stats: ChannelStats,
+    cursor: usize,
+}
+
+impl BorealTcRuns {
+    pub fn open(dir: &Path, selection: &RunSelection) -> Result<Self, SourceError> {
+        let data = BorealTc::read(dir)?;
+        let chosen: Vec<usize> = match selection {
+            RunSelection::Named(names) => names
+                .iter()
+                .map(|name| {
+                    data.runs.iter().position(|r| r.name == *name).ok_or_else(|| {
+                        SourceError::Empty(format!(
+                            "{}: no run {name:?} (runs are named CLASS/NN, for example {})",
+                            dir.display(),
+                            data.runs[0].name
+                        ))
+                    })
+                })
+                .collect::<Result<_, _>>()?,
+            RunSelection::Fold { fold, folds } => {
+                if *folds < 3 || fold >= folds {
+                    return Err(SourceError::Empty(format!(
+                        "--fold {fold} of --folds {folds}: expected at least 3 folds and a fold in 0..{folds}"
+                    )));
+                }
+                let fold_of_run = data.recording_folds(&BorealTcProtocol::default(), *folds);
+                (0..data.runs.len())
+                    .filter(|&r| fold_of_run[r] == Some(*fold))
+                    .collect()
+            }
+        };
+        if chosen.is_empty() {
+            return Err(SourceError::Empty(format!(
+                "{}: no runs in that selection",
+                dir.display()
+            )));
+        }
+        let mut background = WindowSet::empty(1, borealtc::CHANNELS);
+        let rest: Vec<usize> = (0..data.runs.len()).filter(|r| !chosen.contains(r)).collect();
+        for &r in if rest.is_empty() { &chosen } else { &rest } {
+            for i in 0..data.runs[r].len() {
+                background.push(data.runs[r].sample(i), 0, 0);
+            }
+        }
+        Ok(Self {
+            dir: dir.to_owned(),
+            stats: ChannelStats::from_training(&background),
+            class_names: data.class_names.clone(),
+            runs: chosen.into_iter().map(|r| data.runs[r].clone()).collect(),
+            cursor: 0,
+        })
+    }
+}
+
+impl SampleSource for BorealTcRuns {
+    fn describe(&self) -> String {
+        let names: Vec<&str> = self.runs.iter().map(|r| r.name.as_str()).collect();
+        format!(
+            "BorealTC {}: {} runs, one stream each ({}), {:.1} s at {} Hz; classes {}",
+            self.dir.display(),
+            self.runs.len(),
+            names.join(", "),
+            self.tick_count() as f64 / borealtc::SAMPLE_RATE_HZ,
+            borealtc::SAMPLE_RATE_HZ,
+            self.class_names.join(", ")
+        )
+    }
+
+    fn stream_count(&self) -> usize {
+        self.runs.len()
+    }
+
+    fn channel_count(&self) -> usize {
+        borealtc::CHANNELS
+    }
+
+    fn sample_rate_hz(&self) -> f64 {
+        borealtc::SAMPLE_RATE_HZ
+    }
+
+    fn modalities(&self) -> Vec<Modality> {
+        BorealTc {
+            dir: self.dir.clone(),
+            class_names: self.class_names.clone(),
+            runs: Vec::new(),
+        }
+        .info(&BorealTcProtocol::default())
+        .modalities
+    }
+
+    fn tick_count(&self) -> u64 {
+        self.runs.iter().map(BorealRun::len).max().unwrap_or(0) as u64
+    }
+
+    fn training_stats(&self) -> Result<ChannelStats, SourceError> {
+        Ok(self.stats.clone())
+    }
+
+    fn next_tick(&mut self, readings: &mut [Reading]) -> bool {
+        if self.cursor as u64 >= self.tick_count() {
+            return false;
+        }
+        for (reading, run) in readings.iter_mut().zip(&self.runs) {
+            reading.present = self.cursor < run.len();
+            if reading.present {
+                reading.values[..borealtc::CHANNELS].copy_from_slice(run.sample(self.cursor));
+                // The whole run is one stretch on one terrain: "contact" 0 of its stream.
+                reading.truth = GroundTruth::stance(run.class, 0);
+            }
+        }
+        self.cursor += 1;
+        true
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use common::dataset::{Dataset, DatasetInfo, WindowSet};
@@ -324,6 +462,7 @@ mod tests {
             modalities: vec![Modality::new("force", 0..1), Modality::new("torque", 1..2)],
             sample_rate_hz: 400.0,
             window_length: 4,
+            windowing: Default::default(),
         };
         let dataset = Dataset {
             info,

@@ -40,6 +40,17 @@ impl ConfusionMatrix {
         Ok(())
     }
 
+    /// Adds `other`'s counts (the folds of a cross-validation pooled into one matrix).
+    ///
+    /// # Panics
+    /// If `other` has another class count: a programming error, the folds share the classes.
+    pub fn add(&mut self, other: &ConfusionMatrix) {
+        assert_eq!(self.classes, other.classes, "matrices of the same classes");
+        for (a, b) in self.counts.iter_mut().zip(&other.counts) {
+            *a += b;
+        }
+    }
+
     pub fn count(&self, truth: usize, predicted: usize) -> u64 {
         self.counts[truth * self.classes + predicted]
     }
@@ -222,6 +233,10 @@ mod tests {
         let macro_f1 = (8.0 / 11.0 + 0.5 + 6.0 / 7.0) / 3.0;
         assert!((m.macro_f1().unwrap() - macro_f1).abs() < 1e-12);
         assert_eq!(m.rows(), vec![vec![4, 1, 0], vec![2, 2, 0], vec![0, 1, 3]]);
+        let mut pooled = m.clone();
+        pooled.add(&m);
+        assert_eq!(pooled.rows(), vec![vec![8, 2, 0], vec![4, 4, 0], vec![0, 2, 6]]);
+        assert_eq!(pooled.accuracy(), m.accuracy());
     }
 
     #[test]

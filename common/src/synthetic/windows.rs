@@ -4,7 +4,7 @@
 
 use super::stream::{ContactRecord, SyntheticStream};
 use super::{CHANNEL_NAMES, CHANNELS, FEET, SyntheticConfig, Terrain, WalkPlan, modalities};
-use crate::dataset::{Dataset, DatasetInfo, Split, WindowSet};
+use crate::dataset::{Dataset, DatasetInfo, Split, WindowSet, Windowing};
 use crate::error::InvalidParameter;
 
 /// The labelled data set of a synthetic campaign, with its ground truth.
@@ -35,6 +35,7 @@ pub fn synthetic_dataset(config: &SyntheticConfig) -> Result<SyntheticWindows, I
         modalities: modalities(),
         sample_rate_hz: config.sample_rate_hz,
         window_length: length,
+        windowing: Windowing::Contact,
     };
     let mut sets = Split::ALL.map(|_| WindowSet::empty(length, CHANNELS));
     // More than one window per foot can be open when the gait cycle is shorter than a window.

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use common::dataset::{DatasetInfo, WindowSet};
 use common::dataset_files::LoadedDataset;
-use common::model::{ModelMetadata, Windowing};
+use common::model::ModelMetadata;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use terrain_classical::minirocket::MiniRocket;
@@ -167,19 +167,12 @@ pub fn classical_metadata(
         ClassicalSpec::Rocket { .. } => "per-channel".into(),
         ClassicalSpec::MiniRocket { .. } => "multivariate".into(),
     };
-    ModelMetadata {
-        format_version: ModelMetadata::FORMAT_VERSION,
-        model: model.kind().into(),
-        variant,
-        modality_attention: false,
-        parameters: model.stored_values(),
-        class_names: info.class_names.clone(),
-        channel_names: info.channel_names.clone(),
-        modalities: info.modalities.clone(),
-        window_length: info.window_length,
-        sample_rate_hz: info.sample_rate_hz,
-        windowing: Windowing::Contact,
-        normalisation: data.normalisation.clone(),
-        dataset: info.name.clone(),
-    }
+    ModelMetadata::for_data(
+        model.kind(),
+        &variant,
+        false,
+        model.stored_values(),
+        info,
+        &data.normalisation,
+    )
 }

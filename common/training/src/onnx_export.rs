@@ -13,7 +13,7 @@ use burn::nn::{BatchNorm, LayerNorm, Linear};
 use burn::prelude::*;
 use common::dataset::ChannelStats;
 use common::dataset::DatasetInfo;
-use common::model::{ModelMetadata, Windowing};
+use common::model::ModelMetadata;
 use prost::Message;
 use tract_onnx::pb::{
     AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto,
@@ -39,21 +39,14 @@ pub fn network_metadata(
     info: &DatasetInfo,
     normalisation: &ChannelStats,
 ) -> ModelMetadata {
-    ModelMetadata {
-        format_version: ModelMetadata::FORMAT_VERSION,
-        model: config.model_name().into(),
-        variant: config.variant_name().into(),
-        modality_attention: model.has_modality_attention(),
-        parameters: model.parameter_count(),
-        class_names: info.class_names.clone(),
-        channel_names: info.channel_names.clone(),
-        modalities: info.modalities.clone(),
-        window_length: info.window_length,
-        sample_rate_hz: info.sample_rate_hz,
-        windowing: Windowing::Contact,
-        normalisation: normalisation.clone(),
-        dataset: info.name.clone(),
-    }
+    ModelMetadata::for_data(
+        config.model_name(),
+        config.variant_name(),
+        model.has_modality_attention(),
+        model.parameter_count(),
+        info,
+        normalisation,
+    )
 }
 
 /// Encodes `model` (switched to eval mode here) with its metadata as ONNX bytes.

@@ -1,0 +1,200 @@
+//! QCAT (DyRET, six terrains, 100 Hz): per terrain and speed, `{terrain}_{speed}_legSensors_imu.csv`
+//! (14 columns: 4-13 angular velocity xyz, linear acceleration xyz, orientation quaternion xyzw)
+//! and `..._raw.csv` (16 columns: 4-15 the 12 foot forces), each with a header row, column 3 the
+//! trial number (columns counted from 0).
+//!
+//! Each trial is cut into 8 equal steps (length: the trial's shorter file / 8, rounded down),
+//! each zero-padded to 662 samples; channels are the 12 forces, then the 10 IMU values. Unlike
+//! the authors' loader, every speed (1-6) is read once, the channels of each modality are the
+//! ones named, and normalisation is left to the training folds' statistics.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use super::csv_columns::{Column, read_numeric_columns};
+use crate::dataset::{DatasetInfo, Modality, WindowSet, Windowing};
+use crate::dataset_files::{DataError, file_error};
+use crate::folds::PooledWindows;
+
+pub const TERRAINS: usize = 6;
+pub const SPEEDS: std::ops::RangeInclusive<u32> = 1..=6;
+pub const STEPS_PER_TRIAL: usize = 8;
+/// Samples per step after padding: the longest step of the published data.
+pub const WINDOW_LENGTH: usize = 662;
+pub const SAMPLE_RATE_HZ: f64 = 100.0;
+const TRIAL_COLUMN: usize = 3;
+const FORCE_COLUMNS: std::ops::Range<usize> = 4..16;
+const IMU_COLUMNS: std::ops::Range<usize> = 4..14;
+pub const CHANNELS: usize = 22;
+
+pub fn info(dir: &Path) -> DatasetInfo {
+    let mut channel_names = Vec::new();
+    for foot in ["fl", "fr", "rl", "rr"] {
+        for axis in ["x", "y", "z"] {
+            channel_names.push(format!("force_{foot}_{axis}"));
+        }
+    }
+    for name in ["wx", "wy", "wz", "ax", "ay", "az", "qx", "qy", "qz", "qw"] {
+        channel_names.push(name.to_owned());
+    }
+    DatasetInfo {
+        name: format!("QCAT ({})", dir.display()),
+        // The files name terrains by number only.
+        class_names: (0..TERRAINS).map(|t| format!("terrain_{t}")).collect(),
+        channel_names,
+        modalities: vec![Modality::new("forces", 0..12), Modality::new("imu", 12..22)],
+        sample_rate_hz: SAMPLE_RATE_HZ,
+        window_length: WINDOW_LENGTH,
+        windowing: Windowing::Contact,
+    }
+}
+
+/// Reads every terrain and speed of `dir`: each step one window (its own unit), each trial a
+/// recording. Refuses a missing file of any terrain and speed, a trial that is in one file but
+/// not the other, a trial too short for 8 steps and a step longer than 662 samples.
+pub fn read_qcat(dir: &Path) -> Result<PooledWindows, DataError> {
+    let info = info(dir);
+    let mut windows = WindowSet::empty(WINDOW_LENGTH, CHANNELS);
+    let mut recording = 0u32;
+    for terrain in 0..TERRAINS {
+        for speed in SPEEDS {
+            let path = |kind: &str| dir.join(format!("{terrain}_{speed}_legSensors_{kind}.csv"));
+            let raw = read_trials(&path("raw"), FORCE_COLUMNS)?;
+            let imu = read_trials(&path("imu"), IMU_COLUMNS)?;
+            if raw.keys().ne(imu.keys()) {
+                return Err(file_error(
+                    &path("imu"),
+                    format!(
+                        "trials {:?}, but {} has trials {:?} (expected the same trials in both)",
+                        imu.keys().collect::<Vec<_>>(),
+                        path("raw").display(),
+                        raw.keys().collect::<Vec<_>>()
+                    ),
+                ));
+            }
+            for (trial, forces) in &raw {
+                let imu_rows = &imu[trial];
+                let rows = (forces.len() / FORCE_COLUMNS.len()).min(imu_rows.len() / IMU_COLUMNS.len());
+                let step = rows / STEPS_PER_TRIAL;
+                if step == 0 || step > WINDOW_LENGTH {
+                    return Err(file_error(
+                        &path("raw"),
+                        format!(
+                            "trial {trial}: {rows} rows, {step} per step (expected 8 steps of 1..={WINDOW_LENGTH} samples)"
+                        ),
+                    ));
+                }
+                for s in 0..STEPS_PER_TRIAL {
+                    let mut values = vec![0f32; WINDOW_LENGTH * CHANNELS];
+                    for t in 0..step {
+                        let row = s * step + t;
+                        let out = &mut values[t * CHANNELS..(t + 1) * CHANNELS];
+                        out[..12].copy_from_slice(&forces[row * 12..(row + 1) * 12]);
+                        out[12..].copy_from_slice(&imu_rows[row * 10..(row + 1) * 10]);
+                    }
+                    windows.push(&values, terrain as u16, recording);
+                }
+                recording += 1;
+            }
+        }
+    }
+    Ok(PooledWindows {
+        info,
+        units: (0..windows.len() as u32).collect(),
+        windows,
+    })
+}
+
+/// The `columns` of every row of `path`, by trial (row-major per trial, in file order).
+fn read_trials(path: &Path, columns: std::ops::Range<usize>) -> Result<BTreeMap<i64, Vec<f32>>, DataError> {
+    if !path.is_file() {
+        return Err(file_error(
+            path,
+            "missing (a QCAT directory holds {terrain 0-5}_{speed 1-6}_legSensors_{imu,raw}.csv)",
+        ));
+    }
+    let wanted: Vec<Column<'_>> = std::iter::once(Column::At(TRIAL_COLUMN))
+        .chain(columns.clone().map(Column::At))
+        .collect();
+    let table = read_numeric_columns(path, &wanted)?;
+    if table.header.len() != columns.end {
+        return Err(file_error(
+            path,
+            format!("{} columns, expected {}", table.header.len(), columns.end),
+        ));
+    }
+    let mut trials: BTreeMap<i64, Vec<f32>> = BTreeMap::new();
+    for (row, &trial) in table.values[0].iter().enumerate() {
+        if trial.fract() != 0.0 {
+            return Err(file_error(
+                path,
+                format!("line {}: trial number {trial} (expected a whole number)", row + 2),
+            ));
+        }
+        let out = trials.entry(trial as i64).or_default();
+        out.extend(table.values[1..].iter().map(|c| c[row] as f32));
+    }
+    Ok(trials)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::PathBuf;
+
+    use super::*;
+
+    fn fixture() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/qcat")
+    }
+
+    /// The fixture's value: see make_fixture.py (terrain, speed, trial, row, column).
+    fn expected(terrain: usize, speed: usize, trial: usize, row: usize, column: usize) -> f32 {
+        (terrain * 10_000 + speed * 1000 + trial * 100 + row) as f32 + column as f32 / 32.0
+    }
+
+    #[test]
+    fn trials_are_cut_into_eight_padded_steps_of_forces_then_imu() {
+        let pooled = read_qcat(&fixture()).unwrap();
+        // 6 terrains x 6 speeds x 2 trials x 8 steps.
+        assert_eq!(pooled.windows.len(), 6 * 6 * 2 * 8);
+        assert_eq!(pooled.windows.window_length(), 662);
+        assert_eq!(pooled.windows.channel_count(), 22);
+        // Terrain 2, speed 3, trial 1 (recording 2 * 12 + 2 * 2 + 1 = 29): 42 raw rows and 43
+        // IMU rows, so 5 rows per step; step 2 starts at row 10.
+        let index = 29 * 8 + 2;
+        let window = pooled.windows.window(index);
+        assert_eq!(pooled.windows.labels[index], 2);
+        assert_eq!(pooled.windows.groups[index], 29);
+        assert_eq!(window[[0, 0]], expected(2, 3, 1, 10, 4));
+        assert_eq!(window[[4, 11]], expected(2, 3, 1, 14, 15));
+        assert_eq!(window[[4, 12]], expected(2, 3, 1, 14, 4));
+        assert_eq!(window[[4, 21]], expected(2, 3, 1, 14, 13));
+        assert!(window.slice(ndarray::s![5.., ..]).iter().all(|&v| v == 0.0));
+        assert_eq!(pooled.info.modalities[1].channels, 12..22);
+    }
+
+    #[test]
+    fn missing_files_and_mismatched_trials_are_named() {
+        let dir = std::env::temp_dir().join(format!("qcat-bad-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        for entry in std::fs::read_dir(fixture()).unwrap() {
+            let path = entry.unwrap().path();
+            std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
+        }
+        std::fs::remove_file(dir.join("5_6_legSensors_imu.csv")).unwrap();
+        let m = read_qcat(&dir).unwrap_err().to_string();
+        assert!(m.contains("5_6_legSensors_imu.csv: missing"), "{m}");
+
+        let raw = dir.join("0_1_legSensors_raw.csv");
+        let text = std::fs::read_to_string(&raw).unwrap();
+        let cut: Vec<&str> = text.lines().collect();
+        std::fs::write(&raw, format!("{}\n{}\n", cut[..10].join("\n"), &cut[10][..12])).unwrap();
+        let m = read_qcat(&dir).unwrap_err().to_string();
+        assert!(
+            m.contains("0_1_legSensors_raw.csv: line 11:") && m.contains("the header has 16"),
+            "{m}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

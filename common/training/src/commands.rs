@@ -98,22 +98,16 @@ pub fn params(model: ModelKind, variant: Variant, modality_attention: bool, shap
     Ok(())
 }
 
-/// Everything `terrain train` is asked.
+/// Which model to make and how: what `terrain train` and `terrain cv` share.
 #[derive(Debug, Clone, clap::Args)]
-pub struct TrainArgs {
-    #[arg(long, value_enum, default_value_t = ModelKind::Haptr2)]
-    pub model: ModelKind,
+pub struct ModelArgs {
+    #[arg(long = "model", value_enum, default_value_t = ModelKind::Haptr2)]
+    pub kind: ModelKind,
     #[arg(long, value_enum, default_value_t = Variant::Light)]
     pub variant: Variant,
     /// Without the Modality Attention Layer.
     #[arg(long)]
     pub no_mal: bool,
-    /// A directory written by `terrain synth`, or synthetic:SEED.
-    #[arg(long)]
-    pub data: String,
-    /// The model file to write (ONNX for networks, safetensors for classical models).
-    #[arg(long)]
-    pub out: PathBuf,
     /// DTW-KNN: neighbours that vote.
     #[arg(long, default_value_t = 3)]
     pub k: usize,
@@ -137,6 +131,57 @@ pub struct TrainArgs {
     /// Stop after this many epochs without a better validation accuracy.
     #[arg(long, default_value_t = 10)]
     pub patience: usize,
+}
+
+impl ModelArgs {
+    /// The model file's extension: ONNX for networks, safetensors for classical models.
+    pub fn file_extension(&self) -> &'static str {
+        match self.classical_spec() {
+            Some(_) => "safetensors",
+            None => "onnx",
+        }
+    }
+
+    fn classical_spec(&self) -> Option<ClassicalSpec> {
+        match self.kind {
+            ModelKind::Haptr2 | ModelKind::Haptr | ModelKind::Tcn | ModelKind::CnnRnn => None,
+            ModelKind::DtwKnn => Some(ClassicalSpec::DtwKnn {
+                k: self.k,
+                band: self.band.map_or(Band::Full, |radius| Band::SakoeChiba { radius }),
+            }),
+            ModelKind::Rocket => Some(ClassicalSpec::Rocket {
+                kernels: self.kernels,
+                seed: self.seed,
+            }),
+            ModelKind::Minirocket => Some(ClassicalSpec::MiniRocket {
+                features: self.features,
+                seed: self.seed,
+            }),
+        }
+    }
+
+    fn architecture(&self) -> Option<Architecture> {
+        match self.kind {
+            ModelKind::Haptr2 => Some(Architecture::Haptr2),
+            ModelKind::Haptr => Some(Architecture::HaptrV1),
+            ModelKind::Tcn => Some(Architecture::Tcn),
+            ModelKind::CnnRnn => Some(Architecture::CnnRnn),
+            ModelKind::DtwKnn | ModelKind::Rocket | ModelKind::Minirocket => None,
+        }
+    }
+}
+
+/// Everything `terrain train` is asked.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    #[command(flatten)]
+    pub spec: ModelArgs,
+    /// A directory written by `terrain synth`, or synthetic:SEED.
+    #[arg(long)]
+    pub data: String,
+    /// The model file to write (ONNX for networks, safetensors for classical models).
+    #[arg(long)]
+    pub out: PathBuf,
     /// Where checkpoints go (default: OUT with the extension .checkpoint).
     #[arg(long)]
     pub checkpoint_dir: Option<PathBuf>,
@@ -164,25 +209,19 @@ struct TrainingRecord<'a> {
 }
 
 pub fn train(args: &TrainArgs) -> CommandResult {
-    let spec = match args.model {
-        ModelKind::Haptr2 => return train_network_model(args, Architecture::Haptr2),
-        ModelKind::Haptr => return train_network_model(args, Architecture::HaptrV1),
-        ModelKind::Tcn => return train_network_model(args, Architecture::Tcn),
-        ModelKind::CnnRnn => return train_network_model(args, Architecture::CnnRnn),
-        ModelKind::DtwKnn => ClassicalSpec::DtwKnn {
-            k: args.k,
-            band: args.band.map_or(Band::Full, |radius| Band::SakoeChiba { radius }),
-        },
-        ModelKind::Rocket => ClassicalSpec::Rocket {
-            kernels: args.kernels,
-            seed: args.seed,
-        },
-        ModelKind::Minirocket => ClassicalSpec::MiniRocket {
-            features: args.features,
-            seed: args.seed,
-        },
-    };
-    fit_classical_model(args, spec)
+    let data = load_dataset(&args.data)?;
+    fit_and_test(args, &data).map(|_| ())
+}
+
+/// Trains or fits `args.spec` on `data` (chosen on its validation split), writes the model file,
+/// its record and card to `args.out`, and returns the test split's confusion matrix, evaluated
+/// once through the written file.
+pub fn fit_and_test(args: &TrainArgs, data: &LoadedDataset) -> Result<ConfusionMatrix, Box<dyn Error>> {
+    match (args.spec.architecture(), args.spec.classical_spec()) {
+        (Some(architecture), _) => train_network_model(args, data, architecture),
+        (None, Some(spec)) => fit_classical_model(args, data, spec),
+        (None, None) => unreachable!("every model kind is a network or a classical model"),
+    }
 }
 
 /// The JSON record written next to a classical model.
@@ -195,14 +234,18 @@ struct FitRecord<'a> {
     test: &'a ClassificationReport,
 }
 
-fn fit_classical_model(args: &TrainArgs, spec: ClassicalSpec) -> CommandResult {
-    let data = load_dataset(&args.data)?;
+fn fit_classical_model(
+    args: &TrainArgs,
+    data: &LoadedDataset,
+    spec: ClassicalSpec,
+) -> Result<ConfusionMatrix, Box<dyn Error>> {
     let info = &data.dataset.info;
-    let (model, fit) = fit_classical(spec, &data, true)?;
-    let metadata = classical_metadata(&model, spec, info, &data);
+    let (model, fit) = fit_classical(spec, data, true)?;
+    let metadata = classical_metadata(&model, spec, info, data);
     write_model_file(&args.out, &terrain_classical::write_model(&model, &metadata))?;
     let model = TerrainModel::load(&args.out, 1)?;
-    let test = ClassificationReport::new(&info.class_names, &evaluate(&model, &data.dataset.test)?);
+    let matrix = evaluate(&model, &data.dataset.test)?;
+    let test = ClassificationReport::new(&info.class_names, &matrix);
     println!(
         "\nfitted {} in {:.0} s{}; test split:\n",
         metadata.display_name(),
@@ -244,7 +287,8 @@ fn fit_classical_model(args: &TrainArgs, spec: ClassicalSpec) -> CommandResult {
     }
     card.push_str("## Test split (evaluated once, through the classifier's runtime)\n\n");
     card.push_str(&test.to_markdown());
-    write_record_and_card(&args.out, &record, &card)
+    write_record_and_card(&args.out, &record, &card)?;
+    Ok(matrix)
 }
 
 /// Writes the record (`.json`) and the model card (`.md`) beside the model file.
@@ -269,16 +313,20 @@ fn write_model_file(path: &Path, bytes: &[u8]) -> CommandResult {
     std::fs::write(path, bytes).map_err(|e| format!("cannot write {}: {e}", path.display()).into())
 }
 
-fn train_network_model(args: &TrainArgs, architecture: Architecture) -> CommandResult {
-    let data = load_dataset(&args.data)?;
+fn train_network_model(
+    args: &TrainArgs,
+    data: &LoadedDataset,
+    architecture: Architecture,
+) -> Result<ConfusionMatrix, Box<dyn Error>> {
     let info = &data.dataset.info;
-    let config = NetworkConfig::for_data(architecture, args.variant, !args.no_mal, info);
+    let spec = &args.spec;
+    let config = NetworkConfig::for_data(architecture, spec.variant, !spec.no_mal, info);
     let train_config = TrainConfig {
-        epochs: args.epochs,
-        batch_size: args.batch_size,
-        learning_rate: args.learning_rate,
-        patience: args.patience,
-        seed: args.seed,
+        epochs: spec.epochs,
+        batch_size: spec.batch_size,
+        learning_rate: spec.learning_rate,
+        patience: spec.patience,
+        seed: spec.seed,
         ..TrainConfig::default()
     };
     let checkpoints = args
@@ -287,7 +335,7 @@ fn train_network_model(args: &TrainArgs, architecture: Architecture) -> CommandR
         .unwrap_or_else(|| args.out.with_extension("checkpoint"));
     let outcome = train_network(
         &config,
-        &data,
+        data,
         &train_config,
         Some(&checkpoints),
         args.resume,
@@ -298,7 +346,8 @@ fn train_network_model(args: &TrainArgs, architecture: Architecture) -> CommandR
 
     // The test split, once, for the model chosen on validation, through the exported file.
     let model = TerrainModel::load(&args.out, 1)?;
-    let test = ClassificationReport::new(&info.class_names, &evaluate(&model, &data.dataset.test)?);
+    let matrix = evaluate(&model, &data.dataset.test)?;
+    let test = ClassificationReport::new(&info.class_names, &matrix);
     let best = &outcome.history[outcome.best_epoch.min(outcome.history.len() - 1)];
     println!(
         "\nchosen epoch {} of {} (validation Acc {:.1} %), {:.0} s of training; test split:\n",
@@ -321,7 +370,8 @@ fn train_network_model(args: &TrainArgs, architecture: Architecture) -> CommandR
         history: &outcome.history,
         test: &test,
     };
-    write_record_and_card(&args.out, &record, &model_card(&record, &args.out))
+    write_record_and_card(&args.out, &record, &model_card(&record, &args.out))?;
+    Ok(matrix)
 }
 
 fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {

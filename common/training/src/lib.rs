@@ -6,6 +6,7 @@
 pub mod classical;
 pub mod cnn_rnn;
 pub mod commands;
+pub mod cv;
 pub mod haptr2;
 pub mod network;
 pub mod onnx_export;

@@ -72,6 +72,9 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Cross-validate a model on a published data set (BorealTC): trained and chosen per fold,
+    /// tested once, pooled; report.json and report.md beside the published results.
+    Cv(terrain_training::cv::CvArgs),
     /// Evaluate a model file (ONNX or classical) on a data set's test split.
     Eval {
         #[arg(long)]
@@ -85,6 +88,14 @@ enum Command {
     },
 }
 
+/// The command as the user would type it, whatever path the binary was started from.
+fn command_line() -> String {
+    std::iter::once("terrain".to_owned())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -96,12 +107,12 @@ fn main() -> ExitCode {
             shape,
         } => commands::params(model, variant, !no_mal, shape),
         Command::Train(mut args) => {
-            // As the user would type it, whatever path the binary was started from.
-            args.command_line = std::iter::once("terrain".to_owned())
-                .chain(std::env::args().skip(1))
-                .collect::<Vec<_>>()
-                .join(" ");
+            args.command_line = command_line();
             commands::train(&args)
+        }
+        Command::Cv(mut args) => {
+            args.command_line = command_line();
+            terrain_training::cv::cv(&args)
         }
         Command::Table {
             models,

@@ -1,0 +1,499 @@
+//! `terrain cv`: cross-validation on a published data set, per fold trained (chosen on the
+//! fold's validation set) and tested once, then aggregated as the published tables do (the
+//! folds' predictions pooled into one confusion matrix: Acc, lowest per-class recall), with
+//! the per-fold spread beside it and the published numbers beside ours.
+
+use std::error::Error;
+use std::path::{Path, PathBuf};
+
+use common::dataset_files::LoadedDataset;
+use common::folds::{FoldUnit, PooledWindows};
+use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
+use common::published::borealtc::{BorealTc, BorealTcProtocol};
+use common::published::putany::{self, read_putany};
+use common::published::qcat::read_qcat;
+use serde::Serialize;
+
+use crate::commands::{ModelArgs, TrainArgs, fit_and_test};
+
+/// The published data sets `terrain cv` reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PublishedDataset {
+    /// The PUTany pickle (train_ds / val_ds / test_ds, signal_stats).
+    Putany,
+    /// A directory of {terrain}_{speed}_legSensors_{imu,raw}.csv files.
+    Qcat,
+    /// A directory of class folders with imu_XX.csv and pro_XX.csv per run.
+    Borealtc,
+}
+
+impl PublishedDataset {
+    /// The published protocol's fold count.
+    fn default_folds(self) -> usize {
+        match self {
+            PublishedDataset::Qcat => 10,
+            PublishedDataset::Putany | PublishedDataset::Borealtc => 5,
+        }
+    }
+}
+
+/// Which protocols to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ProtocolChoice {
+    /// The published folds (BorealTC: over 5 s partitions; QCAT: over steps; PUTany: over
+    /// windows).
+    Published,
+    /// Whole recordings held out per fold (BorealTC runs, QCAT trials): how the model does
+    /// on a new run.
+    Recording,
+    /// PUTany's own train / validation / test split (the paper's Table 1 setting).
+    Fixed,
+    /// BorealTC and QCAT: published and recording; PUTany: fixed and published.
+    Both,
+}
+
+/// One protocol to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Protocol {
+    Folds(FoldUnit),
+    Fixed,
+}
+
+impl Protocol {
+    fn name(self) -> &'static str {
+        match self {
+            Protocol::Folds(unit) => unit.name(),
+            Protocol::Fixed => "fixed-split",
+        }
+    }
+}
+
+impl ProtocolChoice {
+    fn protocols(self, dataset: PublishedDataset) -> Result<Vec<Protocol>, String> {
+        let putany = dataset == PublishedDataset::Putany;
+        Ok(match self {
+            ProtocolChoice::Published => vec![Protocol::Folds(FoldUnit::Published)],
+            ProtocolChoice::Recording if putany => {
+                return Err(
+                    "--protocol recording: the PUTany pickle does not say which walk a window came \
+                            from; use fixed or published"
+                        .into(),
+                );
+            }
+            ProtocolChoice::Recording => vec![Protocol::Folds(FoldUnit::Recording)],
+            ProtocolChoice::Fixed if putany => vec![Protocol::Fixed],
+            ProtocolChoice::Fixed => {
+                return Err(
+                    "--protocol fixed: only PUTany has a fixed split; use published or recording".into(),
+                );
+            }
+            ProtocolChoice::Both if putany => vec![Protocol::Fixed, Protocol::Folds(FoldUnit::Published)],
+            ProtocolChoice::Both => vec![
+                Protocol::Folds(FoldUnit::Published),
+                Protocol::Folds(FoldUnit::Recording),
+            ],
+        })
+    }
+}
+
+/// Everything `terrain cv` is asked.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CvArgs {
+    #[arg(long, value_enum)]
+    pub dataset: PublishedDataset,
+    /// The data set as published (BorealTC: its directory).
+    pub path: PathBuf,
+    #[command(flatten)]
+    pub spec: ModelArgs,
+    /// Folds (default: the published protocol's, 5 for BorealTC and PUTany, 10 for QCAT).
+    #[arg(long)]
+    pub folds: Option<usize>,
+    #[arg(long, value_enum, default_value_t = ProtocolChoice::Both)]
+    pub protocol: ProtocolChoice,
+    /// Shuffles the published protocol's units into folds.
+    #[arg(long, default_value_t = 0)]
+    pub fold_seed: u64,
+    /// Run only the first N folds of each protocol (a quick look; the report says so).
+    #[arg(long)]
+    pub run_folds: Option<usize>,
+    /// Keep every N-th training and validation window (BorealTC's 1.7 s windows every 0.1 s
+    /// overlap by 94 %, so N > 1 trains faster on nearly the same information); every test
+    /// window is always scored.
+    #[arg(long, default_value_t = 1)]
+    pub train_every: usize,
+    /// Where fold models, report.json and report.md go.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The command line, for the report (set by the binary, not an option).
+    #[arg(skip)]
+    pub command_line: String,
+}
+
+/// A published result to print beside ours.
+#[derive(Debug, Clone, Serialize)]
+pub struct PublishedResult {
+    pub model: &'static str,
+    pub accuracy_percent: f64,
+    pub lowest_recall_percent: f64,
+    pub lowest_recall_class: &'static str,
+}
+
+/// BorealTC's published 5-fold results (on the full data set; this copy lacks three runs).
+pub const BOREALTC_PUBLISHED: [PublishedResult; 5] = [
+    published("CNN on spectrograms (Hamming window)", 93.96, 83.89, "asphalt"),
+    published("Mamba", 93.51, 84.08, "asphalt"),
+    published("LSTM", 82.47, 75.64, "snow"),
+    published("CLSTM", 78.65, 70.87, "snow"),
+    published("SVM", 78.04, 64.06, "snow"),
+];
+
+const fn published(
+    model: &'static str,
+    accuracy_percent: f64,
+    lowest_recall_percent: f64,
+    lowest_recall_class: &'static str,
+) -> PublishedResult {
+    PublishedResult {
+        model,
+        accuracy_percent,
+        lowest_recall_percent,
+        lowest_recall_class,
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct FoldResult {
+    fold: usize,
+    train_windows: usize,
+    validation_windows: usize,
+    test_windows: usize,
+    /// Recordings (runs, trials) in the test fold.
+    test_recordings: usize,
+    model_file: PathBuf,
+    test: ClassificationReport,
+}
+
+#[derive(Debug, Serialize)]
+struct ProtocolResult {
+    protocol: &'static str,
+    folds: usize,
+    folds_run: usize,
+    /// Every fold's test predictions in one confusion matrix.
+    pooled: ClassificationReport,
+    /// Mean and population standard deviation of the folds' accuracies.
+    fold_accuracy_mean: f64,
+    fold_accuracy_std: f64,
+    per_fold: Vec<FoldResult>,
+}
+
+#[derive(Debug, Serialize)]
+struct CvReport<'a> {
+    command: &'a str,
+    dataset: PublishedDataset,
+    path: &'a Path,
+    windows: usize,
+    recordings: usize,
+    train_every: usize,
+    fold_seed: u64,
+    protocols: Vec<ProtocolResult>,
+    published: &'a [PublishedResult],
+    published_note: &'a str,
+}
+
+/// PUTany test accuracy in the HAPTR2 paper (SPEC 5): its fixed split, not folds.
+pub const PUTANY_PUBLISHED: [PublishedResult; 2] = [
+    published("HAPTR2 Light (paper, fixed split)", 91.7, 80.7, "-"),
+    published("CNN-RNN (paper, fixed split)", 93.0, 86.7, "-"),
+];
+
+/// A published data set as read: every window pooled, and PUTany's own split.
+struct PublishedData {
+    pool: PooledWindows,
+    fixed: Option<LoadedDataset>,
+    published: &'static [PublishedResult],
+    note: &'static str,
+}
+
+/// Every window of the data set at `path`, and what to compare with.
+fn read_published(dataset: PublishedDataset, path: &Path) -> Result<PublishedData, Box<dyn Error>> {
+    match dataset {
+        PublishedDataset::Putany => {
+            let fixed = read_putany(path)?;
+            Ok(PublishedData {
+                pool: putany::pooled_windows(&fixed),
+                fixed: Some(fixed),
+                published: &PUTANY_PUBLISHED,
+                note: "published: the HAPTR2 paper's PUTany test split (Table 1), chosen by the authors' \
+                       script on test accuracy; compare with our fixed-split row",
+            })
+        }
+        PublishedDataset::Qcat => Ok(PublishedData {
+            pool: read_qcat(path)?,
+            fixed: None,
+            published: &[],
+            note: "no published QCAT figures are recorded in this project's reference",
+        }),
+        PublishedDataset::Borealtc => Ok(PublishedData {
+            pool: BorealTc::read(path)?.pooled_windows(&BorealTcProtocol::default()),
+            fixed: None,
+            published: &BOREALTC_PUBLISHED,
+            note: "published: 5-fold over 5 s partitions of the full BorealTC (116 min); this copy may \
+                   lack runs (see its SUBSET.md), so the comparison is close to, not identical with, \
+                   the published setting",
+        }),
+    }
+}
+
+pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
+    if args.train_every == 0 {
+        return Err("--train-every 0: expected at least 1 (every window)".into());
+    }
+    let protocols_asked = args.protocol.protocols(args.dataset)?;
+    let folds = args.folds.unwrap_or(args.dataset.default_folds());
+    let data = read_published(args.dataset, &args.path)?;
+    let pool = &data.pool;
+    let info = &pool.info;
+    let recordings = distinct(&pool.windows.groups);
+    println!(
+        "{}: {} windows of {} x {} from {recordings} recordings, classes {}",
+        info.name,
+        pool.windows.len(),
+        info.window_length,
+        info.channel_count(),
+        info.class_names.join(", ")
+    );
+    let folds_run = args.run_folds.unwrap_or(folds).min(folds);
+    let mut protocols = Vec::new();
+    for protocol in protocols_asked {
+        // Each run: its name within the protocol, and its data set with its normalisation.
+        let runs: Vec<(String, LoadedDataset)> = match protocol {
+            Protocol::Fixed => {
+                let fixed = data
+                    .fixed
+                    .clone()
+                    .expect("the fixed split is PUTany's, read with it");
+                vec![("fixed".into(), fixed)]
+            }
+            Protocol::Folds(unit) => {
+                let fold_of_window = pool.assign_folds(unit, folds, args.fold_seed)?;
+                (0..folds_run)
+                    .map(|k| {
+                        let dataset = pool.fold(&fold_of_window, k, folds);
+                        (format!("fold-{k}"), LoadedDataset::from_dataset(dataset))
+                    })
+                    .collect()
+            }
+        };
+        let mut pooled = ConfusionMatrix::new(info.class_count());
+        let mut per_fold = Vec::new();
+        for (k, (name, mut data)) in runs.into_iter().enumerate() {
+            let dataset = &mut data.dataset;
+            if args.train_every > 1 {
+                let thin = |n: usize| (0..n).step_by(args.train_every).collect::<Vec<_>>();
+                dataset.train = dataset.train.select(&thin(dataset.train.len()));
+                dataset.validation = dataset.validation.select(&thin(dataset.validation.len()));
+            }
+            let missing: Vec<&str> = dataset
+                .train
+                .class_counts(info.class_count())
+                .iter()
+                .zip(&info.class_names)
+                .filter(|(n, _)| **n == 0)
+                .map(|(_, c)| c.as_str())
+                .collect();
+            if !missing.is_empty() || dataset.validation.is_empty() || dataset.test.is_empty() {
+                return Err(format!(
+                    "{} {name}: {} test and {} validation windows, no training windows of {missing:?}: \
+                     too few recordings for {folds} folds",
+                    protocol.name(),
+                    dataset.test.len(),
+                    dataset.validation.len(),
+                )
+                .into());
+            }
+            let (train_windows, validation_windows, test_windows) =
+                (dataset.train.len(), dataset.validation.len(), dataset.test.len());
+            let test_recordings = distinct(&dataset.test.groups);
+            println!(
+                "\n{} {name}: {train_windows} training, {validation_windows} validation, \
+                 {test_windows} test windows ({test_recordings} recordings)",
+                protocol.name(),
+            );
+            let model_file = args
+                .out
+                .join(protocol.name())
+                .join(format!("{name}.{}", args.spec.file_extension()));
+            let train_args = TrainArgs {
+                spec: args.spec.clone(),
+                data: format!("{} {name} ({})", info.name, protocol.name()),
+                out: model_file.clone(),
+                checkpoint_dir: None,
+                resume: false,
+                command_line: args.command_line.clone(),
+            };
+            let matrix = fit_and_test(&train_args, &data)?;
+            pooled.add(&matrix);
+            per_fold.push(FoldResult {
+                fold: k,
+                train_windows,
+                validation_windows,
+                test_windows,
+                test_recordings,
+                model_file,
+                test: ClassificationReport::new(&info.class_names, &matrix),
+            });
+        }
+        let accuracies: Vec<f64> = per_fold.iter().filter_map(|f| f.test.accuracy).collect();
+        let mean = accuracies.iter().sum::<f64>() / accuracies.len().max(1) as f64;
+        let variance =
+            accuracies.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / accuracies.len().max(1) as f64;
+        let (protocol_folds, protocol_folds_run) = match protocol {
+            Protocol::Fixed => (1, 1),
+            Protocol::Folds(_) => (folds, folds_run),
+        };
+        protocols.push(ProtocolResult {
+            protocol: protocol.name(),
+            folds: protocol_folds,
+            folds_run: protocol_folds_run,
+            pooled: ClassificationReport::new(&info.class_names, &pooled),
+            fold_accuracy_mean: mean,
+            fold_accuracy_std: variance.sqrt(),
+            per_fold,
+        });
+    }
+    let report = CvReport {
+        command: &args.command_line,
+        dataset: args.dataset,
+        path: &args.path,
+        windows: pool.windows.len(),
+        recordings,
+        train_every: args.train_every,
+        fold_seed: args.fold_seed,
+        protocols,
+        published: data.published,
+        published_note: data.note,
+    };
+    let markdown = report_markdown(&report, &args.spec);
+    std::fs::create_dir_all(&args.out)?;
+    write_atomically(
+        &args.out.join("report.json"),
+        &serde_json::to_string_pretty(&report)?,
+    )?;
+    write_atomically(&args.out.join("report.md"), &markdown)?;
+    println!("\n{markdown}\nwrote {}", args.out.join("report.md").display());
+    Ok(())
+}
+
+/// How many distinct values `groups` holds.
+fn distinct(groups: &[u32]) -> usize {
+    let mut groups = groups.to_vec();
+    groups.sort_unstable();
+    groups.dedup();
+    groups.len()
+}
+
+/// Writes through a temporary file and a rename, so a reader never sees half a report.
+fn write_atomically(path: &Path, text: &str) -> Result<(), Box<dyn Error>> {
+    let partial = path.with_extension("partial");
+    std::fs::write(&partial, text)?;
+    std::fs::rename(&partial, path)?;
+    Ok(())
+}
+
+fn percent(value: Option<f64>) -> String {
+    value.map_or("-".into(), |v| format!("{:.2}", 100.0 * v))
+}
+
+fn report_markdown(report: &CvReport<'_>, spec: &ModelArgs) -> String {
+    let mut md = format!(
+        "# Cross-validation: {:?} on {:?}\n\n`{}`\n\n{} windows from {} recordings; model {:?} ({:?}{}); \
+         every {} training window kept.\n\n",
+        spec.kind,
+        report.dataset,
+        report.command,
+        report.windows,
+        report.recordings,
+        spec.kind,
+        spec.variant,
+        if spec.no_mal { ", without MAL" } else { "" },
+        report.train_every
+    );
+    let mut rows = Vec::new();
+    for p in &report.protocols {
+        rows.push(vec![
+            format!(
+                "ours, {}{}",
+                p.protocol,
+                if p.folds_run < p.folds {
+                    format!(" (first {} of {} folds)", p.folds_run, p.folds)
+                } else if p.folds > 1 {
+                    format!(" ({} folds)", p.folds)
+                } else {
+                    String::new()
+                }
+            ),
+            percent(p.pooled.accuracy),
+            format!(
+                "{} ({})",
+                percent(p.pooled.acc_min),
+                p.pooled.acc_min_class.as_deref().unwrap_or("-")
+            ),
+            format!(
+                "{:.2} +- {:.2}",
+                100.0 * p.fold_accuracy_mean,
+                100.0 * p.fold_accuracy_std
+            ),
+        ]);
+    }
+    for r in report.published {
+        rows.push(vec![
+            format!("published: {}", r.model),
+            format!("{:.2}", r.accuracy_percent),
+            format!("{:.2} ({})", r.lowest_recall_percent, r.lowest_recall_class),
+            "-".into(),
+        ]);
+    }
+    md.push_str(&markdown_table(
+        &["", "Acc %", "lowest recall % (class)", "fold Acc % (mean +- std)"],
+        &rows,
+    ));
+    md.push_str(&format!("\n{}.\n", report.published_note));
+    for p in &report.protocols {
+        md.push_str(&format!("\n## {}, pooled over its folds\n\n", p.protocol));
+        md.push_str(&p.pooled.to_markdown());
+        let fold_rows: Vec<Vec<String>> = p
+            .per_fold
+            .iter()
+            .map(|f| {
+                vec![
+                    f.fold.to_string(),
+                    f.train_windows.to_string(),
+                    f.validation_windows.to_string(),
+                    f.test_windows.to_string(),
+                    f.test_recordings.to_string(),
+                    percent(f.test.accuracy),
+                    format!(
+                        "{} ({})",
+                        percent(f.test.acc_min),
+                        f.test.acc_min_class.as_deref().unwrap_or("-")
+                    ),
+                ]
+            })
+            .collect();
+        md.push_str("\nPer fold:\n\n");
+        md.push_str(&markdown_table(
+            &[
+                "fold",
+                "train",
+                "validation",
+                "test",
+                "test recordings",
+                "Acc %",
+                "Acc_min % (class)",
+            ],
+            &fold_rows,
+        ));
+    }
+    md
+}

@@ -8,7 +8,9 @@ use std::time::Duration;
 
 use crate::perturbation::{Perturbation, PerturbationSpec};
 use crate::replay::{Pacing, ReplaySettings, replay};
-use crate::source::{SampleSource, StitchedWindows, SyntheticSelection, SyntheticSource};
+use crate::source::{
+    BorealTcRuns, RunSelection, SampleSource, StitchedWindows, SyntheticSelection, SyntheticSource,
+};
 use clap::Parser;
 use common::dataset::Split;
 use common::transport;
@@ -19,8 +21,20 @@ use common::transport;
 struct Args {
     /// A data set directory written by `terrain synth` (its windows are stitched into streams
     /// with swing gaps); the built-in synthetic stream when absent.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "borealtc")]
     data: Option<PathBuf>,
+    /// A BorealTC directory: its runs replayed as 100 Hz IMU + wheel streams, one per run.
+    #[arg(long)]
+    borealtc: Option<PathBuf>,
+    /// BorealTC: the runs to replay, by name (SNOW/03,ICE/10).
+    #[arg(long, value_delimiter = ',', requires = "borealtc", conflicts_with = "fold")]
+    runs: Vec<String>,
+    /// BorealTC: replay the test runs of this fold of `terrain cv`'s recording-disjoint protocol.
+    #[arg(long, requires = "borealtc")]
+    fold: Option<usize>,
+    /// BorealTC: the folds of that protocol.
+    #[arg(long, default_value_t = 5)]
+    folds: usize,
     /// Seed of the synthetic stream.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -97,12 +111,23 @@ fn run(args: Args) -> Result<(), String> {
     if let Some(d) = args.duration {
         positive_seconds("duration", d)?;
     }
-    let mut source: Box<dyn SampleSource> = match &args.data {
-        Some(dir) => Box::new(
+    let mut source: Box<dyn SampleSource> = match (&args.data, &args.borealtc) {
+        (Some(dir), _) => Box::new(
             StitchedWindows::open(dir, args.split.unwrap_or(Split::Test), args.streams, args.gap)
                 .map_err(|e| e.to_string())?,
         ),
-        None => {
+        (None, Some(dir)) => {
+            let selection = match args.fold {
+                Some(fold) => RunSelection::Fold {
+                    fold,
+                    folds: args.folds,
+                },
+                None if !args.runs.is_empty() => RunSelection::Named(args.runs.clone()),
+                None => return Err("--borealtc needs --runs NAMES or --fold K: which runs to replay".into()),
+            };
+            Box::new(BorealTcRuns::open(dir, &selection).map_err(|e| e.to_string())?)
+        }
+        (None, None) => {
             let selection = SyntheticSelection {
                 split: args.split,
                 walks_per_terrain: args.walks_per_terrain,

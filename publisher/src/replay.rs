@@ -99,6 +99,7 @@ pub fn replay(
     let mut readings = vec![Reading::default(); streams];
     let mut in_stance = vec![false; streams];
     let mut contacts = vec![0u64; streams];
+    let mut sent = vec![0u64; streams];
     let mut sequence = 0u64;
     let mut interrupted = false;
     let started = Instant::now();
@@ -116,6 +117,10 @@ pub fn replay(
         }
         let sensor_time_ns = start_ns + period_ns.map_or(0, |p| (sequence as f64 * p) as u64);
         for (stream, reading) in readings.iter_mut().enumerate() {
+            if !reading.present {
+                continue;
+            }
+            sent[stream] += 1;
             if let Some(p) = perturbation.as_mut() {
                 p.apply(&mut reading.values[..channels]);
             }
@@ -143,7 +148,7 @@ pub fn replay(
     bar.finish_and_clear();
     for (stream, &contacts) in contacts.iter().enumerate() {
         writer.send_end(EndOfStream {
-            samples_sent: sequence,
+            samples_sent: sent[stream],
             contacts_announced: contacts,
             publish_time_ns: monotonic_ns(),
             stream_id: stream as u32,
@@ -151,7 +156,7 @@ pub fn replay(
         })?;
     }
     Ok(ReplaySummary {
-        samples_sent: sequence * streams as u64,
+        samples_sent: sent.iter().sum(),
         contacts_announced: contacts.iter().sum(),
         ticks: sequence,
         elapsed: started.elapsed(),

@@ -11,6 +11,14 @@ use serde::{Deserialize, Serialize};
 pub struct PublisherConfig {
     /// A data set directory written by `terrain synth`; the synthetic stream when absent.
     pub data: Option<PathBuf>,
+    /// A BorealTC directory, replayed run by run (with `runs` or `fold`).
+    pub borealtc: Option<PathBuf>,
+    /// BorealTC runs by name (`SNOW/03`).
+    pub runs: Vec<String>,
+    /// BorealTC: the test runs of this fold of `terrain cv`'s recording-disjoint folds.
+    pub fold: Option<usize>,
+    /// BorealTC: how many folds that protocol has (the publisher's default 5 when absent).
+    pub folds: Option<usize>,
     pub seed: u64,
     /// train, validation or test.
     pub split: Option<String>,
@@ -34,6 +42,10 @@ impl Default for PublisherConfig {
     fn default() -> Self {
         Self {
             data: None,
+            borealtc: None,
+            runs: Vec::new(),
+            fold: None,
+            folds: None,
             seed: 0,
             split: Some("test".into()),
             duration: None,
@@ -127,7 +139,20 @@ impl PipelineConfig {
         if let Some(data) = &p.data {
             publisher.extend(["--data".to_owned(), data.display().to_string()]);
         }
-        if let Some(split) = &p.split {
+        if let Some(dir) = &p.borealtc {
+            publisher.extend(["--borealtc".to_owned(), dir.display().to_string()]);
+        }
+        if !p.runs.is_empty() {
+            publisher.extend(["--runs".to_owned(), p.runs.join(",")]);
+        }
+        if let Some(fold) = p.fold {
+            publisher.extend(["--fold".to_owned(), fold.to_string()]);
+        }
+        if let Some(folds) = p.folds {
+            publisher.extend(["--folds".to_owned(), folds.to_string()]);
+        }
+        // A split names synthetic walks or data set windows; BorealTC runs are chosen by name or fold.
+        if let Some(split) = p.split.as_ref().filter(|_| p.borealtc.is_none()) {
             publisher.extend(["--split".to_owned(), split.clone()]);
         }
         if let Some(duration) = p.duration {

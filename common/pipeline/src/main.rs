@@ -69,6 +69,18 @@ struct RunArgs {
     prefix: Option<String>,
     #[arg(long)]
     data: Option<PathBuf>,
+    /// A BorealTC directory, replayed run by run (with --runs or --fold).
+    #[arg(long)]
+    borealtc: Option<PathBuf>,
+    /// BorealTC runs by name (SNOW/03,ICE/10).
+    #[arg(long, value_delimiter = ',')]
+    runs: Vec<String>,
+    /// BorealTC: the test runs of this fold of `terrain cv`'s recording-disjoint protocol.
+    #[arg(long)]
+    fold: Option<usize>,
+    /// BorealTC: the folds of that protocol (default 5).
+    #[arg(long)]
+    folds: Option<usize>,
     #[arg(long)]
     seed: Option<u64>,
     /// train, validation, test, or all.
@@ -104,6 +116,12 @@ impl RunArgs {
         }
         config.prefix = self.prefix.or(config.prefix);
         p.data = self.data.or(p.data.take());
+        p.borealtc = self.borealtc.or(p.borealtc.take());
+        if !self.runs.is_empty() {
+            p.runs = self.runs;
+        }
+        p.fold = self.fold.or(p.fold);
+        p.folds = self.folds.or(p.folds);
         p.seed = self.seed.unwrap_or(p.seed);
         match self.split.as_deref() {
             Some("all") => p.split = None,

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::collections::HashMap;
 use std::path::Path;
 
+use common::dataset::Windowing;
 use common::messages::{GroundTruth, ModelId, Prediction, PredictionsEnd};
 use common::metrics::{
     ClassificationReport, ConfusionMatrix, LatencySummary, latency_histogram, markdown_table,
@@ -49,6 +50,9 @@ pub struct RunReport {
     /// All streams ended; `false` when the recorder was stopped first.
     pub complete: bool,
     pub streams: u32,
+    /// The model's windowing: with sliding windows a stream is one recording on one terrain
+    /// and the contact accounting does not apply.
+    pub windowing: Windowing,
     /// Acc, Acc_min and its class, per-class recall and support, confusion (rows: true class),
     /// flattened into the report's top level.
     #[serde(flatten)]
@@ -98,6 +102,7 @@ pub struct RunAccumulator {
     false_windows: u64,
     ends: BTreeMap<u32, PredictionsEnd>,
     stream_count: Option<u32>,
+    windowing: Windowing,
     end_to_end: Histogram<u64>,
     transport: Histogram<u64>,
     wait: Histogram<u64>,
@@ -111,9 +116,10 @@ fn record(h: &mut Histogram<u64>, from_ns: u64, to_ns: u64) {
 }
 
 impl RunAccumulator {
-    pub fn new(model: ModelId, classes: Vec<String>) -> Self {
+    pub fn new(model: ModelId, classes: Vec<String>, windowing: Windowing) -> Self {
         Self {
             model,
+            windowing,
             confusion: ConfusionMatrix::new(classes.len()),
             classes,
             received: 0,
@@ -207,6 +213,7 @@ impl RunAccumulator {
             model_digest: format!("{:016x}", self.model.digest),
             complete: self.is_complete(),
             streams: self.stream_count.unwrap_or(self.ends.len() as u32),
+            windowing: self.windowing,
             classification: ClassificationReport::new(&self.classes, &self.confusion),
             windows_expected,
             windows_published,
@@ -264,53 +271,68 @@ impl RunReport {
         let row = |name: &str, value: u64, meaning: &str| {
             vec![name.to_owned(), value.to_string(), meaning.to_owned()]
         };
-        out.push_str(&markdown_table(
-            &["", "count", "meaning"],
-            &[
-                row(
-                    "windows_expected",
-                    self.windows_expected,
-                    "true contacts in the replayed streams",
-                ),
-                row(
-                    "windows_published",
-                    self.windows_published,
-                    "windows the classifier formed",
-                ),
-                row(
-                    "predictions_received",
-                    self.predictions_received,
-                    "predictions the recorder got",
-                ),
-                row("lost", self.lost, "published but not received"),
-                row(
-                    "contacts found",
-                    self.contacts.found,
-                    "true contacts with a window",
-                ),
-                row(
-                    "contacts missed",
-                    self.contacts.missed,
-                    "true contacts without one",
-                ),
-                row(
-                    "false windows",
-                    self.contacts.false_windows,
-                    "windows outside any true contact",
-                ),
-                row(
-                    "duplicate windows",
-                    self.contacts.duplicate_windows,
-                    "second windows of a contact",
-                ),
-                row("samples_sent", self.samples_sent, "readings the publisher sent"),
-                row(
-                    "samples_missing",
-                    self.samples_missing,
-                    "sequence gaps seen by the classifier",
-                ),
-            ],
-        ));
+        let contact_rows = [
+            "windows_expected",
+            "contacts found",
+            "contacts missed",
+            "false windows",
+            "duplicate windows",
+        ];
+        let sliding = matches!(self.windowing, Windowing::Sliding { .. });
+        let rows: Vec<Vec<String>> = [
+            row(
+                "windows_expected",
+                self.windows_expected,
+                "true contacts in the replayed streams",
+            ),
+            row(
+                "windows_published",
+                self.windows_published,
+                "windows the classifier formed",
+            ),
+            row(
+                "predictions_received",
+                self.predictions_received,
+                "predictions the recorder got",
+            ),
+            row("lost", self.lost, "published but not received"),
+            row(
+                "contacts found",
+                self.contacts.found,
+                "true contacts with a window",
+            ),
+            row(
+                "contacts missed",
+                self.contacts.missed,
+                "true contacts without one",
+            ),
+            row(
+                "false windows",
+                self.contacts.false_windows,
+                "windows outside any true contact",
+            ),
+            row(
+                "duplicate windows",
+                self.contacts.duplicate_windows,
+                "second windows of a contact",
+            ),
+            row("samples_sent", self.samples_sent, "readings the publisher sent"),
+            row(
+                "samples_missing",
+                self.samples_missing,
+                "sequence gaps seen by the classifier",
+            ),
+        ]
+        .into_iter()
+        .filter(|r| !(sliding && contact_rows.contains(&r[0].as_str())))
+        .collect();
+        out.push_str(&markdown_table(&["", "count", "meaning"], &rows));
+        if let Windowing::Sliding { hop } = self.windowing {
+            out.push_str(&format!(
+                "\nSliding windows every {hop} readings: each stream is one recording on one terrain, so \
+                 there are no contacts to account for.\n"
+            ));
+        }
         out.push_str("\n## Classification\n\n");
         out.push_str(&self.classification.to_markdown());
         let l = &self.latency_us;
@@ -377,7 +399,7 @@ mod tests {
     #[test]
     fn accounts_for_every_window_and_scores_against_the_truth() {
         let model = ModelId::new("m", 9);
-        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()]);
+        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()], Windowing::Contact);
         // Stream 0: contacts 1 and 2, contact 2 twice; stream 1: one false window.
         run.add(&prediction(0, 0, GroundTruth::stance(0, 1), model), 2_000_000)
             .unwrap();
@@ -437,11 +459,42 @@ mod tests {
             }
         }
         assert!(r.to_markdown().contains("| lost | 1 |"));
+        assert!(r.to_markdown().contains("| contacts found |"));
+    }
+
+    #[test]
+    fn sliding_window_reports_leave_out_the_contact_accounting() {
+        let model = ModelId::new("m", 9);
+        let mut run = RunAccumulator::new(
+            model,
+            vec!["sand".into(), "tiles".into()],
+            Windowing::Sliding { hop: 10 },
+        );
+        run.add(&prediction(0, 1, GroundTruth::stance(1, 0), model), 5)
+            .unwrap();
+        let markdown = run.report().to_markdown();
+        assert!(
+            markdown.contains("Sliding windows every 10 readings"),
+            "{markdown}"
+        );
+        assert!(
+            !markdown.contains("contacts found") && !markdown.contains("windows_expected"),
+            "{markdown}"
+        );
+        assert!(markdown.contains("| predictions_received | 1 |"), "{markdown}");
+        assert_eq!(
+            serde_json::to_value(run.report()).unwrap()["windowing"]["kind"],
+            "sliding"
+        );
     }
 
     #[test]
     fn predictions_of_another_model_are_refused() {
-        let mut run = RunAccumulator::new(ModelId::new("m", 9), vec!["sand".into(), "tiles".into()]);
+        let mut run = RunAccumulator::new(
+            ModelId::new("m", 9),
+            vec!["sand".into(), "tiles".into()],
+            Windowing::Contact,
+        );
         let other = prediction(0, 0, GroundTruth::stance(0, 1), ModelId::new("m", 10));
         assert!(matches!(run.add(&other, 0), Err(ReportError::WrongModel { .. })));
         let out_of_range = prediction(0, 5, GroundTruth::stance(0, 1), ModelId::new("m", 9));

@@ -44,7 +44,7 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     std::fs::create_dir_all(&settings.out).map_err(io(&settings.out))?;
     let log_path = settings.out.join("predictions.jsonl");
     let mut log = PredictionLog::create(&log_path).map_err(io(&log_path))?;
-    let mut run = RunAccumulator::new(model_id, metadata.class_names.clone());
+    let mut run = RunAccumulator::new(model_id, metadata.class_names.clone(), metadata.windowing);
 
     let config = transport::config(&settings.prefix)?;
     let (node, cleaned) = transport::create_node("recorder", &config)?;

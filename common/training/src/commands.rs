@@ -142,7 +142,7 @@ impl ModelArgs {
         }
     }
 
-    fn classical_spec(&self) -> Option<ClassicalSpec> {
+    pub fn classical_spec(&self) -> Option<ClassicalSpec> {
         match self.kind {
             ModelKind::Haptr2 | ModelKind::Haptr | ModelKind::Tcn | ModelKind::CnnRnn => None,
             ModelKind::DtwKnn => Some(ClassicalSpec::DtwKnn {

@@ -393,6 +393,13 @@ fn distinct(groups: &[u32]) -> usize {
     groups.len()
 }
 
+/// The command-line spelling of an option's value (`minirocket`, `borealtc`).
+fn value_name(value: &impl clap::ValueEnum) -> String {
+    value
+        .to_possible_value()
+        .map_or_else(String::new, |p| p.get_name().to_owned())
+}
+
 /// Writes through a temporary file and a rename, so a reader never sees half a report.
 fn write_atomically(path: &Path, text: &str) -> Result<(), Box<dyn Error>> {
     let partial = path.with_extension("partial");
@@ -406,18 +413,29 @@ fn percent(value: Option<f64>) -> String {
 }
 
 fn report_markdown(report: &CvReport<'_>, spec: &ModelArgs) -> String {
+    let model = match spec.classical_spec() {
+        Some(_) => value_name(&spec.kind),
+        None => format!(
+            "{} {}{}",
+            value_name(&spec.kind),
+            value_name(&spec.variant),
+            if spec.no_mal { " without the MAL" } else { "" }
+        ),
+    };
     let mut md = format!(
-        "# Cross-validation: {:?} on {:?}\n\n`{}`\n\n{} windows from {} recordings; model {:?} ({:?}{}); \
-         every {} training window kept.\n\n",
-        spec.kind,
-        report.dataset,
+        "# Cross-validation: {model} on {}\n\n`{}`\n\n{} windows from {} recordings; {}.\n\n",
+        value_name(&report.dataset),
         report.command,
         report.windows,
         report.recordings,
-        spec.kind,
-        spec.variant,
-        if spec.no_mal { ", without MAL" } else { "" },
-        report.train_every
+        if report.train_every > 1 {
+            format!(
+                "one training and validation window in {} kept, every test window scored",
+                report.train_every
+            )
+        } else {
+            "every window used".to_owned()
+        }
     );
     let mut rows = Vec::new();
     for p in &report.protocols {

@@ -303,9 +303,12 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
                 .map(|(_, c)| c.as_str())
                 .collect();
             if !missing.is_empty() || dataset.validation.is_empty() || dataset.test.is_empty() {
+                let why = match protocol {
+                    Protocol::Fixed => "the data set's own split lacks them".to_owned(),
+                    Protocol::Folds(_) => format!("too few recordings for {folds} folds"),
+                };
                 return Err(format!(
-                    "{} {name}: {} test and {} validation windows, no training windows of {missing:?}: \
-                     too few recordings for {folds} folds",
+                    "{} {name}: {} test and {} validation windows, no training windows of {missing:?}: {why}",
                     protocol.name(),
                     dataset.test.len(),
                     dataset.validation.len(),

@@ -404,13 +404,7 @@ impl SampleSource for BorealTcRuns {
     }
 
     fn modalities(&self) -> Vec<Modality> {
-        BorealTc {
-            dir: self.dir.clone(),
-            class_names: self.class_names.clone(),
-            runs: Vec::new(),
-        }
-        .info(&BorealTcProtocol::default())
-        .modalities
+        borealtc::modalities()
     }
 
     fn tick_count(&self) -> u64 {

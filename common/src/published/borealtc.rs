@@ -22,6 +22,16 @@ pub const SAMPLE_RATE_HZ: f64 = 100.0;
 /// Consecutive IMU readings further apart than this many periods are a gap in the recording.
 const MAX_GAP_PERIODS: f64 = 1.5;
 
+/// The four modalities of a run's ten channels.
+pub fn modalities() -> Vec<Modality> {
+    vec![
+        Modality::new("gyroscope", 0..3),
+        Modality::new("accelerometer", 3..6),
+        Modality::new("motor_current", 6..8),
+        Modality::new("wheel_velocity", 8..10),
+    ]
+}
+
 /// One run: a 10-channel stream at 100 Hz.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BorealRun {
@@ -172,12 +182,7 @@ impl BorealTc {
             name: format!("BorealTC ({})", self.dir.display()),
             class_names: self.class_names.iter().map(|c| c.to_lowercase()).collect(),
             channel_names,
-            modalities: vec![
-                Modality::new("gyroscope", 0..3),
-                Modality::new("accelerometer", 3..6),
-                Modality::new("motor_current", 6..8),
-                Modality::new("wheel_velocity", 8..10),
-            ],
+            modalities: modalities(),
             sample_rate_hz: SAMPLE_RATE_HZ,
             window_length: protocol.window_length(),
             windowing: Windowing::Sliding { hop: protocol.hop() },

@@ -360,13 +360,15 @@ impl BorealTcRuns {
                 dir.display()
             )));
         }
-        let mut background = WindowSet::empty(1, borealtc::CHANNELS);
         let rest: Vec<usize> = (0..data.runs.len()).filter(|r| !chosen.contains(r)).collect();
-        for &r in if rest.is_empty() { &chosen } else { &rest } {
-            for i in 0..data.runs[r].len() {
-                background.push(data.runs[r].sample(i), 0, 0);
-            }
-        }
+        // Every reading of those runs as one long window: the statistics are over time steps.
+        let readings: Vec<f32> = (if rest.is_empty() { &chosen } else { &rest })
+            .iter()
+            .flat_map(|&r| data.runs[r].samples.iter().copied())
+            .collect();
+        let steps = readings.len() / borealtc::CHANNELS;
+        let mut background = WindowSet::empty(steps, borealtc::CHANNELS);
+        background.push(&readings, 0, 0);
         Ok(Self {
             dir: dir.to_owned(),
             stats: ChannelStats::from_training(&background),

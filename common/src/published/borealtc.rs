@@ -102,6 +102,16 @@ impl BorealTcProtocol {
     pub fn partition_length(&self) -> usize {
         Self::samples(self.partition_s)
     }
+
+    /// Windows in one partition (0 when a window is longer than a partition).
+    pub fn windows_per_partition(&self) -> usize {
+        let (partition, length) = (self.partition_length(), self.window_length());
+        if length > partition {
+            0
+        } else {
+            (partition - length) / self.hop() + 1
+        }
+    }
 }
 
 impl BorealTc {
@@ -193,8 +203,7 @@ impl BorealTc {
     /// assignment as [`PooledWindows::assign_folds`] with [`crate::folds::FoldUnit::Recording`]);
     /// `None` for a run shorter than one partition, which has no windows.
     pub fn recording_folds(&self, protocol: &BorealTcProtocol, folds: usize) -> Vec<Option<usize>> {
-        let windows_per_partition =
-            (protocol.partition_length() - protocol.window_length()) / protocol.hop() + 1;
+        let windows_per_partition = protocol.windows_per_partition();
         let with_windows: Vec<usize> = (0..self.runs.len())
             .filter(|&r| self.runs[r].len() >= protocol.partition_length())
             .collect();
@@ -225,12 +234,11 @@ impl BorealTc {
         let mut next_partition = 0u32;
         for (index, run) in self.runs.iter().enumerate() {
             for p in 0..run.len() / partition {
-                let mut start = p * partition;
-                while start + length <= (p + 1) * partition {
+                for w in 0..protocol.windows_per_partition() {
+                    let start = p * partition + w * hop;
                     let values = &run.samples[start * CHANNELS..(start + length) * CHANNELS];
                     windows.push(values, run.class, index as u32);
                     units.push(next_partition);
-                    start += hop;
                 }
                 next_partition += 1;
             }

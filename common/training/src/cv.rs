@@ -267,27 +267,28 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
     let mut protocols = Vec::new();
     for protocol in protocols_asked {
         // Each run: its name within the protocol, and its data set with its normalisation.
-        let runs: Vec<(String, LoadedDataset)> = match protocol {
-            Protocol::Fixed => {
-                let fixed = data
-                    .fixed
-                    .clone()
-                    .expect("the fixed split is PUTany's, read with it");
-                vec![("fixed".into(), fixed)]
-            }
-            Protocol::Folds(unit) => {
-                let fold_of_window = pool.assign_folds(unit, folds, args.fold_seed)?;
-                (0..folds_run)
-                    .map(|k| {
-                        let dataset = pool.fold(&fold_of_window, k, folds);
-                        (format!("fold-{k}"), LoadedDataset::from_dataset(dataset))
-                    })
-                    .collect()
-            }
+        // Each fold's data set is cut when its turn comes: holding every fold at once would
+        // keep as many copies of the pool.
+        let fold_of_window = match protocol {
+            Protocol::Fixed => None,
+            Protocol::Folds(unit) => Some(pool.assign_folds(unit, folds, args.fold_seed)?),
         };
+        let runs = if fold_of_window.is_some() { folds_run } else { 1 };
         let mut pooled = ConfusionMatrix::new(info.class_count());
         let mut per_fold = Vec::new();
-        for (k, (name, mut data)) in runs.into_iter().enumerate() {
+        for k in 0..runs {
+            let (name, mut data) = match &fold_of_window {
+                None => (
+                    "fixed".to_owned(),
+                    data.fixed
+                        .clone()
+                        .expect("the fixed split is PUTany's, read with it"),
+                ),
+                Some(fold_of_window) => (
+                    format!("fold-{k}"),
+                    LoadedDataset::from_dataset(pool.fold(fold_of_window, k, folds)),
+                ),
+            };
             let dataset = &mut data.dataset;
             if args.train_every > 1 {
                 let thin = |n: usize| (0..n).step_by(args.train_every).collect::<Vec<_>>();

@@ -3,7 +3,7 @@
 
 use common::clock::monotonic_ns;
 use common::messages::{
-    EndOfStream, GroundTruth, MAX_CLASSES, ModelId, Prediction, PredictionsEnd, SensorSample,
+    EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd, SensorSample,
 };
 use hdrhistogram::Histogram;
 use terrain_inference::{ModelError, TerrainModel};
@@ -94,6 +94,23 @@ pub struct EngineTotals {
     /// Times a stream's publisher changed (a restart) and the stream started over.
     pub publisher_restarts: u64,
     pub streams_ended: u64,
+}
+
+/// Each modality's attention weight averaged over a window's time steps, from the model's
+/// `length x modalities` weights (one window); the metadata bounds `modalities` by
+/// [`MAX_MODALITIES`].
+fn mean_modality_weights(weights: &[f32], modalities: usize) -> [f32; MAX_MODALITIES] {
+    let mut mean = [0.0f32; MAX_MODALITIES];
+    let steps = weights.len() / modalities.max(1);
+    for step in weights.chunks_exact(modalities) {
+        for (sum, w) in mean.iter_mut().zip(step) {
+            *sum += w;
+        }
+    }
+    for m in &mut mean[..modalities] {
+        *m /= steps as f32;
+    }
+    mean
 }
 
 pub struct ClassifierEngine {
@@ -226,6 +243,12 @@ impl ClassifierEngine {
         let class = inference.classes[0];
         let mut padded = [0.0f32; MAX_CLASSES];
         padded[..probabilities.len()].copy_from_slice(probabilities);
+        let modality_weights = inference
+            .modality_weights
+            .as_deref()
+            .map_or([0.0; MAX_MODALITIES], |w| {
+                mean_modality_weights(w, self.model.metadata().modalities.len())
+            });
         Ok(Some(Prediction {
             window_sequence,
             first_sample_sequence,
@@ -241,6 +264,7 @@ impl ClassifierEngine {
             class_count: probabilities.len() as u16,
             evaluation_truth: truth,
             probabilities: padded,
+            modality_weights,
         }))
     }
 
@@ -378,6 +402,11 @@ mod tests {
                     .all(|v| [0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0].contains(v))
             );
         }
+        assert!(
+            predictions
+                .iter()
+                .all(|p| p.modality_weights == [0.0; MAX_MODALITIES])
+        );
         assert_eq!(engine.model().metadata().display_name(), "dtw-knn-band-8");
     }
 
@@ -414,8 +443,17 @@ mod tests {
         let mut expected = Vec::new();
         for sample in samples(8.0) {
             if let Some(window) = reference[sample.stream_id as usize].push(sample.channels()) {
-                let probabilities = reference_model.infer(window.values).unwrap().probabilities;
-                expected.push((sample.stream_id, sample.sequence, probabilities));
+                let inference = reference_model.infer(window.values).unwrap();
+                // The shipped model's MAL over force and torque: 160 steps x 2 weights.
+                let weights = inference.modality_weights.unwrap();
+                assert_eq!(weights.len(), 160 * 2);
+                let mean = |m: usize| weights.iter().skip(m).step_by(2).sum::<f32>() / 160.0;
+                expected.push((
+                    sample.stream_id,
+                    sample.sequence,
+                    inference.probabilities,
+                    [mean(0), mean(1)],
+                ));
             }
             if let Some(p) = engine.on_sample(&sample, 7, 1).unwrap() {
                 predictions.push(p);
@@ -427,8 +465,17 @@ mod tests {
             expected.len()
         );
         assert_eq!(predictions.len(), expected.len());
-        for (p, (stream, last, probabilities)) in predictions.iter().zip(&expected) {
+        for (p, (stream, last, probabilities, weights)) in predictions.iter().zip(&expected) {
             assert_eq!((p.stream_id, p.last_sample_sequence), (*stream, *last));
+            for (got, want) in p.modality_weights[..2].iter().zip(weights) {
+                assert!(
+                    (got - want).abs() < 1e-6,
+                    "{:?} against {weights:?}",
+                    p.modality_weights
+                );
+            }
+            assert!((p.modality_weights[0] + p.modality_weights[1] - 1.0).abs() < 1e-4);
+            assert_eq!(p.modality_weights[2..], [0.0; MAX_MODALITIES - 2]);
             assert_eq!(p.last_sample_sequence - p.first_sample_sequence, 159);
             assert_eq!(p.probabilities(), probabilities.as_slice());
             assert!(p.evaluation_truth.is_stance(), "confirmed inside a true contact");

@@ -14,6 +14,8 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAX_CHANNELS: usize = 24;
 /// Largest class count a prediction can carry.
 pub const MAX_CLASSES: usize = 16;
+/// Largest modality count whose attention weights a prediction can carry (BorealTC has 4).
+pub const MAX_MODALITIES: usize = 8;
 
 /// Evaluation-only ground truth that travels with the data.
 ///
@@ -156,6 +158,10 @@ pub struct Prediction {
     pub evaluation_truth: GroundTruth,
     /// Class probabilities (softmax output, or vote shares for nearest-neighbour methods).
     pub probabilities: [f32; MAX_CLASSES],
+    /// Models with a Modality Attention Layer: each modality's weight averaged over the
+    /// window's time steps (the weights of a step sum to 1), in the model's modality order.
+    /// Zeros beyond the model's modalities, and all zeros for a model without the layer.
+    pub modality_weights: [f32; MAX_MODALITIES],
 }
 
 impl Prediction {
@@ -217,10 +223,11 @@ mod tests {
         assert_eq!(size_of::<ModelId>(), 40);
         assert_eq!(
             size_of::<Prediction>(),
-            8 * 8 + 40 + 4 + 2 + 2 + 8 + MAX_CLASSES * 4
+            8 * 8 + 40 + 4 + 2 + 2 + 8 + MAX_CLASSES * 4 + MAX_MODALITIES * 4
         );
-        assert_eq!(size_of::<Prediction>(), 184);
+        assert_eq!(size_of::<Prediction>(), 216);
         assert_eq!(offset_of!(Prediction, probabilities), 120);
+        assert_eq!(offset_of!(Prediction, modality_weights), 184);
 
         assert_eq!(size_of::<EndOfStream>(), 3 * 8 + 2 * 4);
         assert_eq!(size_of::<PredictionsEnd>(), 32 + 4 * 8);

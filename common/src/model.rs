@@ -101,6 +101,18 @@ impl ModelMetadata {
                 self.window_length
             ));
         }
+        // What one message carries: the classifier's predictions and the publisher's readings.
+        use crate::messages::{MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES};
+        if channels > MAX_CHANNELS
+            || self.class_count() > MAX_CLASSES
+            || self.modalities.len() > MAX_MODALITIES
+        {
+            return Err(format!(
+                "{channels} channels, {} classes and {} modalities (a reading carries at most {MAX_CHANNELS} channels, a prediction {MAX_CLASSES} classes and {MAX_MODALITIES} modality weights)",
+                self.class_count(),
+                self.modalities.len()
+            ));
+        }
         if self.normalisation.mean.len() != channels || self.normalisation.std.len() != channels {
             return Err(format!(
                 "normalisation for {} / {} channels, but {channels} channels are named",

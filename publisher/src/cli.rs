@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use crate::perturbation::{Perturbation, PerturbationSpec};
+use crate::perturbation::{Perturbation, PerturbationSpec, PerturbationSpecs};
 use crate::replay::{Pacing, ReplaySettings, replay};
 use crate::source::{
     BorealTcRuns, RunSelection, SampleSource, StitchedWindows, SyntheticSelection, SyntheticSource,
@@ -60,6 +60,10 @@ struct Args {
     /// Add a constant bias to a modality, in training standard deviations (repeatable).
     #[arg(long, value_name = "MODALITY=VALUE")]
     bias: Vec<PerturbationSpec>,
+    /// Add a load to a modality while the foot is truly in stance, in training standard
+    /// deviations (repeatable): the paper's payload, which a sensor offset (`--bias`) is not.
+    #[arg(long, value_name = "MODALITY=VALUE")]
+    load: Vec<PerturbationSpec>,
     /// Add uniform noise in [-RANGE, RANGE] training standard deviations (repeatable).
     #[arg(long, value_name = "MODALITY=RANGE")]
     noise: Vec<PerturbationSpec>,
@@ -137,17 +141,16 @@ fn run(args: Args) -> Result<(), String> {
             Box::new(SyntheticSource::new(args.seed, selection).map_err(|e| e.to_string())?)
         }
     };
-    let perturbation = if args.bias.is_empty() && args.noise.is_empty() {
+    let specs = PerturbationSpecs {
+        bias: args.bias.clone(),
+        load: args.load.clone(),
+        noise: args.noise.clone(),
+    };
+    let perturbation = if specs.is_empty() {
         None
     } else {
         let stats = source.training_stats().map_err(|e| e.to_string())?;
-        Some(Perturbation::new(
-            &args.bias,
-            &args.noise,
-            &source.modalities(),
-            stats,
-            args.seed,
-        )?)
+        Some(Perturbation::new(&specs, &source.modalities(), stats, args.seed)?)
     };
     let settings = ReplaySettings {
         prefix: transport::resolve_prefix(args.prefix.as_deref()),

@@ -1,7 +1,13 @@
 //! The robustness experiments' perturbations (the paper's Figs. 11 and 12), applied here so
-//! that they travel through shared memory like real data: a constant bias or uniform noise on
-//! every channel of one modality, in z-score units of the training statistics (a bias of 1.0 on
-//! forces adds one training standard deviation to each force channel).
+//! that they travel through shared memory like real data: a constant bias, a load, or uniform
+//! noise on every channel of one modality, in z-score units of the training statistics (a bias
+//! of 1.0 on forces adds one training standard deviation to each force channel).
+//!
+//! A bias is a sensor offset: it is there in swing too. A load is the paper's payload: extra
+//! weight presses on a foot only while it stands, so it is added to the readings the ground
+//! truth marks as stance. The difference matters to the contact segmenter: a force bias of a
+//! standard deviation or more holds the normal force above the stance threshold through the
+//! swing, and the segmenter, rightly, finds no contacts at all.
 
 use std::ops::Range;
 
@@ -35,6 +41,20 @@ impl std::str::FromStr for PerturbationSpec {
     }
 }
 
+/// Every perturbation of a run, as given on the command line.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PerturbationSpecs {
+    pub bias: Vec<PerturbationSpec>,
+    pub load: Vec<PerturbationSpec>,
+    pub noise: Vec<PerturbationSpec>,
+}
+
+impl PerturbationSpecs {
+    pub fn is_empty(&self) -> bool {
+        self.bias.is_empty() && self.load.is_empty() && self.noise.is_empty()
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Term {
     channels: Range<usize>,
@@ -46,6 +66,7 @@ struct Term {
 #[derive(Debug, Clone)]
 pub struct Perturbation {
     bias: Vec<Term>,
+    load: Vec<Term>,
     noise: Vec<Term>,
     std: Vec<f32>,
     random: Noise,
@@ -55,8 +76,7 @@ impl Perturbation {
     /// Resolves the modality names against the source's; an unknown name is an error listing
     /// the known ones. `seed` makes the noise reproducible.
     pub fn new(
-        bias: &[PerturbationSpec],
-        noise: &[PerturbationSpec],
+        specs: &PerturbationSpecs,
         modalities: &[Modality],
         stats: ChannelStats,
         seed: u64,
@@ -84,20 +104,19 @@ impl Perturbation {
                 .collect()
         };
         Ok(Self {
-            bias: resolve(bias)?,
-            noise: resolve(noise)?,
+            bias: resolve(&specs.bias)?,
+            load: resolve(&specs.load)?,
+            noise: resolve(&specs.noise)?,
             std: stats.std,
             random: Noise::new(seed, 0x7e57_b1a5),
         })
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.bias.is_empty() && self.noise.is_empty()
-    }
-
-    /// Adds the bias, and noise uniform in `[-value, value]`, to one reading.
-    pub fn apply(&mut self, values: &mut [f32]) {
-        for term in &self.bias {
+    /// Adds the bias, the load while `in_stance`, and noise uniform in `[-value, value]`, to one
+    /// reading.
+    pub fn apply(&mut self, values: &mut [f32], in_stance: bool) {
+        let loads: &[Term] = if in_stance { &self.load } else { &[] };
+        for term in self.bias.iter().chain(loads) {
             for c in term.channels.clone() {
                 values[c] += (term.value * f64::from(self.std[c])) as f32;
             }
@@ -128,21 +147,45 @@ mod tests {
 
     #[test]
     fn bias_is_in_training_standard_deviations_of_the_named_modality_only() {
-        let bias = ["force=0.5".parse().unwrap()];
-        let mut p = Perturbation::new(&bias, &[], &modalities(), stats(), 0).unwrap();
-        let mut values = [1.0f32; 4];
-        p.apply(&mut values);
-        assert_eq!(values, [2.0, 3.0, 1.0, 1.0]);
+        let specs = PerturbationSpecs {
+            bias: vec!["force=0.5".parse().unwrap()],
+            ..PerturbationSpecs::default()
+        };
+        let mut p = Perturbation::new(&specs, &modalities(), stats(), 0).unwrap();
+        for in_stance in [false, true] {
+            let mut values = [1.0f32; 4];
+            p.apply(&mut values, in_stance);
+            assert_eq!(values, [2.0, 3.0, 1.0, 1.0]);
+        }
+    }
+
+    #[test]
+    fn a_load_presses_only_in_stance() {
+        let specs = PerturbationSpecs {
+            load: vec!["force=2".parse().unwrap()],
+            bias: vec!["torque=0.1".parse().unwrap()],
+            ..PerturbationSpecs::default()
+        };
+        let mut p = Perturbation::new(&specs, &modalities(), stats(), 0).unwrap();
+        let mut swing = [0.0f32; 4];
+        p.apply(&mut swing, false);
+        assert_eq!(swing, [0.0, 0.0, 1.0, 2.0]);
+        let mut stance = [0.0f32; 4];
+        p.apply(&mut stance, true);
+        assert_eq!(stance, [4.0, 8.0, 1.0, 2.0]);
     }
 
     #[test]
     fn noise_stays_within_its_range_and_is_not_constant() {
-        let noise = ["torque=0.25".parse().unwrap()];
-        let mut p = Perturbation::new(&[], &noise, &modalities(), stats(), 3).unwrap();
+        let specs = PerturbationSpecs {
+            noise: vec!["torque=0.25".parse().unwrap()],
+            ..PerturbationSpecs::default()
+        };
+        let mut p = Perturbation::new(&specs, &modalities(), stats(), 3).unwrap();
         let mut seen = Vec::new();
         for _ in 0..1000 {
             let mut values = [0.0f32; 4];
-            p.apply(&mut values);
+            p.apply(&mut values, true);
             assert_eq!(&values[..2], &[0.0, 0.0]);
             assert!(values[2].abs() <= 2.5 && values[3].abs() <= 5.0);
             seen.push(values[3]);
@@ -157,8 +200,11 @@ mod tests {
         assert!("force".parse::<PerturbationSpec>().is_err());
         assert!("force=-1".parse::<PerturbationSpec>().is_err());
         assert!("force=nan".parse::<PerturbationSpec>().is_err());
-        let err =
-            Perturbation::new(&["grip=1".parse().unwrap()], &[], &modalities(), stats(), 0).unwrap_err();
+        let specs = PerturbationSpecs {
+            load: vec!["grip=1".parse().unwrap()],
+            ..PerturbationSpecs::default()
+        };
+        let err = Perturbation::new(&specs, &modalities(), stats(), 0).unwrap_err();
         assert!(err.contains("grip") && err.contains("force, torque"), "{err}");
     }
 }

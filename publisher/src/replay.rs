@@ -121,10 +121,10 @@ pub fn replay(
                 continue;
             }
             sent[stream] += 1;
-            if let Some(p) = perturbation.as_mut() {
-                p.apply(&mut reading.values[..channels]);
-            }
             let stance = reading.truth.is_stance();
+            if let Some(p) = perturbation.as_mut() {
+                p.apply(&mut reading.values[..channels], stance);
+            }
             if stance && !in_stance[stream] {
                 contacts[stream] += 1;
             }

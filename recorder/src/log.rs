@@ -100,7 +100,7 @@ impl PredictionLog {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::messages::{MAX_CLASSES, ModelId};
+    use common::messages::{MAX_CLASSES, MAX_MODALITIES, ModelId};
 
     #[test]
     fn every_appended_line_reads_back() {
@@ -126,6 +126,7 @@ mod tests {
             class_count: 2,
             evaluation_truth: GroundTruth::stance(0, 17),
             probabilities,
+            modality_weights: [0.0; MAX_MODALITIES],
         };
         let mut log = PredictionLog::create(&path).unwrap();
         for _ in 0..3 {

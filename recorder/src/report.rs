@@ -72,6 +72,17 @@ pub struct RunReport {
     pub samples_missing: u64,
     pub windows_discarded: u64,
     pub latency_us: LatencyReport,
+    /// Models with a Modality Attention Layer: each modality's attention weight averaged over
+    /// every prediction received (empty for other models).
+    #[serde(default)]
+    pub modality_weights: Vec<ModalityWeight>,
+}
+
+/// A modality's mean attention weight over a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModalityWeight {
+    pub modality: String,
+    pub mean: f64,
 }
 
 /// Why a prediction cannot be scored against this report.
@@ -109,6 +120,9 @@ pub struct RunAccumulator {
     inference: Histogram<u64>,
     publish: Histogram<u64>,
     prediction_transport: Histogram<u64>,
+    /// The model's modalities when it has a Modality Attention Layer, and the sums of their
+    /// weights over the predictions received.
+    attention: Vec<(String, f64)>,
 }
 
 fn record(h: &mut Histogram<u64>, from_ns: u64, to_ns: u64) {
@@ -134,7 +148,15 @@ impl RunAccumulator {
             inference: latency_histogram(),
             publish: latency_histogram(),
             prediction_transport: latency_histogram(),
+            attention: Vec::new(),
         }
+    }
+
+    /// Averages the attention weights the predictions carry for these modalities (a model
+    /// with a Modality Attention Layer).
+    pub fn with_modality_attention(mut self, modalities: Vec<String>) -> Self {
+        self.attention = modalities.into_iter().map(|m| (m, 0.0)).collect();
+        self
     }
 
     pub fn classes(&self) -> &[String] {
@@ -187,6 +209,9 @@ impl RunAccumulator {
         record(&mut self.inference, p.inference_start_ns, p.inference_end_ns);
         record(&mut self.publish, p.inference_end_ns, p.publish_time_ns);
         record(&mut self.prediction_transport, p.publish_time_ns, receive_ns);
+        for ((_, sum), weight) in self.attention.iter_mut().zip(p.modality_weights) {
+            *sum += f64::from(weight);
+        }
         Ok(())
     }
 
@@ -238,6 +263,14 @@ impl RunAccumulator {
                 publish: s(&self.publish),
                 prediction_transport: s(&self.prediction_transport),
             },
+            modality_weights: self
+                .attention
+                .iter()
+                .map(|(modality, sum)| ModalityWeight {
+                    modality: modality.clone(),
+                    mean: sum / self.received.max(1) as f64,
+                })
+                .collect(),
         }
     }
 }
@@ -335,6 +368,15 @@ impl RunReport {
         }
         out.push_str("\n## Classification\n\n");
         out.push_str(&self.classification.to_markdown());
+        if !self.modality_weights.is_empty() {
+            out.push_str("\n## Modality attention\n\nMean weight per modality over the run's windows:\n\n");
+            let rows: Vec<Vec<String>> = self
+                .modality_weights
+                .iter()
+                .map(|w| vec![w.modality.clone(), format!("{:.3}", w.mean)])
+                .collect();
+            out.push_str(&markdown_table(&["modality", "mean weight"], &rows));
+        }
         let l = &self.latency_us;
         out.push_str("\n## Latency\n\n");
         out.push_str(&LatencySummary::markdown(&l.rows()));
@@ -377,6 +419,7 @@ mod tests {
             class_count: 2,
             evaluation_truth: truth,
             probabilities: [0.5; MAX_CLASSES],
+            modality_weights: [0.75, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
         }
     }
 
@@ -399,7 +442,8 @@ mod tests {
     #[test]
     fn accounts_for_every_window_and_scores_against_the_truth() {
         let model = ModelId::new("m", 9);
-        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()], Windowing::Contact);
+        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()], Windowing::Contact)
+            .with_modality_attention(vec!["force".into(), "torque".into()]);
         // Stream 0: contacts 1 and 2, contact 2 twice; stream 1: one false window.
         run.add(&prediction(0, 0, GroundTruth::stance(0, 1), model), 2_000_000)
             .unwrap();
@@ -417,6 +461,13 @@ mod tests {
         assert_eq!(r.classification.acc_min, Some(2.0 / 3.0));
         assert_eq!(r.classification.acc_min_class.as_deref(), Some("sand"));
         assert_eq!(r.classification.confusion, vec![vec![2, 1], vec![0, 1]]);
+        let weights: Vec<(&str, f64)> = r
+            .modality_weights
+            .iter()
+            .map(|w| (w.modality.as_str(), w.mean))
+            .collect();
+        assert_eq!(weights, [("force", 0.75), ("torque", 0.25)]);
+        assert!(r.to_markdown().contains("| force | 0.750 |"));
         assert_eq!(
             (
                 r.windows_expected,

@@ -45,6 +45,9 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     let log_path = settings.out.join("predictions.jsonl");
     let mut log = PredictionLog::create(&log_path).map_err(io(&log_path))?;
     let mut run = RunAccumulator::new(model_id, metadata.class_names.clone(), metadata.windowing);
+    if metadata.modality_attention {
+        run = run.with_modality_attention(metadata.modalities.iter().map(|m| m.name.clone()).collect());
+    }
 
     let config = transport::config(&settings.prefix)?;
     let (node, cleaned) = transport::create_node("recorder", &config)?;

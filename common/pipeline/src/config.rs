@@ -32,6 +32,8 @@ pub struct PublisherConfig {
     pub max: bool,
     /// `MODALITY=VALUE` biases, in training standard deviations.
     pub bias: Vec<String>,
+    /// `MODALITY=VALUE` loads while the foot is in stance, in training standard deviations.
+    pub load: Vec<String>,
     /// `MODALITY=RANGE` uniform noise, in training standard deviations.
     pub noise: Vec<String>,
     /// More arguments, passed as they are.
@@ -54,6 +56,7 @@ impl Default for PublisherConfig {
             speed: 1.0,
             max: false,
             bias: Vec::new(),
+            load: Vec::new(),
             noise: Vec::new(),
             args: Vec::new(),
         }
@@ -171,6 +174,9 @@ impl PipelineConfig {
         }
         for bias in &p.bias {
             publisher.extend(["--bias".to_owned(), bias.clone()]);
+        }
+        for load in &p.load {
+            publisher.extend(["--load".to_owned(), load.clone()]);
         }
         for noise in &p.noise {
             publisher.extend(["--noise".to_owned(), noise.clone()]);

@@ -95,6 +95,8 @@ struct RunArgs {
     max: bool,
     #[arg(long, value_name = "MODALITY=VALUE")]
     bias: Vec<String>,
+    #[arg(long, value_name = "MODALITY=VALUE")]
+    load: Vec<String>,
     #[arg(long, value_name = "MODALITY=RANGE")]
     noise: Vec<String>,
     #[arg(long)]
@@ -132,6 +134,7 @@ impl RunArgs {
         p.speed = self.speed.unwrap_or(p.speed);
         p.max |= self.max;
         p.bias.extend(self.bias);
+        p.load.extend(self.load);
         p.noise.extend(self.noise);
         config.classifier.spin |= self.spin;
         if !config.classifier.model.is_file() {

@@ -89,6 +89,12 @@ struct RunArgs {
     /// Seconds of stream time.
     #[arg(long)]
     duration: Option<f64>,
+    /// Synthetic: at most this many walks per terrain.
+    #[arg(long)]
+    walks_per_terrain: Option<usize>,
+    /// Synthetic: each walk cut to at most this many seconds.
+    #[arg(long)]
+    walk_seconds: Option<f64>,
     #[arg(long)]
     speed: Option<f64>,
     #[arg(long)]
@@ -131,6 +137,8 @@ impl RunArgs {
             None => {}
         }
         p.duration = self.duration.or(p.duration);
+        p.walks_per_terrain = self.walks_per_terrain.or(p.walks_per_terrain);
+        p.walk_seconds = self.walk_seconds.or(p.walk_seconds);
         p.speed = self.speed.unwrap_or(p.speed);
         p.max |= self.max;
         p.bias.extend(self.bias);

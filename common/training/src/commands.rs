@@ -133,6 +133,18 @@ pub struct ModelArgs {
     pub patience: usize,
 }
 
+impl Default for ModelArgs {
+    /// The command line's defaults, from the one place that declares them.
+    fn default() -> Self {
+        #[derive(clap::Parser)]
+        struct Defaults {
+            #[command(flatten)]
+            spec: ModelArgs,
+        }
+        <Defaults as clap::Parser>::parse_from(["terrain"]).spec
+    }
+}
+
 impl ModelArgs {
     /// The model file's extension: ONNX for networks, safetensors for classical models.
     pub fn file_extension(&self) -> &'static str {

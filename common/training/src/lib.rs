@@ -10,6 +10,8 @@ pub mod cv;
 pub mod haptr2;
 pub mod network;
 pub mod onnx_export;
+pub mod paper;
+pub mod plots;
 pub mod ridge;
 pub mod table;
 pub mod tcn;

@@ -75,6 +75,10 @@ enum Command {
     /// Cross-validate a model on a published data set (BorealTC): trained and chosen per fold,
     /// tested once, pooled; report.json and report.md beside the published results.
     Cv(terrain_training::cv::CvArgs),
+    /// The HAPTR2 paper's tables and figures on one data set: every method trained (or reused),
+    /// tested, run live through the pipeline, HAPTR2 with and without MAL swept through the
+    /// paper's perturbations; report.json, report.md and PNG figures.
+    Paper(terrain_training::paper::PaperArgs),
     /// Evaluate a model file (ONNX or classical) on a data set's test split.
     Eval {
         #[arg(long)]
@@ -113,6 +117,10 @@ fn main() -> ExitCode {
         Command::Cv(mut args) => {
             args.command_line = command_line();
             terrain_training::cv::cv(&args)
+        }
+        Command::Paper(mut args) => {
+            args.command_line = command_line();
+            terrain_training::paper::paper(&args)
         }
         Command::Table {
             models,

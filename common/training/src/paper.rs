@@ -208,6 +208,8 @@ struct MethodResult {
     file: PathBuf,
     /// Seconds spent training or fitting here; `None` for a reused file.
     training_seconds: Option<f64>,
+    /// The command that made the file, from its training record.
+    made_by: Option<String>,
     test: ClassificationReport,
     live: LiveResult,
 }
@@ -348,9 +350,14 @@ impl LiveRunner {
 
 /// The training record beside a model file names the data it was trained on.
 fn trained_on(path: &Path) -> Option<String> {
+    record_field(path, "data")
+}
+
+/// A string field of the training record beside a model file.
+fn record_field(path: &Path, field: &str) -> Option<String> {
     let text = std::fs::read_to_string(path.with_extension("json")).ok()?;
     let record: serde_json::Value = serde_json::from_str(&text).ok()?;
-    record["data"].as_str().map(str::to_owned)
+    record[field].as_str().map(str::to_owned)
 }
 
 /// Model files in `dirs` trained on `data`, by display name (the first directory wins).
@@ -463,6 +470,7 @@ pub fn paper(args: &PaperArgs) -> Result<(), Box<dyn Error>> {
             variant: meta.variant.clone(),
             modality_attention: meta.modality_attention,
             parameters: meta.parameters,
+            made_by: record_field(&file, "command"),
             file,
             training_seconds,
             test,
@@ -784,6 +792,22 @@ fn to_markdown(r: &PaperReport) -> String {
         ],
         &rows,
     ));
+    let reused: Vec<String> = r
+        .methods
+        .iter()
+        .filter(|m| m.training_seconds.is_none())
+        .map(|m| {
+            format!(
+                "- `{}`: `{}`\n",
+                m.name,
+                m.made_by.as_deref().unwrap_or("no record")
+            )
+        })
+        .collect();
+    if !reused.is_empty() {
+        out.push_str("\nThe reused files were made by (from their training records):\n\n");
+        out.push_str(&reused.concat());
+    }
     out.push_str(
         "\n## Table 2: live single-window latency\n\nThe classifier's inference stage per window \
          (HdrHistogram, one window per call, one thread), from each method's live run; end to end \
@@ -822,7 +846,7 @@ fn to_markdown(r: &PaperReport) -> String {
         r.sweeps
             .iter()
             .find(|s| s.sweep.key == key)
-            .and_then(|s| s.points.iter().filter(|p| p.model == name).last())
+            .and_then(|s| s.points.iter().filter(|p| p.model == name).next_back())
             .map_or("-".into(), |p| pct(p.live.accuracy))
     };
     let rows: Vec<Vec<String>> = r

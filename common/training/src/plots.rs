@@ -164,7 +164,8 @@ pub fn log_x_scatter(
     if !low.is_finite() {
         return Err(format!("{title}: no point with a positive x to draw on a log axis").into());
     }
-    let x_range = (low / 2.0..high * 2.0).log_scale();
+    // Room on the right for the last point's label.
+    let x_range = (low / 2.0..high * 4.0).log_scale();
     let y_low = points.iter().map(|p| p.y).fold(100.0, f64::min);
     let y_range = (y_low - 10.0).clamp(0.0, 90.0).floor()..100.0;
     let mut groups: Vec<&str> = Vec::new();
@@ -212,7 +213,7 @@ pub fn log_x_scatter(
             .label_font((FONT, 18))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
-            .position(SeriesLabelPosition::LowerRight)
+            .position(SeriesLabelPosition::UpperLeft)
             .draw()?;
         Ok(())
     })

@@ -101,7 +101,10 @@ pub struct EngineTotals {
 /// [`MAX_MODALITIES`].
 fn mean_modality_weights(weights: &[f32], modalities: usize) -> [f32; MAX_MODALITIES] {
     let mut mean = [0.0f32; MAX_MODALITIES];
-    let steps = weights.len() / modalities.max(1);
+    if modalities == 0 || weights.len() < modalities {
+        return mean;
+    }
+    let steps = weights.len() / modalities;
     for step in weights.chunks_exact(modalities) {
         for (sum, w) in mean.iter_mut().zip(step) {
             *sum += w;

@@ -117,21 +117,40 @@ fn methods(quick: bool) -> Vec<Method> {
     ]
 }
 
+/// The publisher's perturbations the paper sweeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+enum Perturbation {
+    /// A payload: added in stance only (`--load`).
+    Load,
+    /// Uniform noise (`--noise`).
+    Noise,
+}
+
+impl Perturbation {
+    /// The publisher's option, without its dashes.
+    fn option(self) -> &'static str {
+        match self {
+            Perturbation::Load => "load",
+            Perturbation::Noise => "noise",
+        }
+    }
+}
+
 /// A perturbation swept over its values, as the publisher applies it.
 #[derive(Debug, Clone, Serialize)]
 struct Sweep {
-    /// `load-force`, `noise-torque`: names the figures' panels.
+    /// `load-force`, `noise-torque`: names the runs and the figures' panels.
     key: String,
-    /// The publisher's option (`load` or `noise`).
-    kind: &'static str,
+    kind: Perturbation,
     modality: &'static str,
     values: Vec<f64>,
 }
 
 impl Sweep {
-    fn new(kind: &'static str, modality: &'static str, values: Vec<f64>) -> Self {
+    fn new(kind: Perturbation, modality: &'static str, values: Vec<f64>) -> Self {
         Self {
-            key: format!("{kind}-{modality}"),
+            key: format!("{}-{modality}", kind.option()),
             kind,
             modality,
             values,
@@ -140,8 +159,8 @@ impl Sweep {
 
     fn describe(&self) -> String {
         match self.kind {
-            "load" => format!("load on {} in stance", self.modality),
-            _ => format!("uniform noise on {}", self.modality),
+            Perturbation::Load => format!("load on {} in stance", self.modality),
+            Perturbation::Noise => format!("uniform noise on {}", self.modality),
         }
     }
 }
@@ -156,9 +175,9 @@ fn sweeps(quick: bool) -> Vec<Sweep> {
     };
     let (load, noise) = if quick { (3, 3) } else { (9, 6) };
     vec![
-        Sweep::new("load", "force", steps(2.0, load)),
-        Sweep::new("noise", "force", steps(0.25, noise)),
-        Sweep::new("noise", "torque", steps(0.25, noise)),
+        Sweep::new(Perturbation::Load, "force", steps(2.0, load)),
+        Sweep::new(Perturbation::Noise, "force", steps(0.25, noise)),
+        Sweep::new(Perturbation::Noise, "torque", steps(0.25, noise)),
     ]
 }
 
@@ -491,7 +510,10 @@ pub fn paper(args: &PaperArgs) -> Result<(), Box<dyn Error>> {
                     method.live.clone()
                 } else {
                     bar.set_message(format!("{name}: {} {value}", sweep.describe()));
-                    let flag = [format!("--{}", sweep.kind), format!("{}={value}", sweep.modality)];
+                    let flag = [
+                        format!("--{}", sweep.kind.option()),
+                        format!("{}={value}", sweep.modality),
+                    ];
                     let run = live.run(&format!("{name}-{}-{value}", sweep.key), &method.file, &flag)?;
                     bar.inc(1);
                     run
@@ -707,7 +729,7 @@ fn draw_figures(report: &PaperReport, out: &Path) -> Result<Vec<String>, Box<dyn
                 .unwrap_or_default();
             LineChart {
                 title: s.sweep.describe(),
-                x_label: format!("{} (training standard deviations)", s.sweep.kind),
+                x_label: format!("{} (training standard deviations)", s.sweep.kind.option()),
                 y_label: "mean attention weight".into(),
                 y_range: 0.0..1.0,
                 series: modalities

@@ -416,6 +416,18 @@ fn reusable_models(dirs: &[PathBuf], data: &str) -> Vec<(String, PathBuf)> {
     found
 }
 
+/// Names the step the run is at: on the bar, or without a terminal (a log) as a line.
+fn announce(bar: &ProgressBar, step: String) {
+    if bar.is_hidden() {
+        eprintln!(
+            "paper: [{}/{}] {step}",
+            bar.position() + 1,
+            bar.length().unwrap_or(0)
+        );
+    }
+    bar.set_message(step);
+}
+
 fn progress(len: u64) -> ProgressBar {
     let bar = ProgressBar::new(len);
     bar.set_style(
@@ -475,10 +487,10 @@ pub fn paper(args: &PaperArgs) -> Result<(), Box<dyn Error>> {
 
     let mut results = Vec::new();
     for m in &methods {
-        bar.set_message(format!("{}: training or loading", m.name));
+        announce(&bar, format!("{}: training or loading", m.name));
         let (file, training_seconds, test) = obtain(m, &data, &args.data, &models_dir, &reusable, &bar)?;
         bar.inc(1);
-        bar.set_message(format!("{}: live run", m.name));
+        announce(&bar, format!("{}: live run", m.name));
         let model = TerrainModel::load(&file, 1)?;
         let meta = model.metadata();
         let live_result = live.run(m.name, &file, &[])?;
@@ -509,7 +521,7 @@ pub fn paper(args: &PaperArgs) -> Result<(), Box<dyn Error>> {
                 let live_result = if value == 0.0 {
                     method.live.clone()
                 } else {
-                    bar.set_message(format!("{name}: {} {value}", sweep.describe()));
+                    announce(&bar, format!("{name}: {} {value}", sweep.describe()));
                     let flag = [
                         format!("--{}", sweep.kind.option()),
                         format!("{}={value}", sweep.modality),

@@ -39,7 +39,8 @@ pub struct PaperArgs {
     pub quick: bool,
     /// Directories of model files to use instead of training (repeatable): a file is used when
     /// its record (`FILE.json`) says it was trained on the same --data. OUT/models is always
-    /// looked at first, so an interrupted run continues where it stopped.
+    /// looked at first, so a run that was stopped keeps the models it finished (a model stopped
+    /// half-way is trained again from its start).
     #[arg(long)]
     pub reuse: Vec<PathBuf>,
     /// The pipeline launcher of the live runs (default: `pipeline` beside this executable).

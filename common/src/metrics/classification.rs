@@ -154,6 +154,15 @@ impl ClassificationReport {
         }
     }
 
+    /// Acc_min in % to `decimals` places with its class, as a table cell: `10.5 (pvc)`, or
+    /// `- (-)` when nothing was scored.
+    pub fn acc_min_cell(&self, decimals: usize) -> String {
+        let value = self
+            .acc_min
+            .map_or_else(|| "-".to_owned(), |v| format!("{:.*}", decimals, 100.0 * v));
+        format!("{value} ({})", self.acc_min_class.as_deref().unwrap_or("-"))
+    }
+
     /// The summary line, the per-class table and the confusion matrix, in Markdown.
     pub fn to_markdown(&self) -> String {
         let percent = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| format!("{:.1} %", 100.0 * v));
@@ -271,6 +280,10 @@ mod tests {
         assert_eq!(json["per_class_recall"][2], 0.75);
         let md = report.to_markdown();
         assert!(md.starts_with("Acc 69.2 % · Acc_min 50.0 % (b)"), "{md}");
+        assert_eq!(report.acc_min_cell(1), "50.0 (b)");
+        assert_eq!(report.acc_min_cell(2), "50.00 (b)");
+        let empty = ClassificationReport::new(&classes, &ConfusionMatrix::new(3));
+        assert_eq!(empty.acc_min_cell(1), "- (-)");
         assert!(md.contains("| c | 0 | 1 | 3 |"), "{md}");
         let back: ClassificationReport = serde_json::from_value(json).unwrap();
         assert_eq!(back, report);

@@ -456,11 +456,7 @@ fn report_markdown(report: &CvReport<'_>, spec: &ModelArgs) -> String {
                 }
             ),
             percent(p.pooled.accuracy),
-            format!(
-                "{} ({})",
-                percent(p.pooled.acc_min),
-                p.pooled.acc_min_class.as_deref().unwrap_or("-")
-            ),
+            p.pooled.acc_min_cell(2),
             format!(
                 "{:.2} +- {:.2}",
                 100.0 * p.fold_accuracy_mean,
@@ -495,11 +491,7 @@ fn report_markdown(report: &CvReport<'_>, spec: &ModelArgs) -> String {
                     f.test_windows.to_string(),
                     f.test_recordings.to_string(),
                     percent(f.test.accuracy),
-                    format!(
-                        "{} ({})",
-                        percent(f.test.acc_min),
-                        f.test.acc_min_class.as_deref().unwrap_or("-")
-                    ),
+                    f.test.acc_min_cell(2),
                 ]
             })
             .collect();

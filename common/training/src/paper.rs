@@ -803,11 +803,7 @@ fn to_markdown(r: &PaperReport) -> String {
                 format!("`{}`", m.name),
                 m.parameters.to_string(),
                 pct(m.test.accuracy),
-                format!(
-                    "{} ({})",
-                    pct(m.test.acc_min),
-                    m.test.acc_min_class.as_deref().unwrap_or("-")
-                ),
+                m.test.acc_min_cell(1),
                 m.test.macro_f1.map_or("-".into(), |f| format!("{f:.3}")),
                 m.training_seconds.map_or_else(
                     || format!("reused: `{}`", m.file.display()),

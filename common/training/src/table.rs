@@ -123,11 +123,7 @@ fn to_markdown(table: &Table<'_>) -> String {
             vec![
                 format!("`{}`", r.model),
                 percent(r.test.accuracy.map(|a| 100.0 * a)),
-                format!(
-                    "{} ({})",
-                    percent(r.test.acc_min.map(|a| 100.0 * a)),
-                    r.test.acc_min_class.as_deref().unwrap_or("-")
-                ),
+                r.test.acc_min_cell(1),
                 r.size.to_string(),
                 format!("{:.3}", r.latency_us.p50 / 1e3),
                 format!("{:.3}", r.latency_us.p99 / 1e3),

@@ -2,22 +2,34 @@
 //! evaluation share, whatever the model is.
 //!
 //! A model file is either ONNX whose `metadata_props` carry a [`ModelMetadata`] (classes,
-//! channels, window, normalisation), run through tract (the networks), or a classical model
-//! file (`terrain_classical::file`, safetensors with the same metadata: DTW-KNN, ROCKET,
+//! channels, window, normalisation), a network, or a classical model file
+//! (`terrain_classical::file`, safetensors with the same metadata: DTW-KNN, ROCKET,
 //! MiniRocket). The file's first bytes say which. Loading checks that the model takes what the
 //! metadata declares, so a file that does not fit fails here, with its name, rather than at the
 //! first window.
+//!
+//! A network runs on one of two engines ([`EngineChoice`]): tract, for every architecture, or
+//! the [`native`] engine for HAPTR2 and HAPTR, several times faster and allocation-free per
+//! call. The native engine is only used after the graph was recognised node by node and a few
+//! windows gave tract's answers at load; otherwise `auto` falls back to tract and says why
+//! ([`TerrainModel::fallback`]).
+
+pub mod engine;
+pub mod native;
+mod tract_network;
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use common::messages::ModelId;
 use common::model::ModelMetadata;
 use sha2::{Digest, Sha256};
 use terrain_classical::ClassicalModel;
 use terrain_classical::file::looks_like_safetensors;
-use tract_onnx::prelude::*;
-use tract_onnx::tract_hir::infer::Factoid;
+use tract_onnx::prelude::Framework;
+
+pub use engine::{Engine, EngineChoice};
+use native::{NativeHaptr, Scratch};
+use tract_network::TractNetwork;
 
 /// Names of the graph's input and outputs (see the training tool's exporter).
 pub const INPUT: &str = "windows";
@@ -46,6 +58,29 @@ pub enum ModelError {
     },
     #[error("{path}: tract cannot run this model: {reason}")]
     Tract { path: PathBuf, reason: String },
+    #[error("{path}: the native engine cannot run this file: {reason}")]
+    NativeUnsupported { path: PathBuf, reason: String },
+    #[error(
+        "{path}: the native engine differs from tract by {difference:e} on the load-time check windows (allowed {PARITY_TOLERANCE:e}); not using it"
+    )]
+    NativeDisagrees { path: PathBuf, difference: f32 },
+    #[error(
+        "{path}: --engine tract runs networks; this is a classical model file, which runs in its own code"
+    )]
+    ClassicalNotTract { path: PathBuf },
+    #[error("{path}: initializer {name} holds a non-finite value ({value}) at index {index}")]
+    NonFiniteWeight {
+        path: PathBuf,
+        name: String,
+        index: usize,
+        value: f32,
+    },
+    #[error("{path}: input value {index} is {value}, not a finite number")]
+    NonFiniteInput { path: PathBuf, index: usize, value: f32 },
+    #[error(
+        "{path}: the model gave a non-finite probability for window {window} (inputs far outside its training range?)"
+    )]
+    NonFiniteOutput { path: PathBuf, window: usize },
     #[error(
         "{path}: given {given} input values, expected {expected} ({batch} windows of {length} x {channels})"
     )]
@@ -59,8 +94,12 @@ pub enum ModelError {
     },
 }
 
+/// The largest difference from tract, on probabilities and modality weights, with which the
+/// native engine is used.
+pub const PARITY_TOLERANCE: f32 = 1e-4;
+
 /// One inference's results, row-major.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Inference {
     /// The class each window is given: the most probable, or for DTW-KNN the vote's winner
     /// (whose ties go to the nearest neighbour).
@@ -71,6 +110,14 @@ pub struct Inference {
     pub modality_weights: Option<Vec<f32>>,
 }
 
+/// What one caller keeps between calls so that [`TerrainModel::infer_into`] allocates nothing
+/// (on the native engine): the results and the intermediate values of the forward pass.
+#[derive(Debug, Clone, Default)]
+pub struct InferenceBuffers {
+    inference: Inference,
+    scratch: Option<Scratch>,
+}
+
 /// A loaded model, prepared for a fixed batch size.
 pub struct TerrainModel {
     path: PathBuf,
@@ -78,16 +125,12 @@ pub struct TerrainModel {
     id: ModelId,
     batch: usize,
     runtime: Runtime,
+    fallback: Option<String>,
 }
 
 enum Runtime {
-    /// A network, optimised by tract.
-    Onnx {
-        plan: Arc<TypedRunnableModel>,
-        /// Output indices of the probabilities and, if present, the modality weights.
-        probabilities: usize,
-        modality_weights: Option<usize>,
-    },
+    Tract(TractNetwork),
+    Native(NativeHaptr),
     Classical(ClassicalModel),
 }
 
@@ -96,6 +139,7 @@ impl std::fmt::Debug for TerrainModel {
         f.debug_struct("TerrainModel")
             .field("path", &self.path)
             .field("model", &self.metadata.display_name())
+            .field("engine", &self.engine())
             .field("batch", &self.batch)
             .finish()
     }
@@ -169,10 +213,21 @@ fn parse(path: &Path, bytes: &[u8]) -> Result<(tract_onnx::pb::ModelProto, Model
 }
 
 impl TerrainModel {
-    /// Loads `path` and prepares it to classify `batch` windows per call.
+    /// Loads `path` and prepares it to classify `batch` windows per call, on the engine `auto`
+    /// picks.
     pub fn load(path: &Path, batch: usize) -> Result<Self, ModelError> {
+        Self::load_with(path, batch, EngineChoice::Auto)
+    }
+
+    /// Loads `path` for `batch` windows per call on the engine `choice` asks for.
+    pub fn load_with(path: &Path, batch: usize, choice: EngineChoice) -> Result<Self, ModelError> {
         let bytes = read(path)?;
         if looks_like_safetensors(&bytes) {
+            if choice == EngineChoice::Tract {
+                return Err(ModelError::ClassicalNotTract {
+                    path: path.to_owned(),
+                });
+            }
             let (metadata, model) =
                 terrain_classical::read_model(&bytes).map_err(|source| ModelError::Classical {
                     path: path.to_owned(),
@@ -184,101 +239,122 @@ impl TerrainModel {
                 metadata,
                 batch,
                 runtime: Runtime::Classical(model),
+                fallback: None,
             });
         }
         let (proto, metadata) = parse(path, &bytes)?;
+        check_weights_finite(path, &proto)?;
         let id = model_id(&metadata, &bytes);
-        let tract_error = |e: TractError| ModelError::Tract {
-            path: path.to_owned(),
-            reason: format!("{e:#}"),
-        };
-        let mismatch = |reason: String| ModelError::GraphMismatch {
-            path: path.to_owned(),
-            reason,
-        };
-        let (length, channels) = (metadata.window_length, metadata.channel_count());
-        let mut model = tract_onnx::onnx()
-            .model_for_proto_model(&proto)
-            .map_err(tract_error)?;
-        if model.input_outlets().map_err(tract_error)?.len() != 1 {
-            return Err(mismatch("expected exactly one input".into()));
-        }
-        let declared = model.input_fact(0).map_err(tract_error)?.clone();
-        // The batch dimension may be symbolic; the window dimensions must be the metadata's.
-        let fits = declared.shape.rank().concretize() == Some(3)
-            && declared.shape.dim(1).and_then(|d| d.concretize()) == Some(length.to_dim())
-            && declared.shape.dim(2).and_then(|d| d.concretize()) == Some(channels.to_dim());
-        if !fits {
-            return Err(mismatch(format!(
-                "input of shape {:?}, the metadata says [batch, {length}, {channels}]",
-                declared.shape
-            )));
-        }
-        let wanted = InferenceFact::dt_shape(f32::datum_type(), [batch, length, channels]);
-        // If the graph cannot be analysed for the declared window, the file contradicts itself.
-        let misfit = |e: TractError| {
-            mismatch(format!(
-                "it cannot take the [{batch}, {length}, {channels}] windows its metadata declares: {e:#}"
-            ))
-        };
-        model = model.with_input_fact(0, wanted).map_err(misfit)?;
-        let model = model.into_optimized().map_err(misfit)?;
-        let outputs: Vec<String> = model
-            .output_outlets()
-            .map_err(tract_error)?
-            .iter()
-            .map(|&o| {
-                model
-                    .outlet_label(o)
-                    .map(str::to_owned)
-                    .unwrap_or_else(|| model.node(o.node).name.clone())
-            })
-            .collect();
-        let find = |name: &str| outputs.iter().position(|o| o == name);
-        let probabilities = find(PROBABILITIES).ok_or_else(|| {
-            mismatch(format!(
-                "no output named {PROBABILITIES:?} (outputs: {outputs:?})"
-            ))
-        })?;
-        let modality_weights = find(MODALITY_WEIGHTS);
-        let output_shape = |index: usize| -> Result<Vec<usize>, ModelError> {
-            let outlet = model.output_outlets().map_err(tract_error)?[index];
-            let fact = model.outlet_fact(outlet).map_err(tract_error)?;
-            fact.shape
-                .as_concrete()
-                .map(<[usize]>::to_vec)
-                .ok_or_else(|| mismatch(format!("output {} has a symbolic shape", outputs[index])))
-        };
-        let classes = metadata.class_count();
-        if output_shape(probabilities)? != [batch, classes] {
-            return Err(mismatch(format!(
-                "probabilities of shape {:?}, metadata names {classes} classes",
-                output_shape(probabilities)?
-            )));
-        }
-        let plan = model.into_runnable().map_err(tract_error)?;
-        Ok(Self {
+        let tract = TractNetwork::build(path, &proto, &metadata, batch)?;
+        let mut model = Self {
             path: path.to_owned(),
             metadata,
             id,
             batch,
-            runtime: Runtime::Onnx {
-                plan,
-                probabilities,
-                modality_weights,
-            },
-        })
+            runtime: Runtime::Tract(tract),
+            fallback: None,
+        };
+        if choice == EngineChoice::Tract {
+            return Ok(model);
+        }
+        let graph = proto.graph.as_ref().expect("parse checked the graph");
+        let native = NativeHaptr::from_graph(graph, &model.metadata)
+            .map_err(|reason| ModelError::NativeUnsupported {
+                path: path.to_owned(),
+                reason,
+            })
+            .and_then(|native| model.check_native(native));
+        match (native, choice) {
+            (Ok(native), _) => model.runtime = Runtime::Native(native),
+            (Err(err), EngineChoice::Auto) => model.fallback = Some(err.to_string()),
+            (Err(err), _) => return Err(err),
+        }
+        Ok(model)
+    }
+
+    /// Runs a few windows through `native` and through tract (the runtime `self` was built
+    /// with) and keeps `native` only if they agree within [`PARITY_TOLERANCE`].
+    fn check_native(&self, native: NativeHaptr) -> Result<NativeHaptr, ModelError> {
+        let windows = check_windows(&self.metadata, self.batch);
+        let mut tract_out = InferenceBuffers::default();
+        let mut native_out = InferenceBuffers::default();
+        let candidate = Self {
+            path: self.path.clone(),
+            metadata: self.metadata.clone(),
+            id: self.id,
+            batch: self.batch,
+            runtime: Runtime::Native(native),
+            fallback: None,
+        };
+        let mut difference = 0f32;
+        for batch in windows.chunks_exact(self.input_len()) {
+            let want = self.infer_into(batch, &mut tract_out)?;
+            let got = candidate.infer_into(batch, &mut native_out)?;
+            let pairs = want.probabilities.iter().zip(&got.probabilities).chain(
+                want.modality_weights
+                    .iter()
+                    .flatten()
+                    .zip(got.modality_weights.iter().flatten()),
+            );
+            for (a, b) in pairs {
+                // A NaN on either side counts as the largest difference.
+                let d = (a - b).abs();
+                difference = if d.is_nan() {
+                    f32::INFINITY
+                } else {
+                    difference.max(d)
+                };
+            }
+            let shapes_agree = want.probabilities.len() == got.probabilities.len()
+                && want.modality_weights.as_ref().map(Vec::len)
+                    == got.modality_weights.as_ref().map(Vec::len);
+            if !shapes_agree {
+                difference = f32::INFINITY;
+            }
+        }
+        if difference > PARITY_TOLERANCE {
+            return Err(ModelError::NativeDisagrees {
+                path: self.path.clone(),
+                difference,
+            });
+        }
+        match candidate.runtime {
+            Runtime::Native(native) => Ok(native),
+            _ => unreachable!("built as native above"),
+        }
     }
 
     pub fn metadata(&self) -> &ModelMetadata {
         &self.metadata
     }
 
+    /// The engine this model runs on.
+    pub fn engine(&self) -> Engine {
+        match self.runtime {
+            Runtime::Tract(_) => Engine::Tract,
+            Runtime::Native(_) => Engine::Native,
+            Runtime::Classical(_) => Engine::Classical,
+        }
+    }
+
+    /// With `auto`, why the native engine was not used (when it was not).
+    pub fn fallback(&self) -> Option<&str> {
+        self.fallback.as_deref()
+    }
+
+    /// The native network, when that is the engine (for benchmarks of its instruction sets).
+    pub fn native(&self) -> Option<&NativeHaptr> {
+        match &self.runtime {
+            Runtime::Native(native) => Some(native),
+            _ => None,
+        }
+    }
+
     /// The classical model behind this file, if it is one (for benchmarks of its parts).
     pub fn classical(&self) -> Option<&ClassicalModel> {
         match &self.runtime {
             Runtime::Classical(model) => Some(model),
-            Runtime::Onnx { .. } => None,
+            _ => None,
         }
     }
 
@@ -295,8 +371,39 @@ impl TerrainModel {
         self.batch * self.metadata.window_length * self.metadata.channel_count()
     }
 
+    /// Buffers sized for this model, for [`TerrainModel::infer_into`].
+    pub fn buffers(&self) -> InferenceBuffers {
+        let classes = self.metadata.class_count();
+        let weights = self.batch * self.metadata.window_length * self.metadata.modalities.len();
+        let has_weights = match &self.runtime {
+            Runtime::Tract(tract) => tract.has_modality_weights(),
+            Runtime::Native(native) => native.weights().attention.is_some(),
+            Runtime::Classical(_) => false,
+        };
+        InferenceBuffers {
+            inference: Inference {
+                classes: vec![0; self.batch],
+                probabilities: vec![0.0; self.batch * classes],
+                modality_weights: has_weights.then(|| vec![0.0; weights]),
+            },
+            scratch: self.native().map(NativeHaptr::scratch),
+        }
+    }
+
     /// Classifies `batch` raw (not normalised) windows, row-major `batch x length x channels`.
     pub fn infer(&self, windows: &[f32]) -> Result<Inference, ModelError> {
+        let mut buffers = self.buffers();
+        self.infer_into(windows, &mut buffers)?;
+        Ok(buffers.inference)
+    }
+
+    /// As [`TerrainModel::infer`], into `buffers` (from [`TerrainModel::buffers`]): on the native
+    /// engine, no heap allocation.
+    pub fn infer_into<'b>(
+        &self,
+        windows: &[f32],
+        buffers: &'b mut InferenceBuffers,
+    ) -> Result<&'b Inference, ModelError> {
         if windows.len() != self.input_len() {
             return Err(ModelError::WrongInput {
                 path: self.path.clone(),
@@ -307,71 +414,155 @@ impl TerrainModel {
                 channels: self.metadata.channel_count(),
             });
         }
-        let (plan, probabilities, modality_weights) = match &self.runtime {
-            Runtime::Onnx {
-                plan,
-                probabilities,
-                modality_weights,
-            } => (plan, *probabilities, *modality_weights),
-            Runtime::Classical(model) => return Ok(self.classify_classical(model, windows)),
-        };
-        let tract_error = |e: TractError| ModelError::Tract {
-            path: self.path.clone(),
-            reason: format!("{e:#}"),
-        };
-        let shape = [
-            self.batch,
-            self.metadata.window_length,
-            self.metadata.channel_count(),
-        ];
-        let input = Tensor::from_shape(&shape, windows).map_err(tract_error)?;
-        let outputs = plan.run(tvec!(input.into())).map_err(tract_error)?;
-        let flat = |index: usize| -> Result<Vec<f32>, ModelError> {
-            Ok(outputs[index]
-                .to_plain_array_view::<f32>()
-                .map_err(tract_error)?
-                .iter()
-                .copied()
-                .collect())
-        };
-        let probabilities = flat(probabilities)?;
-        let classes = probabilities
-            .chunks(self.metadata.class_count())
-            .map(|row| {
+        if let Some(index) = windows.iter().position(|v| !v.is_finite()) {
+            return Err(ModelError::NonFiniteInput {
+                path: self.path.clone(),
+                index,
+                value: windows[index],
+            });
+        }
+        let classes = self.metadata.class_count();
+        let out = &mut buffers.inference;
+        match &self.runtime {
+            Runtime::Tract(tract) => {
+                let weights = out.modality_weights.get_or_insert_with(Vec::new);
+                tract.run(&self.path, windows, &mut out.probabilities, weights)?;
+                if !tract.has_modality_weights() {
+                    out.modality_weights = None;
+                }
+            }
+            Runtime::Native(native) => {
+                let per_window = windows.len() / self.batch;
+                let length = self.metadata.window_length;
+                let modalities = native.weights().modalities();
+                out.probabilities.resize(self.batch * classes, 0.0);
+                let weights = match &mut out.modality_weights {
+                    Some(w) if modalities > 0 => {
+                        w.resize(self.batch * length * modalities, 0.0);
+                        w.as_mut_slice()
+                    }
+                    _ if modalities > 0 => {
+                        out.modality_weights = Some(vec![0.0; self.batch * length * modalities]);
+                        out.modality_weights.as_mut().expect("just set").as_mut_slice()
+                    }
+                    _ => {
+                        out.modality_weights = None;
+                        &mut []
+                    }
+                };
+                let scratch = buffers.scratch.get_or_insert_with(|| native.scratch());
+                let step = length * modalities;
+                for (b, (window, probabilities)) in windows
+                    .chunks_exact(per_window)
+                    .zip(out.probabilities.chunks_exact_mut(classes))
+                    .enumerate()
+                {
+                    let weights = &mut weights[b * step..(b + 1) * step];
+                    native.run(window, scratch, probabilities, weights);
+                }
+            }
+            Runtime::Classical(model) => self.classify_classical(model, windows, out),
+        }
+        if let Some(window) = out
+            .probabilities
+            .chunks(classes)
+            .position(|row| row.iter().any(|p| !p.is_finite()))
+        {
+            return Err(ModelError::NonFiniteOutput {
+                path: self.path.clone(),
+                window,
+            });
+        }
+        // A classical model names its class itself (DTW-KNN's vote); a network's is the most
+        // probable.
+        if !matches!(self.runtime, Runtime::Classical(_)) {
+            out.classes.clear();
+            out.classes.extend(out.probabilities.chunks(classes).map(|row| {
                 row.iter()
                     .enumerate()
                     .max_by(|a, b| a.1.total_cmp(b.1))
                     .map_or(0, |(i, _)| i)
-            })
-            .collect();
-        Ok(Inference {
-            classes,
-            probabilities,
-            modality_weights: modality_weights.map(flat).transpose()?,
-        })
+            }));
+        }
+        Ok(&buffers.inference)
     }
 
     /// Z-scores each window with the file's normalisation (as the ONNX graphs do inside) and
     /// classifies it.
-    fn classify_classical(&self, model: &ClassicalModel, windows: &[f32]) -> Inference {
+    fn classify_classical(&self, model: &ClassicalModel, windows: &[f32], out: &mut Inference) {
         let per_window = windows.len() / self.batch;
         let channels = self.metadata.channel_count();
         let mut z = vec![0f32; per_window];
-        let mut inference = Inference {
-            classes: Vec::with_capacity(self.batch),
-            probabilities: Vec::with_capacity(self.batch * self.metadata.class_count()),
-            modality_weights: None,
-        };
+        out.classes.clear();
+        out.probabilities.clear();
+        out.modality_weights = None;
         for window in windows.chunks(per_window) {
             z.copy_from_slice(window);
             z.chunks_mut(channels)
                 .for_each(|sample| self.metadata.normalisation.normalise_sample(sample));
             let answer = model.classify(&z);
-            inference.classes.push(answer.class);
-            inference.probabilities.extend(answer.probabilities);
+            out.classes.push(answer.class);
+            out.probabilities.extend(answer.probabilities);
         }
-        inference
     }
+}
+
+/// Refuses a network whose float initializers hold a NaN or an infinity: it could only give
+/// NaN probabilities.
+fn check_weights_finite(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Result<(), ModelError> {
+    use tract_onnx::pb::tensor_proto::DataType;
+    let graph = proto.graph.as_ref().expect("parse checked the graph");
+    for tensor in graph
+        .initializer
+        .iter()
+        .filter(|t| t.data_type == DataType::Float as i32)
+    {
+        let raw = tensor
+            .raw_data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")));
+        let values = raw.chain(tensor.float_data.iter().copied());
+        if let Some((index, value)) = values.enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(ModelError::NonFiniteWeight {
+                path: path.to_owned(),
+                name: tensor.name.clone(),
+                index,
+                value,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Windows for the load-time check: raw values around the training statistics (each channel
+/// its mean plus up to three standard deviations of a fixed pseudo-random walk), and one window
+/// of the means; at least three windows, a whole number of batches.
+fn check_windows(metadata: &ModelMetadata, batch: usize) -> Vec<f32> {
+    let (length, channels) = (metadata.window_length, metadata.channel_count());
+    let count = 4usize.div_ceil(batch) * batch;
+    let stats = &metadata.normalisation;
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut uniform = move || {
+        // SplitMix64: a fixed sequence, the same on every machine.
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+    };
+    let mut windows = Vec::with_capacity(count * length * channels);
+    for w in 0..count {
+        let mut walk = vec![0f32; channels];
+        for _ in 0..length {
+            for (c, z) in walk.iter_mut().enumerate() {
+                if w > 0 {
+                    *z = (*z * 0.9 + 0.5 * uniform()).clamp(-3.0, 3.0);
+                }
+                windows.push(stats.mean[c] + *z * stats.std[c]);
+            }
+        }
+    }
+    windows
 }
 
 #[cfg(test)]

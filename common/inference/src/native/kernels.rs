@@ -1,0 +1,554 @@
+//! The few numerical kernels the native forward pass is made of, written once over pulp's
+//! `Simd` trait and compiled for each instruction set [`Isa`] picks at run time.
+//!
+//! Why by hand: the products here are tiny (160 x 16 x 48 at most, one window at a time), and
+//! the general-purpose crates that would do them (`gemm`, `matrixmultiply`) allocate their
+//! packing buffers inside each call, which the classifier's zero-allocation inference cannot
+//! have; the kernels also fuse what follows a product (bias, GELU, residual and LayerNorm)
+//! while the rows are still in registers or L1. `pulp` gives the run-time dispatch and the
+//! vector types; it has no exp or erf, so those are here too.
+
+use pulp::{Simd, WithSimd};
+
+/// The instruction set the kernels run with, chosen once at load.
+#[derive(Debug, Clone, Copy)]
+pub enum Isa {
+    /// AVX2 and FMA (x86-64-v3): 8 lanes, fused multiply-adds.
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma(pulp::x86::V3),
+    /// Plain scalar code, on any CPU.
+    Portable,
+}
+
+impl Isa {
+    /// The best instruction set this CPU has.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(v3) = pulp::x86::V3::try_new() {
+            return Isa::Avx2Fma(v3);
+        }
+        Isa::Portable
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma(_) => "avx2+fma",
+            Isa::Portable => "portable",
+        }
+    }
+
+    /// Runs `op` compiled for this instruction set.
+    #[inline(always)]
+    pub fn run<Op: WithSimd>(self, op: Op) -> Op::Output {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma(v3) => Simd::vectorize(v3, op),
+            Isa::Portable => Simd::vectorize(pulp::Scalar::new(), op),
+        }
+    }
+}
+
+/// Lanes of one `f32s` vector.
+#[inline(always)]
+pub fn lanes<S: Simd>() -> usize {
+    core::mem::size_of::<S::f32s>() / core::mem::size_of::<f32>()
+}
+
+// exp(x) = 2^n e^r with n = round(x / ln 2), r = x - n ln 2 (ln 2 split in two so that n ln 2
+// is exact), e^r by Cephes' expf polynomial (about 1 ulp on [-ln 2 / 2, ln 2 / 2]).
+const LOG2_E: f32 = std::f32::consts::LOG2_E;
+const LN2_HIGH: f32 = 0.693_359_4;
+const LN2_LOW: f32 = -2.121_944_4e-4;
+const EXP_POLY: [f32; 6] = [
+    1.987_569_1e-4,
+    1.398_199_9e-3,
+    8.333_452e-3,
+    4.166_579_6e-2,
+    1.666_666_5e-1,
+    5.000_000_1e-1,
+];
+/// 1.5 x 2^23: adding it rounds a float of magnitude below 2^22 to an integer held in the
+/// low mantissa bits.
+const ROUNDING: f32 = 12_582_912.0;
+
+/// Vectorised e^x, for x in [-87, 88] (clamped there: e^-87 is 1.6e-38, which is 0 to a softmax).
+#[inline(always)]
+pub fn exp<S: Simd>(s: S, x: S::f32s) -> S::f32s {
+    let x = s.min_f32s(s.max_f32s(x, s.splat_f32s(-87.0)), s.splat_f32s(88.0));
+    let rounding = s.splat_f32s(ROUNDING);
+    let shifted = s.mul_add_e_f32s(x, s.splat_f32s(LOG2_E), rounding);
+    let n = s.sub_f32s(shifted, rounding);
+    let r = s.mul_add_e_f32s(n, s.splat_f32s(-LN2_HIGH), x);
+    let r = s.mul_add_e_f32s(n, s.splat_f32s(-LN2_LOW), r);
+    let mut p = s.splat_f32s(EXP_POLY[0]);
+    for &c in &EXP_POLY[1..] {
+        p = s.mul_add_e_f32s(p, r, s.splat_f32s(c));
+    }
+    let r2 = s.mul_f32s(r, r);
+    let e_r = s.mul_add_e_f32s(p, r2, s.add_f32s(r, s.splat_f32s(1.0)));
+    // 2^n from n's bits in `shifted`: the biased exponent n + 127 moved into place.
+    let bias = 127u32.wrapping_sub(ROUNDING.to_bits());
+    let exponent = s.mul_u32s(
+        s.add_u32s(s.transmute_u32s_f32s(shifted), s.splat_u32s(bias)),
+        s.splat_u32s(1 << 23),
+    );
+    s.mul_f32s(e_r, s.transmute_f32s_u32s(exponent))
+}
+
+// erf by Abramowitz and Stegun 7.1.26: 1 - (a1 t + ... + a5 t^5) e^-x^2 with t = 1 / (1 + p x)
+// for x >= 0, odd by symmetry; absolute error at most 1.5e-7.
+const ERF_P: f32 = 0.327_591_1;
+const ERF_A: [f32; 5] = [0.254_829_6, -0.284_496_74, 1.421_413_8, -1.453_152, 1.061_405_4];
+
+/// Vectorised exact-form GELU, `x / 2 (1 + erf(x / sqrt 2))`, as the exported graphs spell it.
+#[inline(always)]
+pub fn gelu<S: Simd>(s: S, x: S::f32s) -> S::f32s {
+    let u = s.mul_f32s(x, s.splat_f32s(std::f32::consts::FRAC_1_SQRT_2));
+    let a = s.abs_f32s(u);
+    let one = s.splat_f32s(1.0);
+    let t = s.div_f32s(one, s.mul_add_e_f32s(a, s.splat_f32s(ERF_P), one));
+    let mut p = s.splat_f32s(ERF_A[4]);
+    for &c in ERF_A[..4].iter().rev() {
+        p = s.mul_add_e_f32s(p, t, s.splat_f32s(c));
+    }
+    p = s.mul_f32s(p, t);
+    let tail = s.mul_f32s(p, exp(s, s.neg_f32s(s.mul_f32s(a, a))));
+    let erf_abs = s.sub_f32s(one, tail);
+    let erf = s.select_f32s(
+        s.less_than_f32s(u, s.splat_f32s(0.0)),
+        s.neg_f32s(erf_abs),
+        erf_abs,
+    );
+    s.mul_f32s(s.mul_f32s(x, s.splat_f32s(0.5)), s.add_f32s(one, erf))
+}
+
+/// GELU over a buffer in place.
+#[inline(always)]
+pub fn gelu_in_place<S: Simd>(s: S, values: &mut [f32]) {
+    let (head, tail) = S::as_mut_simd_f32s(values);
+    for v in head {
+        *v = gelu(s, *v);
+    }
+    scalar_in_place(tail, |x| gelu(pulp::Scalar::new(), x));
+}
+
+fn scalar_in_place(values: &mut [f32], f: impl Fn(f32) -> f32) {
+    for v in values {
+        *v = f(*v);
+    }
+}
+
+/// Scalar e^x with the same polynomial as the vectors (for lengths that are not a multiple of
+/// the lanes).
+#[inline(always)]
+pub fn exp_scalar(x: f32) -> f32 {
+    exp(pulp::Scalar::new(), x)
+}
+
+/// `out[r] = bias + a[r] . w` for each row `r` of `a` (`rows x k`), `w` row-major `k x n`,
+/// `n = bias.len()`, `out` row-major `rows x n`.
+///
+/// Register blocking: 4 rows by 2 vectors of outputs, 8 independent accumulators, enough to
+/// hide the multiply-add latency; each weight vector loaded once per 4 rows.
+#[inline(always)]
+pub fn affine<S: Simd>(s: S, a: &[f32], k: usize, w: &[f32], bias: &[f32], out: &mut [f32]) {
+    let n = bias.len();
+    let rows = a.len() / k;
+    debug_assert_eq!(w.len(), k * n);
+    debug_assert_eq!(out.len(), rows * n);
+    let lanes = lanes::<S>();
+    if n % lanes != 0 {
+        return affine_scalar(a, k, w, bias, out);
+    }
+    let vectors = n / lanes;
+    let (w, _) = S::as_simd_f32s(w);
+    let (bias, _) = S::as_simd_f32s(bias);
+    let (out, _) = S::as_mut_simd_f32s(out);
+    let mut row = 0;
+    while row + 4 <= rows {
+        let mut column = 0;
+        while column + 2 <= vectors {
+            block::<S, 4, 2>(s, a, k, row, w, vectors, column, bias, out);
+            column += 2;
+        }
+        if column < vectors {
+            block::<S, 4, 1>(s, a, k, row, w, vectors, column, bias, out);
+        }
+        row += 4;
+    }
+    while row < rows {
+        for column in 0..vectors {
+            block::<S, 1, 1>(s, a, k, row, w, vectors, column, bias, out);
+        }
+        row += 1;
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn block<S: Simd, const ROWS: usize, const COLUMNS: usize>(
+    s: S,
+    a: &[f32],
+    k: usize,
+    row: usize,
+    w: &[S::f32s],
+    vectors: usize,
+    column: usize,
+    bias: &[S::f32s],
+    out: &mut [S::f32s],
+) {
+    let inputs: [&[f32]; ROWS] = core::array::from_fn(|r| &a[(row + r) * k..(row + r + 1) * k]);
+    let mut acc: [[S::f32s; COLUMNS]; ROWS] = [core::array::from_fn(|c| bias[column + c]); ROWS];
+    for i in 0..k {
+        let weights = &w[i * vectors + column..i * vectors + column + COLUMNS];
+        for r in 0..ROWS {
+            let x = s.splat_f32s(inputs[r][i]);
+            for c in 0..COLUMNS {
+                acc[r][c] = s.mul_add_e_f32s(x, weights[c], acc[r][c]);
+            }
+        }
+    }
+    for r in 0..ROWS {
+        let base = (row + r) * vectors + column;
+        out[base..base + COLUMNS].copy_from_slice(&acc[r]);
+    }
+}
+
+fn affine_scalar(a: &[f32], k: usize, w: &[f32], bias: &[f32], out: &mut [f32]) {
+    let n = bias.len();
+    for (input, output) in a.chunks_exact(k).zip(out.chunks_exact_mut(n)) {
+        output.copy_from_slice(bias);
+        for (&x, weights) in input.iter().zip(w.chunks_exact(n)) {
+            for (o, &wv) in output.iter_mut().zip(weights) {
+                *o += x * wv;
+            }
+        }
+    }
+}
+
+/// `x[r] = LayerNorm(x[r] + residual[r])` for rows of `gamma.len()` features (pass an empty
+/// `residual` for a plain LayerNorm).
+#[inline(always)]
+pub fn add_layer_norm<S: Simd>(
+    s: S,
+    x: &mut [f32],
+    residual: &[f32],
+    gamma: &[f32],
+    beta: &[f32],
+    epsilon: f32,
+) {
+    let width = gamma.len();
+    let rows = x.len() / width;
+    let lanes = lanes::<S>();
+    let inverse_width = 1.0 / width as f32;
+    for r in 0..rows {
+        let row = &mut x[r * width..(r + 1) * width];
+        if !residual.is_empty() {
+            let extra = &residual[r * width..(r + 1) * width];
+            add_in_place(s, row, extra);
+        }
+        let mean = sum(s, row) * inverse_width;
+        let variance = if width % lanes == 0 {
+            let (head, _) = S::as_simd_f32s(row);
+            let m = s.splat_f32s(mean);
+            let mut acc = s.splat_f32s(0.0);
+            for &v in head {
+                let d = s.sub_f32s(v, m);
+                acc = s.mul_add_e_f32s(d, d, acc);
+            }
+            s.reduce_sum_f32s(acc)
+        } else {
+            row.iter().map(|v| (v - mean) * (v - mean)).sum()
+        } * inverse_width;
+        let scale = 1.0 / (variance + epsilon).sqrt();
+        if width % lanes == 0 {
+            let (head, _) = S::as_mut_simd_f32s(row);
+            let (g, _) = S::as_simd_f32s(gamma);
+            let (b, _) = S::as_simd_f32s(beta);
+            let (m, sc) = (s.splat_f32s(mean), s.splat_f32s(scale));
+            for ((v, &g), &b) in head.iter_mut().zip(g).zip(b) {
+                let normalised = s.mul_f32s(s.sub_f32s(*v, m), sc);
+                *v = s.mul_add_e_f32s(normalised, g, b);
+            }
+        } else {
+            for ((v, g), b) in row.iter_mut().zip(gamma).zip(beta) {
+                *v = (*v - mean) * scale * g + b;
+            }
+        }
+    }
+}
+
+/// `x += y`, element by element.
+#[inline(always)]
+pub fn add_in_place<S: Simd>(s: S, x: &mut [f32], y: &[f32]) {
+    let (xh, xt) = S::as_mut_simd_f32s(x);
+    let (yh, yt) = S::as_simd_f32s(y);
+    for (a, &b) in xh.iter_mut().zip(yh) {
+        *a = s.add_f32s(*a, b);
+    }
+    for (a, b) in xt.iter_mut().zip(yt) {
+        *a += b;
+    }
+}
+
+#[inline(always)]
+pub fn sum<S: Simd>(s: S, x: &[f32]) -> f32 {
+    let (head, tail) = S::as_simd_f32s(x);
+    let mut acc = s.splat_f32s(0.0);
+    for &v in head {
+        acc = s.add_f32s(acc, v);
+    }
+    s.reduce_sum_f32s(acc) + tail.iter().sum::<f32>()
+}
+
+/// One query's attention over all keys of a head: `scores[j] = q . keys[., j]` (keys stored
+/// feature-major, `q.len()` rows of `length`), softmax over `j`, and `context[c] = sum_j
+/// p_j values[c, j]`. The softmax's normalisation is applied to the `q.len()` context values
+/// rather than to the `length` weights.
+#[inline(always)]
+pub fn attend<S: Simd>(
+    s: S,
+    q: &[f32],
+    keys: &[f32],
+    values: &[f32],
+    length: usize,
+    scores: &mut [f32],
+    context: &mut [f32],
+) {
+    let lanes = lanes::<S>();
+    let vectorised = length - length % lanes;
+    let scores = &mut scores[..length];
+    {
+        let (head, tail) = S::as_mut_simd_f32s(scores);
+        for (j, score) in head.iter_mut().enumerate() {
+            let mut acc = s.splat_f32s(0.0);
+            for (c, &qc) in q.iter().enumerate() {
+                let (key, _) = S::as_simd_f32s(&keys[c * length..c * length + vectorised]);
+                acc = s.mul_add_e_f32s(s.splat_f32s(qc), key[j], acc);
+            }
+            *score = acc;
+        }
+        for (j, score) in tail.iter_mut().enumerate() {
+            *score = q
+                .iter()
+                .enumerate()
+                .map(|(c, &qc)| qc * keys[c * length + vectorised + j])
+                .sum();
+        }
+    }
+    let max = {
+        let (head, tail) = S::as_simd_f32s(scores);
+        let mut acc = s.splat_f32s(f32::NEG_INFINITY);
+        for &v in head {
+            acc = s.max_f32s(acc, v);
+        }
+        tail.iter().fold(s.reduce_max_f32s(acc), |m, &v| m.max(v))
+    };
+    let m = s.splat_f32s(max);
+    let mut total = s.splat_f32s(0.0);
+    // Up to 8 context features in registers (HAPTR2's heads have 2 or 4).
+    let mut acc = [s.splat_f32s(0.0); 8];
+    let features = q.len();
+    debug_assert!(features <= acc.len());
+    {
+        let (head, _) = S::as_simd_f32s(scores);
+        for (j, &score) in head.iter().enumerate() {
+            let p = exp(s, s.sub_f32s(score, m));
+            total = s.add_f32s(total, p);
+            for (c, acc) in acc[..features].iter_mut().enumerate() {
+                let (value, _) = S::as_simd_f32s(&values[c * length..c * length + vectorised]);
+                *acc = s.mul_add_e_f32s(p, value[j], *acc);
+            }
+        }
+    }
+    let mut total = s.reduce_sum_f32s(total);
+    for (c, out) in context.iter_mut().enumerate() {
+        *out = s.reduce_sum_f32s(acc[c]);
+    }
+    for j in vectorised..length {
+        let p = exp_scalar(scores[j] - max);
+        total += p;
+        for (c, out) in context.iter_mut().enumerate() {
+            *out += p * values[c * length + j];
+        }
+    }
+    let inverse = 1.0 / total;
+    for out in context.iter_mut() {
+        *out *= inverse;
+    }
+}
+
+/// Softmax of a short row in place (classes, modalities), in scalar code.
+pub fn softmax_in_place(x: &mut [f32]) {
+    let max = x.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+    let mut total = 0.0;
+    for v in x.iter_mut() {
+        *v = exp_scalar(*v - max);
+        total += *v;
+    }
+    let inverse = 1.0 / total;
+    for v in x.iter_mut() {
+        *v *= inverse;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn on_every_isa(check: impl Fn(Isa)) {
+        check(Isa::Portable);
+        let best = Isa::detect();
+        if !matches!(best, Isa::Portable) {
+            check(best);
+        }
+    }
+
+    struct ExpOf<'a>(&'a mut [f32]);
+    impl WithSimd for ExpOf<'_> {
+        type Output = ();
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) {
+            let (head, tail) = S::as_mut_simd_f32s(self.0);
+            for v in head {
+                *v = exp(s, *v);
+            }
+            scalar_in_place(tail, exp_scalar);
+        }
+    }
+
+    #[test]
+    fn exp_is_within_two_ulps_of_std_over_the_softmax_range() {
+        on_every_isa(|isa| {
+            let inputs: Vec<f32> = (0..20_001).map(|i| -80.0 + i as f32 * 0.0044).collect();
+            let mut values = inputs.clone();
+            isa.run(ExpOf(&mut values));
+            for (x, got) in inputs.iter().zip(&values) {
+                let want = x.exp();
+                let relative = ((got - want) / want).abs();
+                assert!(
+                    relative < 2.5e-7,
+                    "{}: exp({x}) = {got}, std says {want}",
+                    isa.name()
+                );
+            }
+        });
+    }
+
+    #[test]
+    fn gelu_is_within_2e_7_of_the_exact_form() {
+        on_every_isa(|isa| {
+            let inputs: Vec<f32> = (0..4001).map(|i| -10.0 + i as f32 * 0.005).collect();
+            let mut values = inputs.clone();
+            struct Gelu<'a>(&'a mut [f32]);
+            impl WithSimd for Gelu<'_> {
+                type Output = ();
+                #[inline(always)]
+                fn with_simd<S: Simd>(self, s: S) {
+                    gelu_in_place(s, self.0)
+                }
+            }
+            isa.run(Gelu(&mut values));
+            for (&x, &got) in inputs.iter().zip(&values) {
+                let want = 0.5 * f64::from(x) * (1.0 + libm::erf(f64::from(x) / std::f64::consts::SQRT_2));
+                let error = (f64::from(got) - want).abs();
+                assert!(
+                    error < 2e-7 * (1.0 + f64::from(x).abs()),
+                    "{}: gelu({x}) = {got}, want {want}",
+                    isa.name()
+                );
+            }
+        });
+    }
+
+    #[test]
+    fn affine_matches_the_plain_product_for_every_blocking_remainder() {
+        on_every_isa(|isa| {
+            for (rows, k, n) in [(160, 16, 48), (7, 5, 16), (3, 128, 16), (5, 3, 8), (6, 4, 3)] {
+                let a: Vec<f32> = (0..rows * k)
+                    .map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0)
+                    .collect();
+                let w: Vec<f32> = (0..k * n).map(|i| ((i * 53 % 97) as f32 - 48.0) / 30.0).collect();
+                let bias: Vec<f32> = (0..n).map(|i| i as f32 * 0.1).collect();
+                let mut got = vec![0.0; rows * n];
+                struct Affine<'a>(&'a [f32], usize, &'a [f32], &'a [f32], &'a mut [f32]);
+                impl WithSimd for Affine<'_> {
+                    type Output = ();
+                    #[inline(always)]
+                    fn with_simd<S: Simd>(self, s: S) {
+                        affine(s, self.0, self.1, self.2, self.3, self.4)
+                    }
+                }
+                isa.run(Affine(&a, k, &w, &bias, &mut got));
+                for r in 0..rows {
+                    for j in 0..n {
+                        let want: f32 = bias[j] + (0..k).map(|i| a[r * k + i] * w[i * n + j]).sum::<f32>();
+                        let g = got[r * n + j];
+                        assert!(
+                            (g - want).abs() < 1e-4,
+                            "{} {rows}x{k}x{n} [{r},{j}]: {g} vs {want}",
+                            isa.name()
+                        );
+                    }
+                }
+            }
+        });
+    }
+
+    #[test]
+    fn attention_of_one_query_is_the_softmax_weighted_mean_of_the_values() {
+        on_every_isa(|isa| {
+            for length in [160usize, 13] {
+                let features = 4;
+                let q = [0.3f32, -1.2, 0.7, 2.0];
+                let keys: Vec<f32> = (0..features * length)
+                    .map(|i| ((i * 29 % 83) as f32 - 41.0) / 20.0)
+                    .collect();
+                let values: Vec<f32> = (0..features * length)
+                    .map(|i| ((i * 31 % 89) as f32 - 44.0) / 15.0)
+                    .collect();
+                let mut scores = vec![0.0; length];
+                let mut context = [0.0f32; 4];
+                struct Attend<'a>(
+                    &'a [f32],
+                    &'a [f32],
+                    &'a [f32],
+                    usize,
+                    &'a mut [f32],
+                    &'a mut [f32],
+                );
+                impl WithSimd for Attend<'_> {
+                    type Output = ();
+                    #[inline(always)]
+                    fn with_simd<S: Simd>(self, s: S) {
+                        attend(s, self.0, self.1, self.2, self.3, self.4, self.5)
+                    }
+                }
+                isa.run(Attend(&q, &keys, &values, length, &mut scores, &mut context));
+                let logits: Vec<f64> = (0..length)
+                    .map(|j| {
+                        (0..features)
+                            .map(|c| f64::from(q[c] * keys[c * length + j]))
+                            .sum()
+                    })
+                    .collect();
+                let max = logits.iter().cloned().fold(f64::MIN, f64::max);
+                let weights: Vec<f64> = logits.iter().map(|l| (l - max).exp()).collect();
+                let total: f64 = weights.iter().sum();
+                for c in 0..features {
+                    let want: f64 = (0..length)
+                        .map(|j| weights[j] * f64::from(values[c * length + j]))
+                        .sum::<f64>()
+                        / total;
+                    assert!(
+                        (f64::from(context[c]) - want).abs() < 1e-5,
+                        "{} L={length} c={c}: {} vs {want}",
+                        isa.name(),
+                        context[c]
+                    );
+                }
+            }
+        });
+    }
+}

@@ -18,6 +18,10 @@ struct Args {
     /// The model file (ONNX with terrain metadata, as `terrain train` writes).
     #[arg(long, default_value = "models/haptr2-light.onnx")]
     model: PathBuf,
+    /// Engine for a network file: auto (native for HAPTR2 / HAPTR when it agrees with tract at
+    /// load, else tract), native, or tract.
+    #[arg(long, default_value_t)]
+    engine: terrain_inference::EngineChoice,
     /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
     #[arg(long)]
     prefix: Option<String>,
@@ -65,6 +69,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Ok(ClassifierSettings {
             prefix: transport::resolve_prefix(args.prefix.as_deref()),
             model: args.model.clone(),
+            engine: args.engine,
             thresholds: ContactThresholds {
                 normal_channel: args.normal_channel,
                 enter_threshold: args.enter,

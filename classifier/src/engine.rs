@@ -6,7 +6,7 @@ use common::messages::{
     EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd, SensorSample,
 };
 use hdrhistogram::Histogram;
-use terrain_inference::{ModelError, TerrainModel};
+use terrain_inference::{InferenceBuffers, ModelError, TerrainModel};
 
 use crate::windower::{Windower, WindowerConfig};
 
@@ -122,6 +122,9 @@ pub struct ClassifierEngine {
     windower: WindowerConfig,
     streams: Vec<Option<StreamState>>,
     window: Vec<f32>,
+    /// The inference's results and intermediate values, kept from call to call: the native
+    /// engine then allocates nothing per window.
+    buffers: InferenceBuffers,
     latency: StageLatencies,
     totals: EngineTotals,
 }
@@ -136,6 +139,7 @@ impl ClassifierEngine {
         Self {
             model_id: model.id(),
             window: vec![0.0; model.input_len()],
+            buffers: model.buffers(),
             model,
             windower,
             streams: Vec::new(),
@@ -239,7 +243,7 @@ impl ClassifierEngine {
             &mut self.latency.wait,
             inference_start_ns.saturating_sub(receive_ns),
         );
-        let inference = self.model.infer(&self.window)?;
+        let inference = self.model.infer_into(&self.window, &mut self.buffers)?;
         let inference_end_ns = monotonic_ns();
         record(&mut self.latency.inference, inference_end_ns - inference_start_ns);
         let probabilities = &inference.probabilities;
@@ -268,6 +272,8 @@ impl ClassifierEngine {
             evaluation_truth: truth,
             probabilities: padded,
             modality_weights,
+            engine: self.model.engine().code(),
+            reserved: 0,
         }))
     }
 

@@ -11,7 +11,7 @@ use common::transport::{
     WaitForReadersError,
 };
 use iceoryx2::prelude::*;
-use terrain_inference::{ModelError, TerrainModel};
+use terrain_inference::{EngineChoice, ModelError, TerrainModel};
 
 use crate::engine::{ClassifierEngine, EngineError, EngineTotals};
 use crate::windower::{ContactThresholds, WindowerConfig};
@@ -23,6 +23,8 @@ const RECORDER_GRACE: Duration = Duration::from_secs(1);
 pub struct ClassifierSettings {
     pub prefix: String,
     pub model: PathBuf,
+    /// The engine asked for (`auto`: native where it runs the file, else tract).
+    pub engine: EngineChoice,
     pub thresholds: ContactThresholds,
     /// Poll instead of sleeping in the WaitSet: lowest latency, one core busy.
     pub spin: bool,
@@ -52,6 +54,7 @@ pub enum ClassifierError {
 
 /// What the classifier did, printed when it stops.
 pub struct ClassifierSummary {
+    pub engine: terrain_inference::Engine,
     pub totals: EngineTotals,
     pub latency: Vec<(&'static str, LatencySummary)>,
     pub peak_resident_kib: Option<u64>,
@@ -71,6 +74,7 @@ impl ClassifierSummary {
             })
             .collect();
         serde_json::json!({
+            "engine": self.engine,
             "samples": t.samples,
             "windows": t.windows,
             "samples_missing": t.samples_missing,
@@ -90,7 +94,8 @@ impl ClassifierSummary {
             format!("{:.1} MiB", kib as f64 / 1024.0)
         });
         format!(
-            "classifier: {} readings, {} windows, {} readings missing, {} windows discarded (non-finite readings: {}), {} publisher restarts, {} streams ended, peak resident memory {memory}\n\n{}",
+            "classifier ({} engine): {} readings, {} windows, {} readings missing, {} windows discarded (non-finite readings: {}), {} publisher restarts, {} streams ended, peak resident memory {memory}\n\n{}",
+            self.engine,
             t.samples,
             t.windows,
             t.samples_missing,
@@ -114,7 +119,10 @@ pub fn peak_resident_kib() -> Option<u64> {
 /// SIGTERM. A publisher may come, end its streams, and be followed by another.
 pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, ClassifierError> {
     // The model first: a wrong model fails before anything waits for a peer.
-    let model = TerrainModel::load(&settings.model, 1)?;
+    let model = TerrainModel::load_with(&settings.model, 1, settings.engine)?;
+    if let Some(reason) = model.fallback() {
+        eprintln!("classifier: running tract, not the native engine: {reason}");
+    }
     let windower = WindowerConfig::for_model(model.metadata(), &settings.thresholds).map_err(|reason| {
         ClassifierError::Windowing {
             model: settings.model.display().to_string(),
@@ -122,8 +130,9 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
         }
     })?;
     eprintln!(
-        "classifier: {} ({} classes, window {} x {}, {:?})",
+        "classifier: {} on the {} engine ({} classes, window {} x {}, {:?})",
         model.metadata().display_name(),
+        model.engine(),
         model.metadata().class_count(),
         model.metadata().window_length,
         model.metadata().channel_count(),
@@ -235,6 +244,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
 fn summary(engine: &ClassifierEngine) -> ClassifierSummary {
     let l = engine.latency();
     ClassifierSummary {
+        engine: engine.model().engine(),
         totals: engine.totals(),
         latency: vec![
             ("transport (reading)", LatencySummary::from_nanos(&l.transport)),
@@ -276,10 +286,11 @@ impl Status {
         let seconds = elapsed.as_secs_f64();
         let inference = &engine.latency().inference;
         eprintln!(
-            "classifier: {:.0} readings/s, {:.1} windows/s, {} windows in all; inference p50 {:.3} ms p99 {:.3} ms; missing {}",
+            "classifier: {:.0} readings/s, {:.1} windows/s, {} windows in all; inference ({}) p50 {:.3} ms p99 {:.3} ms; missing {}",
             (totals.samples - self.last_totals.samples) as f64 / seconds,
             (totals.windows - self.last_totals.windows) as f64 / seconds,
             totals.windows,
+            engine.model().engine(),
             inference.value_at_quantile(0.5) as f64 / 1e6,
             inference.value_at_quantile(0.99) as f64 / 1e6,
             totals.samples_missing

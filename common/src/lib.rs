@@ -18,6 +18,7 @@
 pub mod clock;
 pub mod dataset;
 pub mod dataset_files;
+pub mod engine;
 pub mod error;
 pub mod folds;
 pub mod messages;

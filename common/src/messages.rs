@@ -162,6 +162,10 @@ pub struct Prediction {
     /// window's time steps (the weights of a step sum to 1), in the model's modality order.
     /// Zeros beyond the model's modalities, and all zeros for a model without the layer.
     pub modality_weights: [f32; MAX_MODALITIES],
+    /// The engine that computed this prediction: [`crate::engine::Engine::code`].
+    pub engine: u32,
+    /// Keeps the layout explicit (no implicit padding); always 0.
+    pub reserved: u32,
 }
 
 impl Prediction {
@@ -223,9 +227,10 @@ mod tests {
         assert_eq!(size_of::<ModelId>(), 40);
         assert_eq!(
             size_of::<Prediction>(),
-            8 * 8 + 40 + 4 + 2 + 2 + 8 + MAX_CLASSES * 4 + MAX_MODALITIES * 4
+            8 * 8 + 40 + 4 + 2 + 2 + 8 + MAX_CLASSES * 4 + MAX_MODALITIES * 4 + 2 * 4
         );
-        assert_eq!(size_of::<Prediction>(), 216);
+        assert_eq!(size_of::<Prediction>(), 224);
+        assert_eq!(offset_of!(Prediction, engine), 216);
         assert_eq!(offset_of!(Prediction, probabilities), 120);
         assert_eq!(offset_of!(Prediction, modality_weights), 184);
 

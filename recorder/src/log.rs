@@ -127,6 +127,8 @@ mod tests {
             evaluation_truth: GroundTruth::stance(0, 17),
             probabilities,
             modality_weights: [0.0; MAX_MODALITIES],
+            engine: common::engine::Engine::Native.code(),
+            reserved: 0,
         };
         let mut log = PredictionLog::create(&path).unwrap();
         for _ in 0..3 {

@@ -6,6 +6,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use common::dataset::Windowing;
+use common::engine::Engine;
 use common::messages::{GroundTruth, ModelId, Prediction, PredictionsEnd};
 use common::metrics::{
     ClassificationReport, ConfusionMatrix, LatencySummary, latency_histogram, markdown_table,
@@ -47,6 +48,10 @@ pub struct ContactAccount {
 pub struct RunReport {
     pub model: String,
     pub model_digest: String,
+    /// The engine that computed the predictions (`native`, `tract`, `classical`); several,
+    /// comma-separated, if a restarted classifier used another; `none` without predictions.
+    #[serde(default)]
+    pub engine: String,
     /// All streams ended; `false` when the recorder was stopped first.
     pub complete: bool,
     pub streams: u32,
@@ -123,6 +128,8 @@ pub struct RunAccumulator {
     /// The model's modalities when it has a Modality Attention Layer, and the sums of their
     /// weights over the predictions received.
     attention: Vec<(String, f64)>,
+    /// Predictions per engine code they carry.
+    engines: BTreeMap<u32, u64>,
 }
 
 fn record(h: &mut Histogram<u64>, from_ns: u64, to_ns: u64) {
@@ -149,6 +156,7 @@ impl RunAccumulator {
             publish: latency_histogram(),
             prediction_transport: latency_histogram(),
             attention: Vec::new(),
+            engines: BTreeMap::new(),
         }
     }
 
@@ -183,6 +191,7 @@ impl RunAccumulator {
             });
         }
         self.received += 1;
+        *self.engines.entry(p.engine).or_default() += 1;
         let truth = p.evaluation_truth;
         if truth.terrain == GroundTruth::NO_TERRAIN || usize::from(truth.terrain) >= self.classes.len() {
             self.unscored += 1;
@@ -226,6 +235,20 @@ impl RunAccumulator {
         self.stream_count.is_some_and(|n| self.ends.len() >= n as usize)
     }
 
+    fn engine_names(&self) -> String {
+        if self.engines.is_empty() {
+            return "none".into();
+        }
+        let name = |code: u32| {
+            Engine::from_code(code).map_or_else(|| format!("unknown ({code})"), |e| e.to_string())
+        };
+        self.engines
+            .keys()
+            .map(|&c| name(c))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     pub fn report(&self) -> RunReport {
         let sum = |f: fn(&PredictionsEnd) -> u64| self.ends.values().map(f).sum::<u64>();
         let windows_expected = sum(|e| e.stream.contacts_announced);
@@ -236,6 +259,7 @@ impl RunAccumulator {
         RunReport {
             model: self.model.name().to_owned(),
             model_digest: format!("{:016x}", self.model.digest),
+            engine: self.engine_names(),
             complete: self.is_complete(),
             streams: self.stream_count.unwrap_or(self.ends.len() as u32),
             windowing: self.windowing,
@@ -292,9 +316,10 @@ impl LatencyReport {
 impl RunReport {
     pub fn to_markdown(&self) -> String {
         let mut out = format!(
-            "# Run report: {} ({})\n\n{}\n\n## Accounting\n\n",
+            "# Run report: {} ({}), {} engine\n\n{}\n\n## Accounting\n\n",
             self.model,
             self.model_digest,
+            self.engine,
             if self.complete {
                 format!("All {} streams ended.", self.streams)
             } else {
@@ -420,6 +445,8 @@ mod tests {
             evaluation_truth: truth,
             probabilities: [0.5; MAX_CLASSES],
             modality_weights: [0.75, 0.25, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            engine: common::engine::Engine::Native.code(),
+            reserved: 0,
         }
     }
 

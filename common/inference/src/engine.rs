@@ -1,4 +1,4 @@
-//! Which engine runs a network file.
+//! Which engine runs a network file, as asked for.
 
 use std::fmt;
 use std::str::FromStr;
@@ -42,33 +42,6 @@ impl FromStr for EngineChoice {
 impl fmt::Display for EngineChoice {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(Self::NAMES[*self as usize])
-    }
-}
-
-/// The engine a loaded model runs on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Engine {
-    /// The native HAPTR engine.
-    Native,
-    Tract,
-    /// A classical model file (DTW-KNN, ROCKET, MiniRocket), which runs in its own code.
-    Classical,
-}
-
-impl Engine {
-    pub fn name(self) -> &'static str {
-        match self {
-            Engine::Native => "native",
-            Engine::Tract => "tract",
-            Engine::Classical => "classical",
-        }
-    }
-}
-
-impl fmt::Display for Engine {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
     }
 }
 

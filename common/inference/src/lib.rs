@@ -27,7 +27,8 @@ use terrain_classical::ClassicalModel;
 use terrain_classical::file::looks_like_safetensors;
 use tract_onnx::prelude::Framework;
 
-pub use engine::{Engine, EngineChoice};
+pub use common::engine::Engine;
+pub use engine::EngineChoice;
 use native::{NativeHaptr, Scratch};
 use tract_network::TractNetwork;
 

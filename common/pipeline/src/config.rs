@@ -68,6 +68,8 @@ impl Default for PublisherConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct ClassifierConfig {
     pub model: PathBuf,
+    /// `auto`, `native` or `tract`.
+    pub engine: terrain_inference::EngineChoice,
     pub spin: bool,
     pub args: Vec<String>,
 }
@@ -76,6 +78,7 @@ impl Default for ClassifierConfig {
     fn default() -> Self {
         Self {
             model: PathBuf::from("models/haptr2-light.onnx"),
+            engine: terrain_inference::EngineChoice::Auto,
             spin: false,
             args: Vec::new(),
         }
@@ -185,6 +188,9 @@ impl PipelineConfig {
 
         let model = self.classifier.model.display().to_string();
         let mut classifier = vec!["--model".to_owned(), model.clone()];
+        if self.classifier.engine != terrain_inference::EngineChoice::Auto {
+            classifier.extend(["--engine".to_owned(), self.classifier.engine.to_string()]);
+        }
         if self.classifier.spin {
             classifier.push("--spin".to_owned());
         }
@@ -219,7 +225,7 @@ mod tests {
     #[test]
     fn a_partial_file_keeps_the_defaults_and_unknown_keys_are_refused() {
         let config: PipelineConfig = toml::from_str(
-            "out = \"runs/x\"\n[publisher]\nmax = true\nbias = [\"force=0.5\"]\n[classifier]\nmodel = \"m.onnx\"\n",
+            "out = \"runs/x\"\n[publisher]\nmax = true\nbias = [\"force=0.5\"]\n[classifier]\nmodel = \"m.onnx\"\nengine = \"tract\"\n",
         )
         .unwrap();
         assert_eq!(config.out, PathBuf::from("runs/x"));
@@ -229,7 +235,7 @@ mod tests {
             args.publisher,
             ["--seed", "0", "--split", "test", "--max", "--bias", "force=0.5"]
         );
-        assert_eq!(args.classifier, ["--model", "m.onnx"]);
+        assert_eq!(args.classifier, ["--model", "m.onnx", "--engine", "tract"]);
         assert_eq!(args.recorder, ["--model", "m.onnx", "--out", "runs/x"]);
         let err = toml::from_str::<PipelineConfig>("[publisher]\nsped = 2.0\n").unwrap_err();
         assert!(err.to_string().contains("sped"), "{err}");

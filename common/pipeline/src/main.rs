@@ -63,6 +63,9 @@ struct RunArgs {
     config: Option<PathBuf>,
     #[arg(long)]
     model: Option<PathBuf>,
+    /// The classifier's engine: auto, native or tract.
+    #[arg(long)]
+    engine: Option<terrain_inference::EngineChoice>,
     #[arg(long)]
     out: Option<PathBuf>,
     #[arg(long)]
@@ -118,6 +121,9 @@ impl RunArgs {
         let p = &mut config.publisher;
         if let Some(model) = self.model {
             config.classifier.model = model;
+        }
+        if let Some(engine) = self.engine {
+            config.classifier.engine = engine;
         }
         if let Some(out) = self.out {
             config.out = out;

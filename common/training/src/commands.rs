@@ -9,7 +9,7 @@ use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
 use common::model::ModelMetadata;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use serde::Serialize;
-use terrain_inference::TerrainModel;
+use terrain_inference::{EngineChoice, TerrainModel};
 
 use rayon::prelude::*;
 use terrain_classical::Band;
@@ -487,8 +487,11 @@ pub fn check_fit(model: &TerrainModel, info: &DatasetInfo, data: &str) -> Result
     Ok(())
 }
 
-pub fn eval(model_path: &Path, data: &str, json: Option<&Path>) -> CommandResult {
-    let model = TerrainModel::load(model_path, 1)?;
+pub fn eval(model_path: &Path, engine: EngineChoice, data: &str, json: Option<&Path>) -> CommandResult {
+    let model = TerrainModel::load_with(model_path, 1, engine)?;
+    if let Some(reason) = model.fallback() {
+        eprintln!("running tract, not the native engine: {reason}");
+    }
     let loaded = load_dataset(data)?;
     check_fit(&model, &loaded.dataset.info, data)?;
     let report = ClassificationReport::new(
@@ -496,8 +499,9 @@ pub fn eval(model_path: &Path, data: &str, json: Option<&Path>) -> CommandResult
         &evaluate(&model, &loaded.dataset.test)?,
     );
     println!(
-        "{} on the test split of {}:\n",
+        "{} ({} engine) on the test split of {}:\n",
         model.metadata().display_name(),
+        model.engine(),
         loaded.dataset.info.name
     );
     print!("{}", report.to_markdown());
@@ -536,115 +540,4 @@ pub fn benchmark_windows() -> Result<LoadedDataset, Box<dyn Error>> {
     config.walks_per_terrain = [3; 8];
     config.walk_duration_s = (8.0, 10.0);
     Ok(LoadedDataset::from_dataset(synthetic_dataset(&config)?.dataset))
-}
-
-/// What the DTW benchmark saw.
-struct DtwCounts {
-    queries: usize,
-    search: terrain_classical::SearchCounts,
-    /// Queries whose pruned neighbours equal the brute force's.
-    identical: usize,
-}
-
-/// Times the pruned and the brute-force neighbour search on the first `queries` windows of
-/// `set` (z-scored as the model file says), and checks they agree.
-fn time_dtw_search(
-    knn: &terrain_classical::DtwKnn,
-    meta: &ModelMetadata,
-    set: &WindowSet,
-    queries: usize,
-) -> (
-    hdrhistogram::Histogram<u64>,
-    hdrhistogram::Histogram<u64>,
-    DtwCounts,
-) {
-    let mut pruned = common::metrics::latency_histogram();
-    let mut brute = common::metrics::latency_histogram();
-    let mut counts = DtwCounts {
-        queries: 0,
-        search: Default::default(),
-        identical: 0,
-    };
-    for i in 0..queries.min(set.len()) {
-        let mut query: Vec<f32> = set.window(i).iter().copied().collect();
-        query
-            .chunks_mut(meta.channel_count())
-            .for_each(|s| meta.normalisation.normalise_sample(s));
-        let started = std::time::Instant::now();
-        let (found, search) = knn.neighbours(&query);
-        pruned.saturating_record(started.elapsed().as_nanos() as u64);
-        let started = std::time::Instant::now();
-        let expected = knn.neighbours_brute_force(&query);
-        brute.saturating_record(started.elapsed().as_nanos() as u64);
-        counts.queries += 1;
-        counts.search += search;
-        counts.identical += usize::from(found == expected);
-    }
-    (pruned, brute, counts)
-}
-
-/// `terrain bench`: single-window latency of a model file and the burn training step of
-/// its architecture, measured in this one process on windows of a small synthetic campaign.
-pub fn bench(model_path: &Path, inferences: usize, train_steps: usize, batch_size: usize) -> CommandResult {
-    let model = TerrainModel::load(model_path, 1)?;
-    let meta = model.metadata().clone();
-    let data = benchmark_windows()?;
-    check_fit(&model, &data.dataset.info, "synthetic (seed 99)")?;
-    let windows = &data.dataset.train;
-
-    let latency = time_inference(&model, windows, inferences)?;
-    let inference = common::metrics::LatencySummary::from_nanos(&latency);
-    println!(
-        "{} ({}), one thread:\n",
-        meta.display_name(),
-        model_path.display()
-    );
-    let mut rows = vec![("inference, 1 window".to_owned(), inference)];
-    // Networks: also the training step of the architecture (classical models have none).
-    let training = match NetworkConfig::from_metadata(&meta) {
-        Ok(network) if train_steps > 0 => {
-            let steps = crate::train::time_training_steps(&network, &data, batch_size, train_steps);
-            let training = common::metrics::LatencySummary::from_nanos(&steps);
-            rows.push((format!("burn training step, batch {batch_size}"), training));
-            Some(training)
-        }
-        _ => None,
-    };
-    let mut notes = String::new();
-    if let Some(terrain_classical::ClassicalModel::DtwKnn(knn)) = model.classical() {
-        let (pruned, brute, counts) = time_dtw_search(knn, &meta, windows, inferences.min(50));
-        let summary = |h| common::metrics::LatencySummary::from_nanos(h);
-        let (pruned, brute) = (summary(&pruned), summary(&brute));
-        rows.push(("DTW search, pruned".to_owned(), pruned));
-        rows.push(("DTW search, brute force".to_owned(), brute));
-        let n = knn.labels().len() as f64 * counts.queries as f64;
-        notes = format!(
-            "\nDTW-KNN over {} training windows, {} queries: brute force / pruned p50 = {:.1}x. \
-             Per query and candidate: {:.1} % never looked at past LB_Kim, {:.1} % pruned by LB_Keogh \
-             (query envelope), {:.1} % by LB_Keogh (candidate envelope), {:.1} % DTW started of which \
-             {:.1} % abandoned early; the same neighbours as the brute force in every query: {}.\n",
-            knn.labels().len(),
-            counts.queries,
-            brute.p50 / pruned.p50,
-            100.0 * counts.search.stopped_by_kim as f64 / n,
-            100.0 * counts.search.pruned_by_keogh_query as f64 / n,
-            100.0 * counts.search.pruned_by_keogh_candidate as f64 / n,
-            100.0 * counts.search.dtw_started as f64 / n,
-            100.0 * counts.search.dtw_abandoned as f64 / counts.search.dtw_started.max(1) as f64,
-            counts.identical == counts.queries,
-        );
-    }
-    let rows: Vec<(&str, common::metrics::LatencySummary)> =
-        rows.iter().map(|(n, s)| (n.as_str(), *s)).collect();
-    print!("{}", common::metrics::LatencySummary::markdown(&rows));
-    print!("{notes}");
-    println!(
-        "\ninference p50 {:.3} ms, p99 {:.3} ms{}",
-        inference.p50 / 1e3,
-        inference.p99 / 1e3,
-        training
-            .map(|t| format!("; training step median {:.3} s", t.p50 / 1e6))
-            .unwrap_or_default()
-    );
-    Ok(())
 }

@@ -3,6 +3,7 @@
 //! ROCKET, MiniRocket), and evaluation through the classifier's runtime. Only this crate links
 //! burn.
 
+pub mod bench;
 pub mod classical;
 pub mod cnn_rnn;
 pub mod commands;

@@ -42,20 +42,9 @@ enum Command {
     },
     /// Train a model, choose it on validation, export it to ONNX with a model card beside it.
     Train(TrainArgs),
-    /// Benchmark a model file: tract single-window latency, and the burn training step of its
-    /// architecture at a batch size, both in this process.
-    Bench {
-        #[arg(long)]
-        model: PathBuf,
-        /// Single-window inferences to time.
-        #[arg(long, default_value_t = 2000)]
-        inferences: usize,
-        /// Training steps to time (after 3 warm-up steps).
-        #[arg(long, default_value_t = 20)]
-        train_steps: usize,
-        #[arg(long, default_value_t = 64)]
-        batch_size: usize,
-    },
+    /// Benchmark a model file: single-window latency on native, tract and onnxruntime (one
+    /// thread each, interleaved rounds), and the burn training step of its architecture.
+    Bench(terrain_training::bench::BenchArgs),
     /// Evaluate several model files on a data set's test split and time them on single
     /// windows; a JSON and Markdown table beside the paper's figures.
     Table {
@@ -83,6 +72,9 @@ enum Command {
     Eval {
         #[arg(long)]
         model: PathBuf,
+        /// Engine for a network file: auto, native or tract.
+        #[arg(long, default_value_t)]
+        engine: terrain_inference::EngineChoice,
         /// A directory written by `terrain synth`, or synthetic:SEED.
         #[arg(long)]
         data: String,
@@ -128,13 +120,13 @@ fn main() -> ExitCode {
             inferences,
             out,
         } => terrain_training::table::table(&models, &data, inferences, &out),
-        Command::Eval { model, data, json } => commands::eval(&model, &data, json.as_deref()),
-        Command::Bench {
+        Command::Eval {
             model,
-            inferences,
-            train_steps,
-            batch_size,
-        } => commands::bench(&model, inferences, train_steps, batch_size),
+            engine,
+            data,
+            json,
+        } => commands::eval(&model, engine, &data, json.as_deref()),
+        Command::Bench(args) => terrain_training::bench::bench(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

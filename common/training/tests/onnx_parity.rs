@@ -7,7 +7,7 @@ use burn::tensor::activation::softmax;
 use common::dataset_files::LoadedDataset;
 use common::model::ModelMetadata;
 use common::synthetic::{SyntheticConfig, synthetic_dataset};
-use terrain_inference::{ModelError, TerrainModel};
+use terrain_inference::{Engine, EngineChoice, ModelError, TerrainModel};
 use terrain_training::haptr2::Variant;
 use terrain_training::network::{Architecture, Network, NetworkConfig};
 use terrain_training::onnx_export::{export_network, network_metadata};
@@ -47,7 +47,7 @@ fn check_parity(architecture: Architecture, mal: bool, parameters: usize) {
     let test = &data.dataset.test;
     let device = Device::flex();
     for batch in [1usize, 16] {
-        let onnx = TerrainModel::load(&path, batch).unwrap();
+        let onnx = TerrainModel::load_with(&path, batch, EngineChoice::Tract).unwrap();
         assert_eq!(onnx.metadata().parameters, parameters);
         let raw: Vec<f32> = (0..batch)
             .flat_map(|i| test.window(i * 3).iter().copied().collect::<Vec<_>>())
@@ -80,8 +80,96 @@ fn check_parity(architecture: Architecture, mal: bool, parameters: usize) {
                 (other.0.is_some(), other.1.is_some())
             ),
         }
+        if matches!(architecture, Architecture::Haptr2 | Architecture::HaptrV1) {
+            check_native_against_tract(&path, &onnx, &raw, batch);
+        } else {
+            // Not an architecture the native engine implements: auto runs tract, saying why.
+            let auto = TerrainModel::load(&path, batch).unwrap();
+            assert_eq!(auto.engine(), Engine::Tract);
+            assert!(
+                auto.fallback().unwrap().contains("runs HAPTR2 and HAPTR"),
+                "{:?}",
+                auto.fallback()
+            );
+        }
     }
     std::fs::remove_file(&path).unwrap();
+}
+
+/// The native engine on the same file and windows gives tract's classes, and its
+/// probabilities and MAL weights within 1e-5.
+fn check_native_against_tract(path: &std::path::Path, tract: &TerrainModel, raw: &[f32], batch: usize) {
+    let native = TerrainModel::load_with(path, batch, EngineChoice::Native).unwrap();
+    assert_eq!(native.engine(), Engine::Native);
+    let want = tract.infer(raw).unwrap();
+    let got = native.infer(raw).unwrap();
+    assert_eq!(got.classes, want.classes);
+    let max_diff = |a: &[f32], b: &[f32]| {
+        assert_eq!(a.len(), b.len());
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max)
+    };
+    let diff = max_diff(&got.probabilities, &want.probabilities);
+    assert!(
+        diff <= 1e-5,
+        "batch {batch}: native and tract probabilities differ by {diff}"
+    );
+    if let (Some(a), Some(b)) = (&got.modality_weights, &want.modality_weights) {
+        let diff = max_diff(a, b);
+        assert!(
+            diff <= 1e-5,
+            "batch {batch}: native and tract MAL weights differ by {diff}"
+        );
+    }
+    assert_eq!(got.modality_weights.is_some(), want.modality_weights.is_some());
+}
+
+/// Base and Large (4 and 8 layers of 8 heads of 2 features), with and without the MAL, and a
+/// shape of another data set (QCAT: 22 channels, window 662, 6 classes, two modalities of 12
+/// and 10 channels): the native engine reads each from its file and agrees with tract.
+#[test]
+fn the_native_engine_matches_tract_for_every_haptr2_variant_and_shape() {
+    use common::dataset::{ChannelStats, DatasetInfo, Modality, Windowing};
+    let putany = small_data().dataset.info;
+    let qcat = DatasetInfo {
+        name: "qcat-shaped".into(),
+        class_names: (0..6).map(|i| format!("class{i}")).collect(),
+        channel_names: (0..22).map(|i| format!("c{i}")).collect(),
+        modalities: vec![Modality::new("forces", 0..12), Modality::new("imu", 12..22)],
+        window_length: 662,
+        sample_rate_hz: 100.0,
+        windowing: Windowing::Contact,
+    };
+    let cases = [
+        (Variant::Base, true, &putany),
+        (Variant::Large, false, &putany),
+        (Variant::Large, true, &putany),
+        (Variant::Light, true, &qcat),
+    ];
+    for (variant, mal, info) in cases {
+        let config = NetworkConfig::for_data(Architecture::Haptr2, variant, mal, info);
+        let model = config.init(&Device::flex());
+        let channels = info.channel_names.len();
+        let normalisation = ChannelStats {
+            mean: (0..channels).map(|c| c as f32 * 0.5 - 3.0).collect(),
+            std: (0..channels).map(|c| 1.0 + c as f32 * 0.25).collect(),
+        };
+        let meta = ModelMetadata::for_data(
+            config.model_name(),
+            config.variant_name(),
+            mal,
+            model.parameter_count(),
+            info,
+            &normalisation,
+        );
+        let path = scratch(&format!("{}-{mal}-{}", variant.name(), info.window_length));
+        std::fs::write(&path, export_network(&model, &meta)).unwrap();
+        let tract = TerrainModel::load_with(&path, 2, EngineChoice::Tract).unwrap();
+        let raw: Vec<f32> = (0..tract.input_len())
+            .map(|i| ((i * 7919) % 1000) as f32 / 100.0 - 5.0)
+            .collect();
+        check_native_against_tract(&path, &tract, &raw, 2);
+        std::fs::remove_file(&path).unwrap();
+    }
 }
 
 #[test]

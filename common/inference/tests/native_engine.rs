@@ -1,5 +1,5 @@
 //! The native engine on the shipped HAPTR2 Light file: chosen by `auto`, the same answers as
-//! tract on the whole synthetic test split, the same on both instruction sets, and refused
+//! tract on the whole synthetic test split, the same on every instruction set, and refused
 //! (by name, with `auto` falling back to tract) for a graph it does not implement.
 
 use std::path::{Path, PathBuf};
@@ -76,27 +76,33 @@ fn a_batch_gives_what_its_windows_give_one_by_one() {
 }
 
 #[test]
-fn the_portable_path_gives_what_avx2_gives() {
+fn every_instruction_set_gives_what_the_portable_path_gives() {
     let model = TerrainModel::load_with(&shipped(), 1, EngineChoice::Native).unwrap();
-    let fast = model.native().unwrap();
-    if !matches!(fast.isa(), Isa::Avx2Fma(_)) {
-        eprintln!("this CPU has no AVX2 + FMA; only the portable path ran");
-        return;
-    }
-    let portable = fast.clone().with_isa(Isa::Portable);
+    let portable = model.native().unwrap().clone().with_isa(Isa::Portable);
     let test = load_dataset("synthetic:0").unwrap().dataset.test;
-    let (mut a, mut b) = (fast.scratch(), portable.scratch());
-    let (mut pa, mut pb) = ([0f32; 8], [0f32; 8]);
-    let (mut wa, mut wb) = (vec![0f32; 320], vec![0f32; 320]);
-    let mut worst = 0f32;
-    for i in (0..test.len()).step_by(5) {
-        let window = test.window(i);
-        let window = window.as_slice().unwrap();
-        fast.run(window, &mut a, &mut pa, &mut wa);
-        portable.run(window, &mut b, &mut pb, &mut wb);
-        worst = worst.max(max_difference(&pa, &pb)).max(max_difference(&wa, &wb));
+    let isas = Isa::available();
+    if isas.len() == 1 {
+        eprintln!("this CPU has neither AVX2 + FMA nor AVX-512; only the portable path ran");
     }
-    assert!(worst <= 1e-5, "the instruction sets differ by {worst:e}");
+    for isa in isas {
+        let fast = portable.clone().with_isa(isa);
+        let (mut a, mut b) = (fast.scratch(), portable.scratch());
+        let (mut pa, mut pb) = ([0f32; 8], [0f32; 8]);
+        let (mut wa, mut wb) = (vec![0f32; 320], vec![0f32; 320]);
+        let mut worst = 0f32;
+        for i in (0..test.len()).step_by(5) {
+            let window = test.window(i);
+            let window = window.as_slice().unwrap();
+            fast.run(window, &mut a, &mut pa, &mut wa);
+            portable.run(window, &mut b, &mut pb, &mut wb);
+            worst = worst.max(max_difference(&pa, &pb)).max(max_difference(&wa, &wb));
+        }
+        assert!(
+            worst <= 1e-5,
+            "{} and the portable path differ by {worst:e}",
+            isa.name()
+        );
+    }
 }
 
 fn tampered(name: &str, change: impl FnOnce(&mut tract_onnx::pb::ModelProto)) -> PathBuf {

@@ -13,6 +13,9 @@ use pulp::{Simd, WithSimd};
 /// The instruction set the kernels run with, chosen once at load.
 #[derive(Debug, Clone, Copy)]
 pub enum Isa {
+    /// AVX-512 (F, BW, CD, DQ, VL: x86-64-v4): 16 lanes, a whole 16-feature row per vector.
+    #[cfg(target_arch = "x86_64")]
+    Avx512(pulp::x86::V4),
     /// AVX2 and FMA (x86-64-v3): 8 lanes, fused multiply-adds.
     #[cfg(target_arch = "x86_64")]
     Avx2Fma(pulp::x86::V3),
@@ -24,14 +27,37 @@ impl Isa {
     /// The best instruction set this CPU has.
     pub fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
+        if let Some(v4) = pulp::x86::V4::try_new() {
+            return Isa::Avx512(v4);
+        }
+        Self::detect_avx2()
+    }
+
+    /// The best instruction set up to AVX2 + FMA (what most robot computers' x86 CPUs have).
+    pub fn detect_avx2() -> Self {
+        #[cfg(target_arch = "x86_64")]
         if let Some(v3) = pulp::x86::V3::try_new() {
             return Isa::Avx2Fma(v3);
         }
         Isa::Portable
     }
 
+    /// Every instruction set this CPU runs, the best first (for tests and benchmarks).
+    pub fn available() -> Vec<Isa> {
+        let mut all = vec![Self::detect()];
+        if let (Isa::Avx512(_), avx2 @ Isa::Avx2Fma(_)) = (all[0], Self::detect_avx2()) {
+            all.push(avx2);
+        }
+        if !matches!(all.last(), Some(Isa::Portable)) {
+            all.push(Isa::Portable);
+        }
+        all
+    }
+
     pub fn name(self) -> &'static str {
         match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512(_) => "avx512",
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2Fma(_) => "avx2+fma",
             Isa::Portable => "portable",
@@ -42,6 +68,8 @@ impl Isa {
     #[inline(always)]
     pub fn run<Op: WithSimd>(self, op: Op) -> Op::Output {
         match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512(v4) => Simd::vectorize(v4, op),
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2Fma(v3) => Simd::vectorize(v3, op),
             Isa::Portable => Simd::vectorize(pulp::Scalar::new(), op),
@@ -306,6 +334,10 @@ pub fn sum<S: Simd>(s: S, x: &[f32]) -> f32 {
 /// feature-major, `q.len()` rows of `length`), softmax over `j`, and `context[c] = sum_j
 /// p_j values[c, j]`. The softmax's normalisation is applied to the `q.len()` context values
 /// rather than to the `length` weights.
+///
+/// Heads of 2, 4 and 8 features (every published variant has 2 or 4) get a version with the
+/// head width fixed at compile time: its per-feature accumulators stay in registers and each
+/// key and value vector is loaded once.
 #[inline(always)]
 pub fn attend<S: Simd>(
     s: S,
@@ -316,66 +348,138 @@ pub fn attend<S: Simd>(
     scores: &mut [f32],
     context: &mut [f32],
 ) {
+    match q.len() {
+        2 => attend_fixed::<S, 2>(s, q, keys, values, length, scores, context),
+        4 => attend_fixed::<S, 4>(s, q, keys, values, length, scores, context),
+        8 => attend_fixed::<S, 8>(s, q, keys, values, length, scores, context),
+        _ => attend_any(s, q, keys, values, length, scores, context),
+    }
+}
+
+#[inline(always)]
+fn attend_fixed<S: Simd, const W: usize>(
+    s: S,
+    q: &[f32],
+    keys: &[f32],
+    values: &[f32],
+    length: usize,
+    scores: &mut [f32],
+    context: &mut [f32],
+) {
     let lanes = lanes::<S>();
     let vectorised = length - length % lanes;
-    let scores = &mut scores[..length];
-    {
-        let (head, tail) = S::as_mut_simd_f32s(scores);
-        for (j, score) in head.iter_mut().enumerate() {
-            let mut acc = s.splat_f32s(0.0);
-            for (c, &qc) in q.iter().enumerate() {
-                let (key, _) = S::as_simd_f32s(&keys[c * length..c * length + vectorised]);
-                acc = s.mul_add_e_f32s(s.splat_f32s(qc), key[j], acc);
-            }
-            *score = acc;
+    let vectors = vectorised / lanes;
+    let key: [&[S::f32s]; W] =
+        core::array::from_fn(|c| S::as_simd_f32s(&keys[c * length..c * length + vectorised]).0);
+    let value: [&[S::f32s]; W] =
+        core::array::from_fn(|c| S::as_simd_f32s(&values[c * length..c * length + vectorised]).0);
+    let qv: [S::f32s; W] = core::array::from_fn(|c| s.splat_f32s(q[c]));
+    let (head, _) = S::as_mut_simd_f32s(&mut scores[..vectorised]);
+    let head = &mut head[..vectors];
+    let mut max = s.splat_f32s(f32::NEG_INFINITY);
+    for (j, score) in head.iter_mut().enumerate() {
+        let mut acc = s.mul_f32s(qv[0], key[0][j]);
+        for c in 1..W {
+            acc = s.mul_add_e_f32s(qv[c], key[c][j], acc);
         }
-        for (j, score) in tail.iter_mut().enumerate() {
-            *score = q
-                .iter()
-                .enumerate()
-                .map(|(c, &qc)| qc * keys[c * length + vectorised + j])
-                .sum();
-        }
+        max = s.max_f32s(max, acc);
+        *score = acc;
     }
-    let max = {
-        let (head, tail) = S::as_simd_f32s(scores);
-        let mut acc = s.splat_f32s(f32::NEG_INFINITY);
-        for &v in head {
-            acc = s.max_f32s(acc, v);
+    let mut max = s.reduce_max_f32s(max);
+    let tail_scores: [f32; 16] = core::array::from_fn(|i| {
+        let j = vectorised + i;
+        if j < length {
+            (0..W).map(|c| q[c] * keys[c * length + j]).sum()
+        } else {
+            f32::NEG_INFINITY
         }
-        tail.iter().fold(s.reduce_max_f32s(acc), |m, &v| m.max(v))
-    };
+    });
+    let tail = &tail_scores[..length - vectorised];
+    for &v in tail {
+        max = max.max(v);
+    }
     let m = s.splat_f32s(max);
     let mut total = s.splat_f32s(0.0);
-    // Up to 8 context features in registers (HAPTR2's heads have 2 or 4).
-    let mut acc = [s.splat_f32s(0.0); 8];
-    let features = q.len();
-    debug_assert!(features <= acc.len());
-    {
-        let (head, _) = S::as_simd_f32s(scores);
-        for (j, &score) in head.iter().enumerate() {
-            let p = exp(s, s.sub_f32s(score, m));
-            total = s.add_f32s(total, p);
-            for (c, acc) in acc[..features].iter_mut().enumerate() {
-                let (value, _) = S::as_simd_f32s(&values[c * length..c * length + vectorised]);
-                *acc = s.mul_add_e_f32s(p, value[j], *acc);
-            }
+    let mut acc = [s.splat_f32s(0.0); W];
+    for (j, &score) in head.iter().enumerate() {
+        let p = exp(s, s.sub_f32s(score, m));
+        total = s.add_f32s(total, p);
+        for c in 0..W {
+            acc[c] = s.mul_add_e_f32s(p, value[c][j], acc[c]);
         }
     }
     let mut total = s.reduce_sum_f32s(total);
-    for (c, out) in context.iter_mut().enumerate() {
-        *out = s.reduce_sum_f32s(acc[c]);
-    }
-    for j in vectorised..length {
-        let p = exp_scalar(scores[j] - max);
+    let mut sums: [f32; W] = core::array::from_fn(|c| s.reduce_sum_f32s(acc[c]));
+    for (i, &v) in tail.iter().enumerate() {
+        let p = exp_scalar(v - max);
         total += p;
-        for (c, out) in context.iter_mut().enumerate() {
-            *out += p * values[c * length + j];
+        for c in 0..W {
+            sums[c] += p * values[c * length + vectorised + i];
         }
     }
     let inverse = 1.0 / total;
-    for out in context.iter_mut() {
-        *out *= inverse;
+    for (out, sum) in context.iter_mut().zip(sums) {
+        *out = sum * inverse;
+    }
+}
+
+/// [`attend`] for any head width, one feature row at a time.
+#[inline(always)]
+fn attend_any<S: Simd>(
+    s: S,
+    q: &[f32],
+    keys: &[f32],
+    values: &[f32],
+    length: usize,
+    scores: &mut [f32],
+    context: &mut [f32],
+) {
+    let scores = &mut scores[..length];
+    let (head, tail) = S::as_mut_simd_f32s(scores);
+    for (c, (&qc, key)) in q.iter().zip(keys.chunks_exact(length)).enumerate() {
+        let (key_head, key_tail) = S::as_simd_f32s(key);
+        let qv = s.splat_f32s(qc);
+        if c == 0 {
+            for (score, &k) in head.iter_mut().zip(key_head) {
+                *score = s.mul_f32s(qv, k);
+            }
+            for (score, &k) in tail.iter_mut().zip(key_tail) {
+                *score = qc * k;
+            }
+        } else {
+            for (score, &k) in head.iter_mut().zip(key_head) {
+                *score = s.mul_add_e_f32s(qv, k, *score);
+            }
+            for (score, &k) in tail.iter_mut().zip(key_tail) {
+                *score += qc * k;
+            }
+        }
+    }
+    let mut max = s.splat_f32s(f32::NEG_INFINITY);
+    for &v in head.iter() {
+        max = s.max_f32s(max, v);
+    }
+    let max = tail.iter().fold(s.reduce_max_f32s(max), |m, &v| m.max(v));
+    let m = s.splat_f32s(max);
+    let mut total = s.splat_f32s(0.0);
+    for v in head.iter_mut() {
+        *v = exp(s, s.sub_f32s(*v, m));
+        total = s.add_f32s(total, *v);
+    }
+    let mut total = s.reduce_sum_f32s(total);
+    for v in tail.iter_mut() {
+        *v = exp_scalar(*v - max);
+        total += *v;
+    }
+    let inverse = 1.0 / total;
+    for (out, value) in context.iter_mut().zip(values.chunks_exact(length)) {
+        let (value_head, value_tail) = S::as_simd_f32s(value);
+        let mut acc = s.splat_f32s(0.0);
+        for (&p, &v) in head.iter().zip(value_head) {
+            acc = s.mul_add_e_f32s(p, v, acc);
+        }
+        let rest: f32 = tail.iter().zip(value_tail).map(|(p, v)| p * v).sum();
+        *out = (s.reduce_sum_f32s(acc) + rest) * inverse;
     }
 }
 
@@ -398,10 +502,8 @@ mod tests {
     use super::*;
 
     fn on_every_isa(check: impl Fn(Isa)) {
-        check(Isa::Portable);
-        let best = Isa::detect();
-        if !matches!(best, Isa::Portable) {
-            check(best);
+        for isa in Isa::available() {
+            check(isa);
         }
     }
 
@@ -499,9 +601,8 @@ mod tests {
     #[test]
     fn attention_of_one_query_is_the_softmax_weighted_mean_of_the_values() {
         on_every_isa(|isa| {
-            for length in [160usize, 13] {
-                let features = 4;
-                let q = [0.3f32, -1.2, 0.7, 2.0];
+            for (length, features) in [(160usize, 4usize), (13, 4), (160, 2), (37, 3), (662, 8)] {
+                let q: Vec<f32> = [0.3f32, -1.2, 0.7, 2.0, -0.4, 0.9, 1.1, -2.0][..features].to_vec();
                 let keys: Vec<f32> = (0..features * length)
                     .map(|i| ((i * 29 % 83) as f32 - 41.0) / 20.0)
                     .collect();
@@ -509,7 +610,7 @@ mod tests {
                     .map(|i| ((i * 31 % 89) as f32 - 44.0) / 15.0)
                     .collect();
                 let mut scores = vec![0.0; length];
-                let mut context = [0.0f32; 4];
+                let mut context = vec![0.0f32; features];
                 struct Attend<'a>(
                     &'a [f32],
                     &'a [f32],

@@ -8,7 +8,7 @@
 //! let mut buffers = model.buffers();
 //! let window = vec![0.0f32; model.input_len()];
 //! let inference = model.infer_into(&window, &mut buffers)?; // no heap allocation
-//! println!("{} ran on {}", model.engine(), inference.classes[0]);
+//! println!("{} engine: class {}", model.engine(), inference.classes[0]);
 //! # Ok::<(), terrain_inference::ModelError>(())
 //! ```
 
@@ -36,9 +36,6 @@ impl NativeHaptr {
     /// architecture the engine implements.
     pub fn from_graph(graph: &GraphProto, metadata: &ModelMetadata) -> Result<Self, String> {
         let weights = graph::read_haptr(graph, metadata)?;
-        if weights.layers.iter().any(|l| weights.width() / l.heads > 8) {
-            return Err("heads wider than 8 features".into());
-        }
         Ok(Self {
             weights,
             isa: Isa::detect(),

@@ -42,6 +42,9 @@ fn a_max_replay_of_the_test_walks_delivers_every_window_and_matches_the_model_ca
     let expected = report["windows_expected"].as_u64().unwrap();
     assert_eq!(report["complete"], true);
     assert_eq!(report["streams"], 4);
+    // auto picks the native engine for the shipped HAPTR2 Light, and every prediction says so.
+    assert_eq!(report["engine"], "native");
+    assert!(stderr.contains("haptr2-light on the native engine"), "{stderr}");
     assert_eq!(report["predictions_received"].as_u64().unwrap(), published);
     assert_eq!(report["lost"], 0);
     assert_eq!(report["samples_missing"], 0);

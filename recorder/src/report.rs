@@ -467,6 +467,28 @@ mod tests {
     }
 
     #[test]
+    fn the_report_names_the_engines_its_predictions_came_from() {
+        let model = ModelId::new("m", 9);
+        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()], Windowing::Contact);
+        assert_eq!(run.report().engine, "none");
+        run.add(&prediction(0, 0, GroundTruth::stance(0, 1), model), 2_000_000)
+            .unwrap();
+        assert_eq!(run.report().engine, "native");
+        assert!(
+            run.report()
+                .to_markdown()
+                .starts_with("# Run report: m (0000000000000009), native engine")
+        );
+        // A classifier restarted on another engine: both are named.
+        let mut on_tract = prediction(0, 1, GroundTruth::stance(0, 2), model);
+        on_tract.engine = Engine::Tract.code();
+        run.add(&on_tract, 2_000_000).unwrap();
+        assert_eq!(run.report().engine, "native, tract");
+        let json = serde_json::to_value(run.report()).unwrap();
+        assert_eq!(json["engine"], "native, tract");
+    }
+
+    #[test]
     fn accounts_for_every_window_and_scores_against_the_truth() {
         let model = ModelId::new("m", 9);
         let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()], Windowing::Contact)

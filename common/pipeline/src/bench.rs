@@ -18,6 +18,9 @@ use crate::supervisor::{LaunchError, RunOutcome, fresh_prefix, run_pipeline};
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BenchReport {
     pub model: String,
+    /// The engine of the live runs, from their report (the standalone one is loaded the same
+    /// way, `auto`).
+    pub engine: String,
     pub realtime_seconds: f64,
     /// Per stage, from the real-time run's report.
     pub pipeline: LatencyReport,
@@ -32,12 +35,16 @@ pub struct BenchReport {
     pub standalone_windows_per_second: f64,
     /// max replay rate / standalone rate; target >= 0.9.
     pub max_replay_ratio: f64,
+    /// Live inference p50 / standalone p50; target <= 1.2.
+    pub live_inference_ratio: f64,
     pub classifier_peak_resident_mib: Option<f64>,
 }
 
-/// Single-window inference in this process, one thread: the classifier's ceiling.
+/// Single-window inference in this process, one thread, through the classifier's own call
+/// (kept buffers): the classifier's ceiling.
 fn standalone_inference(model_path: &Path, count: usize) -> Result<LatencySummary, String> {
     let model = TerrainModel::load(model_path, 1).map_err(|e| e.to_string())?;
+    let mut buffers = model.buffers();
     let channels = model.metadata().channel_count();
     // A plausible stance: constant load on the normal axis, small shear and torques.
     let window: Vec<f32> = (0..model.input_len())
@@ -50,12 +57,16 @@ fn standalone_inference(model_path: &Path, count: usize) -> Result<LatencySummar
         })
         .collect();
     for _ in 0..50 {
-        model.infer(&window).map_err(|e| e.to_string())?;
+        model
+            .infer_into(&window, &mut buffers)
+            .map_err(|e| e.to_string())?;
     }
     let mut histogram = latency_histogram();
     for _ in 0..count {
         let started = Instant::now();
-        model.infer(&window).map_err(|e| e.to_string())?;
+        model
+            .infer_into(&window, &mut buffers)
+            .map_err(|e| e.to_string())?;
         histogram.saturating_record(started.elapsed().as_nanos() as u64);
     }
     Ok(LatencySummary::from_nanos(&histogram))
@@ -132,6 +143,7 @@ pub fn bench(model: &Path, seconds: f64, out: &Path) -> Result<BenchReport, Stri
     let standalone_rate = 1e6 / standalone.p50;
     let report = BenchReport {
         model: realtime.report.model.clone(),
+        engine: realtime.report.engine.clone(),
         realtime_seconds: seconds,
         pipeline: l.clone(),
         bare_iceoryx2: bare,
@@ -142,6 +154,7 @@ pub fn bench(model: &Path, seconds: f64, out: &Path) -> Result<BenchReport, Stri
         standalone_inference: standalone,
         standalone_windows_per_second: standalone_rate,
         max_replay_ratio: max_rate / standalone_rate,
+        live_inference_ratio: l.inference.p50 / standalone.p50,
         classifier_peak_resident_mib: realtime.classifier_peak_resident_kib.map(|k| k as f64 / 1024.0),
     };
     let json = serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?;
@@ -153,8 +166,8 @@ pub fn bench(model: &Path, seconds: f64, out: &Path) -> Result<BenchReport, Stri
 impl BenchReport {
     pub fn to_markdown(&self) -> String {
         let mut out = format!(
-            "# Pipeline benchmark: {}, real time for {} s\n\n",
-            self.model, self.realtime_seconds
+            "# Pipeline benchmark: {} ({} engine), real time for {} s\n\n",
+            self.model, self.engine, self.realtime_seconds
         );
         let mut rows = self.pipeline.rows();
         rows.push(("bare iceoryx2 hop", self.bare_iceoryx2));
@@ -171,6 +184,11 @@ impl BenchReport {
                     "end-to-end p99 / (inference p99 + 2 x bare p99)".into(),
                     format!("{:.2}", self.end_to_end_p99_budget_ratio),
                     "<= 1".into(),
+                ],
+                vec![
+                    "live inference p50 / standalone p50".into(),
+                    format!("{:.2}", self.live_inference_ratio),
+                    "<= 1.2".into(),
                 ],
                 vec![
                     "--max replay windows/s".into(),

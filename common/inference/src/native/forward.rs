@@ -3,7 +3,7 @@
 
 use pulp::{Simd, WithSimd};
 
-use super::kernels::{add_in_place, add_layer_norm, affine, attend, gelu_in_place, softmax_in_place};
+use super::kernels::{Head, add_in_place, add_layer_norm, affine, attend, gelu_in_place, softmax_in_place};
 use super::weights::{HaptrWeights, ModalityAttention};
 
 /// Every intermediate value of one window, allocated at load.
@@ -122,12 +122,15 @@ impl WithSimd for Forward<'_> {
                 for h in 0..layer.heads {
                     let features = h * head_width..(h + 1) * head_width;
                     let span = h * head_width * l..(h + 1) * head_width * l;
+                    let head = Head {
+                        keys: &t.keys_t[span.clone()],
+                        values: &t.values_t[span],
+                        length: l,
+                    };
                     attend(
                         s,
+                        head,
                         &row[features.clone()],
-                        &t.keys_t[span.clone()],
-                        &t.values_t[span],
-                        l,
                         &mut t.scores,
                         &mut context[features],
                     );

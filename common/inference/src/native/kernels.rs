@@ -115,11 +115,12 @@ pub fn exp<S: Simd>(s: S, x: S::f32s) -> S::f32s {
     }
     let r2 = s.mul_f32s(r, r);
     let e_r = s.mul_add_e_f32s(p, r2, s.add_f32s(r, s.splat_f32s(1.0)));
-    // 2^n from n's bits in `shifted`: the biased exponent n + 127 moved into place.
+    // 2^n from n's bits in `shifted`: the biased exponent n + 127 moved into place (a
+    // variable shift by a constant is one instruction; a multiply by 2^23 is two, and slow).
     let bias = 127u32.wrapping_sub(ROUNDING.to_bits());
-    let exponent = s.mul_u32s(
+    let exponent = s.wrapping_dyn_shl_u32s(
         s.add_u32s(s.transmute_u32s_f32s(shifted), s.splat_u32s(bias)),
-        s.splat_u32s(1 << 23),
+        s.splat_u32s(23),
     );
     s.mul_f32s(e_r, s.transmute_f32s_u32s(exponent))
 }
@@ -330,6 +331,15 @@ pub fn sum<S: Simd>(s: S, x: &[f32]) -> f32 {
     s.reduce_sum_f32s(acc) + tail.iter().sum::<f32>()
 }
 
+/// One head's keys and values over a window, feature-major: `keys[c * length + j]` is feature
+/// `c` of key `j`.
+#[derive(Debug, Clone, Copy)]
+pub struct Head<'a> {
+    pub keys: &'a [f32],
+    pub values: &'a [f32],
+    pub length: usize,
+}
+
 /// One query's attention over all keys of a head: `scores[j] = q . keys[., j]` (keys stored
 /// feature-major, `q.len()` rows of `length`), softmax over `j`, and `context[c] = sum_j
 /// p_j values[c, j]`. The softmax's normalisation is applied to the `q.len()` context values
@@ -339,33 +349,24 @@ pub fn sum<S: Simd>(s: S, x: &[f32]) -> f32 {
 /// head width fixed at compile time: its per-feature accumulators stay in registers and each
 /// key and value vector is loaded once.
 #[inline(always)]
-pub fn attend<S: Simd>(
-    s: S,
-    q: &[f32],
-    keys: &[f32],
-    values: &[f32],
-    length: usize,
-    scores: &mut [f32],
-    context: &mut [f32],
-) {
+pub fn attend<S: Simd>(s: S, head: Head<'_>, q: &[f32], scores: &mut [f32], context: &mut [f32]) {
     match q.len() {
-        2 => attend_fixed::<S, 2>(s, q, keys, values, length, scores, context),
-        4 => attend_fixed::<S, 4>(s, q, keys, values, length, scores, context),
-        8 => attend_fixed::<S, 8>(s, q, keys, values, length, scores, context),
-        _ => attend_any(s, q, keys, values, length, scores, context),
+        2 => attend_fixed::<S, 2>(s, head, q, scores, context),
+        4 => attend_fixed::<S, 4>(s, head, q, scores, context),
+        8 => attend_fixed::<S, 8>(s, head, q, scores, context),
+        _ => attend_any(s, head, q, scores, context),
     }
 }
 
 #[inline(always)]
 fn attend_fixed<S: Simd, const W: usize>(
     s: S,
+    head: Head<'_>,
     q: &[f32],
-    keys: &[f32],
-    values: &[f32],
-    length: usize,
     scores: &mut [f32],
     context: &mut [f32],
 ) {
+    let Head { keys, values, length } = head;
     let lanes = lanes::<S>();
     let vectorised = length - length % lanes;
     let vectors = vectorised / lanes;
@@ -374,10 +375,10 @@ fn attend_fixed<S: Simd, const W: usize>(
     let value: [&[S::f32s]; W] =
         core::array::from_fn(|c| S::as_simd_f32s(&values[c * length..c * length + vectorised]).0);
     let qv: [S::f32s; W] = core::array::from_fn(|c| s.splat_f32s(q[c]));
-    let (head, _) = S::as_mut_simd_f32s(&mut scores[..vectorised]);
-    let head = &mut head[..vectors];
+    let (scored, _) = S::as_mut_simd_f32s(&mut scores[..vectorised]);
+    let scored = &mut scored[..vectors];
     let mut max = s.splat_f32s(f32::NEG_INFINITY);
-    for (j, score) in head.iter_mut().enumerate() {
+    for (j, score) in scored.iter_mut().enumerate() {
         let mut acc = s.mul_f32s(qv[0], key[0][j]);
         for c in 1..W {
             acc = s.mul_add_e_f32s(qv[c], key[c][j], acc);
@@ -386,22 +387,18 @@ fn attend_fixed<S: Simd, const W: usize>(
         *score = acc;
     }
     let mut max = s.reduce_max_f32s(max);
-    let tail_scores: [f32; 16] = core::array::from_fn(|i| {
-        let j = vectorised + i;
-        if j < length {
-            (0..W).map(|c| q[c] * keys[c * length + j]).sum()
-        } else {
-            f32::NEG_INFINITY
-        }
-    });
-    let tail = &tail_scores[..length - vectorised];
-    for &v in tail {
-        max = max.max(v);
+    // The last `length % lanes` keys (none for HAPTR2's 160 steps), in scalar code.
+    let mut tail_scores = [0f32; 16];
+    let tail = &mut tail_scores[..length - vectorised];
+    for (i, score) in tail.iter_mut().enumerate() {
+        *score = (0..W).map(|c| q[c] * keys[c * length + vectorised + i]).sum();
+        max = max.max(*score);
     }
+    let tail = &*tail;
     let m = s.splat_f32s(max);
     let mut total = s.splat_f32s(0.0);
     let mut acc = [s.splat_f32s(0.0); W];
-    for (j, &score) in head.iter().enumerate() {
+    for (j, &score) in scored.iter().enumerate() {
         let p = exp(s, s.sub_f32s(score, m));
         total = s.add_f32s(total, p);
         for c in 0..W {
@@ -425,29 +422,22 @@ fn attend_fixed<S: Simd, const W: usize>(
 
 /// [`attend`] for any head width, one feature row at a time.
 #[inline(always)]
-fn attend_any<S: Simd>(
-    s: S,
-    q: &[f32],
-    keys: &[f32],
-    values: &[f32],
-    length: usize,
-    scores: &mut [f32],
-    context: &mut [f32],
-) {
+fn attend_any<S: Simd>(s: S, head: Head<'_>, q: &[f32], scores: &mut [f32], context: &mut [f32]) {
+    let Head { keys, values, length } = head;
     let scores = &mut scores[..length];
-    let (head, tail) = S::as_mut_simd_f32s(scores);
+    let (scored, tail) = S::as_mut_simd_f32s(scores);
     for (c, (&qc, key)) in q.iter().zip(keys.chunks_exact(length)).enumerate() {
         let (key_head, key_tail) = S::as_simd_f32s(key);
         let qv = s.splat_f32s(qc);
         if c == 0 {
-            for (score, &k) in head.iter_mut().zip(key_head) {
+            for (score, &k) in scored.iter_mut().zip(key_head) {
                 *score = s.mul_f32s(qv, k);
             }
             for (score, &k) in tail.iter_mut().zip(key_tail) {
                 *score = qc * k;
             }
         } else {
-            for (score, &k) in head.iter_mut().zip(key_head) {
+            for (score, &k) in scored.iter_mut().zip(key_head) {
                 *score = s.mul_add_e_f32s(qv, k, *score);
             }
             for (score, &k) in tail.iter_mut().zip(key_tail) {
@@ -456,13 +446,13 @@ fn attend_any<S: Simd>(
         }
     }
     let mut max = s.splat_f32s(f32::NEG_INFINITY);
-    for &v in head.iter() {
+    for &v in scored.iter() {
         max = s.max_f32s(max, v);
     }
     let max = tail.iter().fold(s.reduce_max_f32s(max), |m, &v| m.max(v));
     let m = s.splat_f32s(max);
     let mut total = s.splat_f32s(0.0);
-    for v in head.iter_mut() {
+    for v in scored.iter_mut() {
         *v = exp(s, s.sub_f32s(*v, m));
         total = s.add_f32s(total, *v);
     }
@@ -475,7 +465,7 @@ fn attend_any<S: Simd>(
     for (out, value) in context.iter_mut().zip(values.chunks_exact(length)) {
         let (value_head, value_tail) = S::as_simd_f32s(value);
         let mut acc = s.splat_f32s(0.0);
-        for (&p, &v) in head.iter().zip(value_head) {
+        for (&p, &v) in scored.iter().zip(value_head) {
             acc = s.mul_add_e_f32s(p, v, acc);
         }
         let rest: f32 = tail.iter().zip(value_tail).map(|(p, v)| p * v).sum();
@@ -611,22 +601,20 @@ mod tests {
                     .collect();
                 let mut scores = vec![0.0; length];
                 let mut context = vec![0.0f32; features];
-                struct Attend<'a>(
-                    &'a [f32],
-                    &'a [f32],
-                    &'a [f32],
-                    usize,
-                    &'a mut [f32],
-                    &'a mut [f32],
-                );
+                struct Attend<'a>(Head<'a>, &'a [f32], &'a mut [f32], &'a mut [f32]);
                 impl WithSimd for Attend<'_> {
                     type Output = ();
                     #[inline(always)]
                     fn with_simd<S: Simd>(self, s: S) {
-                        attend(s, self.0, self.1, self.2, self.3, self.4, self.5)
+                        attend(s, self.0, self.1, self.2, self.3)
                     }
                 }
-                isa.run(Attend(&q, &keys, &values, length, &mut scores, &mut context));
+                let head = Head {
+                    keys: &keys,
+                    values: &values,
+                    length,
+                };
+                isa.run(Attend(head, &q, &mut scores, &mut context));
                 let logits: Vec<f64> = (0..length)
                     .map(|j| {
                         (0..features)

@@ -351,6 +351,15 @@ impl TerrainModel {
         }
     }
 
+    /// The same model with its native kernels on instruction set `isa` (benchmarks and tests
+    /// of the paths a CPU without AVX-512 or AVX2 takes); other engines are unchanged.
+    pub fn with_native_isa(mut self, isa: native::Isa) -> Self {
+        if let Runtime::Native(native) = self.runtime {
+            self.runtime = Runtime::Native(native.with_isa(isa));
+        }
+        self
+    }
+
     /// The classical model behind this file, if it is one (for benchmarks of its parts).
     pub fn classical(&self) -> Option<&ClassicalModel> {
         match &self.runtime {

@@ -10,7 +10,7 @@ use std::time::Instant;
 use common::metrics::{LatencySummary, latency_histogram, markdown_table};
 use recorder::report::LatencyReport;
 use serde::{Deserialize, Serialize};
-use terrain_inference::TerrainModel;
+use terrain_inference::{EngineChoice, TerrainModel};
 
 use crate::config::PipelineConfig;
 use crate::supervisor::{LaunchError, RunOutcome, fresh_prefix, run_pipeline};
@@ -18,8 +18,8 @@ use crate::supervisor::{LaunchError, RunOutcome, fresh_prefix, run_pipeline};
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct BenchReport {
     pub model: String,
-    /// The engine of the live runs, from their report (the standalone one is loaded the same
-    /// way, `auto`).
+    /// The engine of the live runs, from their report (the standalone one is loaded with the
+    /// same choice).
     pub engine: String,
     pub realtime_seconds: f64,
     /// Per stage, from the real-time run's report.
@@ -42,8 +42,12 @@ pub struct BenchReport {
 
 /// Single-window inference in this process, one thread, through the classifier's own call
 /// (kept buffers): the classifier's ceiling.
-fn standalone_inference(model_path: &Path, count: usize) -> Result<LatencySummary, String> {
-    let model = TerrainModel::load(model_path, 1).map_err(|e| e.to_string())?;
+fn standalone_inference(
+    model_path: &Path,
+    engine: EngineChoice,
+    count: usize,
+) -> Result<LatencySummary, String> {
+    let model = TerrainModel::load_with(model_path, 1, engine).map_err(|e| e.to_string())?;
     let mut buffers = model.buffers();
     let channels = model.metadata().channel_count();
     // A plausible stance: constant load on the normal axis, small shear and torques.
@@ -115,13 +119,14 @@ fn run(config: &PipelineConfig) -> Result<RunOutcome, String> {
 }
 
 /// The whole benchmark; writes `bench.json` and `bench.md` into `out`.
-pub fn bench(model: &Path, seconds: f64, out: &Path) -> Result<BenchReport, String> {
+pub fn bench(model: &Path, engine: EngineChoice, seconds: f64, out: &Path) -> Result<BenchReport, String> {
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
 
     eprintln!("pipeline bench: 1/4 real time, four feet at 400 Hz, {seconds} s");
     let mut realtime = PipelineConfig::default();
     realtime.out = out.join("realtime");
     realtime.classifier.model = model.to_owned();
+    realtime.classifier.engine = engine;
     realtime.publisher.duration = Some(seconds);
     let realtime = run(&realtime)?;
 
@@ -132,11 +137,12 @@ pub fn bench(model: &Path, seconds: f64, out: &Path) -> Result<BenchReport, Stri
     let mut max = PipelineConfig::default();
     max.out = out.join("max");
     max.classifier.model = model.to_owned();
+    max.classifier.engine = engine;
     max.publisher.max = true;
     let max = run(&max)?;
 
     eprintln!("pipeline bench: 4/4 standalone single-window inference, 2000 windows");
-    let standalone = standalone_inference(model, 2000)?;
+    let standalone = standalone_inference(model, engine, 2000)?;
 
     let l = &realtime.report.latency_us;
     let max_rate = max.report.predictions_received as f64 / max.streaming.as_secs_f64();

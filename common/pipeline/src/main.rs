@@ -32,6 +32,9 @@ enum Commands {
     Bench {
         #[arg(long, default_value = "models/haptr2-light.onnx")]
         model: PathBuf,
+        /// The classifier's engine: auto, native or tract.
+        #[arg(long, default_value_t)]
+        engine: terrain_inference::EngineChoice,
         /// Seconds of the real-time run.
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
@@ -202,7 +205,12 @@ fn main() -> ExitCode {
     let result = match Cli::parse().command {
         Commands::Run(args) => args.into_config(PipelineConfig::default()).and_then(launch),
         Commands::Demo(args) => args.into_config(PipelineConfig::demo()).and_then(launch),
-        Commands::Bench { model, seconds, out } => bench::bench(&model, seconds, &out).map(|report| {
+        Commands::Bench {
+            model,
+            engine,
+            seconds,
+            out,
+        } => bench::bench(&model, engine, seconds, &out).map(|report| {
             println!("{}", report.to_markdown());
         }),
         Commands::ProbeSend { prefix, rate, count } => probe::send(&prefix, rate, count),

@@ -15,6 +15,7 @@ use common::metrics::{LatencySummary, latency_histogram};
 use common::model::ModelMetadata;
 use hdrhistogram::Histogram;
 use serde::Serialize;
+use terrain_inference::native::Isa;
 use terrain_inference::{Engine, EngineChoice, TerrainModel};
 
 use crate::commands::{benchmark_windows, check_fit};
@@ -96,7 +97,20 @@ pub fn bench(args: &BenchArgs) -> Result<(), Box<dyn Error>> {
     let native_isa = first.native().map(|n| n.isa().name());
     let mut runners: Vec<(String, Runner)> = Vec::new();
     let also_tract = args.engine == EngineChoice::Auto && first.engine() == Engine::Native;
+    // The native engine also on the lesser instruction sets this CPU has (AVX2 + FMA where the
+    // best is AVX-512: what most robot computers run), named by their set.
+    let lesser: Vec<Isa> = match first.native() {
+        Some(native) => Isa::available()
+            .into_iter()
+            .filter(|isa| isa.name() != native.isa().name() && !matches!(isa, Isa::Portable))
+            .collect(),
+        None => Vec::new(),
+    };
     runners.push((first.engine().to_string(), Runner::Rust(Box::new(first))));
+    for isa in lesser {
+        let model = TerrainModel::load_with(&args.model, 1, EngineChoice::Native)?.with_native_isa(isa);
+        runners.push((format!("native ({})", isa.name()), Runner::Rust(Box::new(model))));
+    }
     if also_tract {
         let tract = TerrainModel::load_with(&args.model, 1, EngineChoice::Tract)?;
         runners.push(("tract".into(), Runner::Rust(Box::new(tract))));

@@ -3,7 +3,9 @@
 
 use pulp::{Simd, WithSimd};
 
-use super::kernels::{Head, add_in_place, add_layer_norm, affine, attend, gelu_in_place, softmax_in_place};
+use super::kernels::{
+    Head, add_in_place, add_layer_norm, affine, attend, attend_two, gelu_in_place, softmax_in_place,
+};
 use super::weights::{HaptrWeights, ModalityAttention};
 
 /// Every intermediate value of one window, allocated at load.
@@ -27,7 +29,7 @@ pub struct Scratch {
     /// `D x L`, keys and values feature-major (each head's features contiguous over time).
     keys_t: Vec<f32>,
     values_t: Vec<f32>,
-    /// `L`, one query's scores.
+    /// `2 x L`, two queries' scores.
     scores: Vec<f32>,
     /// `L x D`, the heads' contexts, then a sublayer's output.
     heads: Vec<f32>,
@@ -53,7 +55,7 @@ impl Scratch {
             qkv: vec![0.0; l * 3 * d],
             keys_t: vec![0.0; d * l],
             values_t: vec![0.0; d * l],
-            scores: vec![0.0; l],
+            scores: vec![0.0; 2 * l],
             heads: vec![0.0; l * d],
             sublayer: vec![0.0; l * d],
             hidden: vec![0.0; l * w.feed_forward()],
@@ -118,22 +120,36 @@ impl WithSimd for Forward<'_> {
                 }
             }
             let head_width = d / layer.heads;
-            for (row, context) in t.qkv.chunks_exact(3 * d).zip(t.heads.chunks_exact_mut(d)) {
+            // Head h: its features in a query row, and its keys and values.
+            let (keys_t, values_t) = (&t.keys_t, &t.values_t);
+            let head = |h: usize| {
+                let span = h * head_width * l..(h + 1) * head_width * l;
+                let view = Head {
+                    keys: &keys_t[span.clone()],
+                    values: &values_t[span],
+                    length: l,
+                };
+                (h * head_width..(h + 1) * head_width, view)
+            };
+            // Queries two by two (see `attend_two`), the last one alone when L is odd.
+            let rows = t.qkv.chunks_exact(2 * 3 * d);
+            let last_row = rows.remainder();
+            let mut contexts = t.heads.chunks_exact_mut(2 * d);
+            for (rows, contexts) in rows.zip(&mut contexts) {
+                let (first, second) = rows.split_at(3 * d);
+                let (first_context, second_context) = contexts.split_at_mut(d);
                 for h in 0..layer.heads {
-                    let features = h * head_width..(h + 1) * head_width;
-                    let span = h * head_width * l..(h + 1) * head_width * l;
-                    let head = Head {
-                        keys: &t.keys_t[span.clone()],
-                        values: &t.values_t[span],
-                        length: l,
-                    };
-                    attend(
-                        s,
-                        head,
-                        &row[features.clone()],
-                        &mut t.scores,
-                        &mut context[features],
-                    );
+                    let (f, view) = head(h);
+                    let queries = [&first[f.clone()], &second[f.clone()]];
+                    let outputs = [&mut first_context[f.clone()], &mut second_context[f]];
+                    attend_two(s, view, queries, &mut t.scores, outputs);
+                }
+            }
+            let last_context = contexts.into_remainder();
+            if !last_row.is_empty() {
+                for h in 0..layer.heads {
+                    let (f, view) = head(h);
+                    attend(s, view, &last_row[f.clone()], &mut t.scores, &mut last_context[f]);
                 }
             }
             affine(

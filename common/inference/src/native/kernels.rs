@@ -351,20 +351,44 @@ pub struct Head<'a> {
 #[inline(always)]
 pub fn attend<S: Simd>(s: S, head: Head<'_>, q: &[f32], scores: &mut [f32], context: &mut [f32]) {
     match q.len() {
-        2 => attend_fixed::<S, 2>(s, head, q, scores, context),
-        4 => attend_fixed::<S, 4>(s, head, q, scores, context),
-        8 => attend_fixed::<S, 8>(s, head, q, scores, context),
+        2 => attend_fixed::<S, 2, 1>(s, head, [q], scores, [context]),
+        4 => attend_fixed::<S, 4, 1>(s, head, [q], scores, [context]),
+        8 => attend_fixed::<S, 8, 1>(s, head, [q], scores, [context]),
         _ => attend_any(s, head, q, scores, context),
     }
 }
 
+/// [`attend`] for two queries of the same head at once (`scores` holds `2 x length`): each
+/// key and value vector loaded once for both, twice the independent work per loop. For heads
+/// of 2 and 4 features, where the per-query overhead weighs most and the accumulators of both
+/// queries still fit in the registers; others take the queries one by one.
 #[inline(always)]
-fn attend_fixed<S: Simd, const W: usize>(
+pub fn attend_two<S: Simd>(
     s: S,
     head: Head<'_>,
-    q: &[f32],
+    q: [&[f32]; 2],
     scores: &mut [f32],
-    context: &mut [f32],
+    context: [&mut [f32]; 2],
+) {
+    match q[0].len() {
+        2 => attend_fixed::<S, 2, 2>(s, head, q, scores, context),
+        4 => attend_fixed::<S, 4, 2>(s, head, q, scores, context),
+        _ => {
+            let [first, second] = context;
+            attend(s, head, q[0], scores, first);
+            attend(s, head, q[1], scores, second);
+        }
+    }
+}
+
+/// `Q` queries of a head `W` features wide.
+#[inline(always)]
+fn attend_fixed<S: Simd, const W: usize, const Q: usize>(
+    s: S,
+    head: Head<'_>,
+    q: [&[f32]; Q],
+    scores: &mut [f32],
+    context: [&mut [f32]; Q],
 ) {
     let Head { keys, values, length } = head;
     let lanes = lanes::<S>();
@@ -374,49 +398,58 @@ fn attend_fixed<S: Simd, const W: usize>(
         core::array::from_fn(|c| S::as_simd_f32s(&keys[c * length..c * length + vectorised]).0);
     let value: [&[S::f32s]; W] =
         core::array::from_fn(|c| S::as_simd_f32s(&values[c * length..c * length + vectorised]).0);
-    let qv: [S::f32s; W] = core::array::from_fn(|c| s.splat_f32s(q[c]));
-    let (scored, _) = S::as_mut_simd_f32s(&mut scores[..vectorised]);
-    let scored = &mut scored[..vectors];
-    let mut max = s.splat_f32s(f32::NEG_INFINITY);
-    for (j, score) in scored.iter_mut().enumerate() {
-        let mut acc = s.mul_f32s(qv[0], key[0][j]);
-        for c in 1..W {
-            acc = s.mul_add_e_f32s(qv[c], key[c][j], acc);
+    let qv: [[S::f32s; W]; Q] = core::array::from_fn(|i| core::array::from_fn(|c| s.splat_f32s(q[i][c])));
+    let (scored, _) = S::as_mut_simd_f32s(&mut scores[..Q * vectorised]);
+    let scored = &mut scored[..Q * vectors];
+    let mut max = [s.splat_f32s(f32::NEG_INFINITY); Q];
+    for j in 0..vectors {
+        let k: [S::f32s; W] = core::array::from_fn(|c| key[c][j]);
+        for i in 0..Q {
+            let mut acc = s.mul_f32s(qv[i][0], k[0]);
+            for c in 1..W {
+                acc = s.mul_add_e_f32s(qv[i][c], k[c], acc);
+            }
+            max[i] = s.max_f32s(max[i], acc);
+            scored[i * vectors + j] = acc;
         }
-        max = s.max_f32s(max, acc);
-        *score = acc;
     }
-    let mut max = s.reduce_max_f32s(max);
+    let mut max: [f32; Q] = core::array::from_fn(|i| s.reduce_max_f32s(max[i]));
     // The last `length % lanes` keys (none for HAPTR2's 160 steps), in scalar code.
-    let mut tail_scores = [0f32; 16];
-    let tail = &mut tail_scores[..length - vectorised];
-    for (i, score) in tail.iter_mut().enumerate() {
-        *score = (0..W).map(|c| q[c] * keys[c * length + vectorised + i]).sum();
-        max = max.max(*score);
-    }
-    let tail = &*tail;
-    let m = s.splat_f32s(max);
-    let mut total = s.splat_f32s(0.0);
-    let mut acc = [s.splat_f32s(0.0); W];
-    for (j, &score) in scored.iter().enumerate() {
-        let p = exp(s, s.sub_f32s(score, m));
-        total = s.add_f32s(total, p);
-        for c in 0..W {
-            acc[c] = s.mul_add_e_f32s(p, value[c][j], acc[c]);
+    let tail_len = length - vectorised;
+    let mut tail_scores = [[0f32; 16]; Q];
+    for (i, tail) in tail_scores.iter_mut().enumerate() {
+        for (t, score) in tail[..tail_len].iter_mut().enumerate() {
+            *score = (0..W).map(|c| q[i][c] * keys[c * length + vectorised + t]).sum();
+            max[i] = max[i].max(*score);
         }
     }
-    let mut total = s.reduce_sum_f32s(total);
-    let mut sums: [f32; W] = core::array::from_fn(|c| s.reduce_sum_f32s(acc[c]));
-    for (i, &v) in tail.iter().enumerate() {
-        let p = exp_scalar(v - max);
-        total += p;
-        for c in 0..W {
-            sums[c] += p * values[c * length + vectorised + i];
+    let m: [S::f32s; Q] = core::array::from_fn(|i| s.splat_f32s(max[i]));
+    let mut total = [s.splat_f32s(0.0); Q];
+    let mut acc = [[s.splat_f32s(0.0); W]; Q];
+    for j in 0..vectors {
+        let v: [S::f32s; W] = core::array::from_fn(|c| value[c][j]);
+        for i in 0..Q {
+            let p = exp(s, s.sub_f32s(scored[i * vectors + j], m[i]));
+            total[i] = s.add_f32s(total[i], p);
+            for c in 0..W {
+                acc[i][c] = s.mul_add_e_f32s(p, v[c], acc[i][c]);
+            }
         }
     }
-    let inverse = 1.0 / total;
-    for (out, sum) in context.iter_mut().zip(sums) {
-        *out = sum * inverse;
+    for (i, context) in context.into_iter().enumerate() {
+        let mut total = s.reduce_sum_f32s(total[i]);
+        let mut sums: [f32; W] = core::array::from_fn(|c| s.reduce_sum_f32s(acc[i][c]));
+        for (t, &score) in tail_scores[i][..tail_len].iter().enumerate() {
+            let p = exp_scalar(score - max[i]);
+            total += p;
+            for c in 0..W {
+                sums[c] += p * values[c * length + vectorised + t];
+            }
+        }
+        let inverse = 1.0 / total;
+        for (out, sum) in context.iter_mut().zip(sums) {
+            *out = sum * inverse;
+        }
     }
 }
 
@@ -637,6 +670,28 @@ mod tests {
                         context[c]
                     );
                 }
+                // Two queries at once give what each gives alone (the second query reversed).
+                let other: Vec<f32> = q.iter().rev().copied().collect();
+                let mut alone = vec![0.0f32; features];
+                isa.run(Attend(head, &other, &mut scores, &mut alone));
+                let mut pair = [vec![0.0f32; features], vec![0.0f32; features]];
+                let mut two_scores = vec![0.0; 2 * length];
+                struct AttendTwo<'a>(Head<'a>, [&'a [f32]; 2], &'a mut [f32], [&'a mut [f32]; 2]);
+                impl WithSimd for AttendTwo<'_> {
+                    type Output = ();
+                    #[inline(always)]
+                    fn with_simd<S: Simd>(self, s: S) {
+                        attend_two(s, self.0, self.1, self.2, self.3)
+                    }
+                }
+                let [first, second] = &mut pair;
+                isa.run(AttendTwo(head, [&q, &other], &mut two_scores, [first, second]));
+                assert_eq!(
+                    (&pair[0], &pair[1]),
+                    (&context, &alone),
+                    "{} L={length}",
+                    isa.name()
+                );
             }
         });
     }

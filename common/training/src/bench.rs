@@ -440,3 +440,60 @@ fn dtw_search(
         note,
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn figures(p50: f64, reference: f64) -> serde_json::Value {
+        serde_json::to_value(EngineFigures {
+            p50_us: p50,
+            p90_us: p50 * 1.2,
+            p99_us: p50 * 1.5,
+            p999_us: p50 * 2.0,
+            max_us: p50 * 3.0,
+            count: 2000,
+            p50_over_onnxruntime: Some(p50 / reference),
+            p99_over_p50: 1.5,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn the_report_gives_each_engine_its_percentiles_and_ratio_to_onnxruntime() {
+        let mut engines = serde_json::Map::new();
+        engines.insert("native".into(), figures(200.0, 400.0));
+        engines.insert("onnxruntime".into(), figures(400.0, 400.0));
+        let report = BenchReport {
+            model: "haptr2-light".into(),
+            path: "m.onnx".into(),
+            native_isa: Some("avx2+fma"),
+            engines,
+            notes: vec!["onnxruntime 1.32.0".into()],
+            training_step_us: None,
+        };
+        let json = serde_json::to_value(&report).unwrap();
+        assert_eq!(json["engines"]["native"]["p50_us"], 200.0);
+        assert_eq!(json["engines"]["native"]["p99_us"], 300.0);
+        assert_eq!(json["engines"]["native"]["p999_us"], 400.0);
+        assert_eq!(json["engines"]["native"]["p50_over_onnxruntime"], 0.5);
+        let text = report_markdown(&report, &[]);
+        assert!(text.contains("native kernels avx2+fma"), "{text}");
+        assert!(
+            text.contains("| native | 200.0 | 300.0 | 400.0 | 600.0 | 2000 | 0.50x | 1.50 |"),
+            "{text}"
+        );
+        assert!(text.contains("onnxruntime 1.32.0"), "{text}");
+    }
+
+    #[test]
+    fn a_python_that_cannot_run_is_a_note_not_a_failure() {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/haptr2-light.onnx");
+        let meta = terrain_inference::read_metadata(&shipped).unwrap();
+        let set = WindowSet::empty(meta.window_length, meta.channel_count());
+        let err = OnnxRuntime::start("/nonexistent/python3", &shipped, &set, &meta)
+            .err()
+            .unwrap();
+        assert!(err.contains("cannot start /nonexistent/python3"), "{err}");
+    }
+}

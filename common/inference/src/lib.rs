@@ -277,20 +277,16 @@ impl TerrainModel {
     /// with) and keeps `native` only if they agree within [`PARITY_TOLERANCE`].
     fn check_native(&self, native: NativeHaptr) -> Result<NativeHaptr, ModelError> {
         let windows = check_windows(&self.metadata, self.batch);
-        let mut tract_out = InferenceBuffers::default();
-        let mut native_out = InferenceBuffers::default();
-        let candidate = Self {
-            path: self.path.clone(),
-            metadata: self.metadata.clone(),
-            id: self.id,
-            batch: self.batch,
-            runtime: Runtime::Native(native),
-            fallback: None,
-        };
+        let (mut tract_out, mut native_out) = (self.buffers(), Inference::default());
+        let mut scratch = native.scratch();
         let mut difference = 0f32;
         for batch in windows.chunks_exact(self.input_len()) {
             let want = self.infer_into(batch, &mut tract_out)?;
-            let got = candidate.infer_into(batch, &mut native_out)?;
+            self.run_native(&native, batch, &mut native_out, &mut scratch);
+            let got = &native_out;
+            let shapes_agree = want.probabilities.len() == got.probabilities.len()
+                && want.modality_weights.as_ref().map(Vec::len)
+                    == got.modality_weights.as_ref().map(Vec::len);
             let pairs = want.probabilities.iter().zip(&got.probabilities).chain(
                 want.modality_weights
                     .iter()
@@ -306,9 +302,6 @@ impl TerrainModel {
                     difference.max(d)
                 };
             }
-            let shapes_agree = want.probabilities.len() == got.probabilities.len()
-                && want.modality_weights.as_ref().map(Vec::len)
-                    == got.modality_weights.as_ref().map(Vec::len);
             if !shapes_agree {
                 difference = f32::INFINITY;
             }
@@ -319,10 +312,31 @@ impl TerrainModel {
                 difference,
             });
         }
-        match candidate.runtime {
-            Runtime::Native(native) => Ok(native),
-            _ => unreachable!("built as native above"),
+        Ok(native)
+    }
+
+    /// `native` on `windows` (the model's batch) into `out`'s probabilities and modality
+    /// weights; allocates nothing once `out` has held this model's results.
+    fn run_native(&self, native: &NativeHaptr, windows: &[f32], out: &mut Inference, scratch: &mut Scratch) {
+        let classes = self.metadata.class_count();
+        let step = self.metadata.window_length * native.weights().modalities();
+        out.probabilities.resize(self.batch * classes, 0.0);
+        let mut weights = out.modality_weights.take().unwrap_or_default();
+        weights.resize(self.batch * step, 0.0);
+        let per_window = windows.len() / self.batch;
+        for (b, (window, probabilities)) in windows
+            .chunks_exact(per_window)
+            .zip(out.probabilities.chunks_exact_mut(classes))
+            .enumerate()
+        {
+            native.run(
+                window,
+                scratch,
+                probabilities,
+                &mut weights[b * step..(b + 1) * step],
+            );
         }
+        out.modality_weights = (step > 0).then_some(weights);
     }
 
     pub fn metadata(&self) -> &ModelMetadata {
@@ -442,34 +456,8 @@ impl TerrainModel {
                 }
             }
             Runtime::Native(native) => {
-                let per_window = windows.len() / self.batch;
-                let length = self.metadata.window_length;
-                let modalities = native.weights().modalities();
-                out.probabilities.resize(self.batch * classes, 0.0);
-                let weights = match &mut out.modality_weights {
-                    Some(w) if modalities > 0 => {
-                        w.resize(self.batch * length * modalities, 0.0);
-                        w.as_mut_slice()
-                    }
-                    _ if modalities > 0 => {
-                        out.modality_weights = Some(vec![0.0; self.batch * length * modalities]);
-                        out.modality_weights.as_mut().expect("just set").as_mut_slice()
-                    }
-                    _ => {
-                        out.modality_weights = None;
-                        &mut []
-                    }
-                };
                 let scratch = buffers.scratch.get_or_insert_with(|| native.scratch());
-                let step = length * modalities;
-                for (b, (window, probabilities)) in windows
-                    .chunks_exact(per_window)
-                    .zip(out.probabilities.chunks_exact_mut(classes))
-                    .enumerate()
-                {
-                    let weights = &mut weights[b * step..(b + 1) * step];
-                    native.run(window, scratch, probabilities, weights);
-                }
+                self.run_native(native, windows, out, scratch);
             }
             Runtime::Classical(model) => self.classify_classical(model, windows, out),
         }
@@ -546,7 +534,7 @@ fn check_weights_finite(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Resu
 
 /// Windows for the load-time check: raw values around the training statistics (each channel
 /// its mean plus up to three standard deviations of a fixed pseudo-random walk), and one window
-/// of the means; at least three windows, a whole number of batches.
+/// of the means; at least four windows, a whole number of batches.
 fn check_windows(metadata: &ModelMetadata, batch: usize) -> Vec<f32> {
     let (length, channels) = (metadata.window_length, metadata.channel_count());
     let count = 4usize.div_ceil(batch) * batch;

@@ -99,20 +99,12 @@ impl WithSimd for Forward<'_> {
             }
             None => &t.z,
         };
-        affine(
-            s,
-            encoder_input,
-            w.embedding.inputs,
-            &w.embedding.weight,
-            &w.embedding.bias,
-            &mut t.x,
-        );
-        let norm = &w.embedding_norm;
-        add_layer_norm(s, &mut t.x, &[], &norm.gamma, &norm.beta, norm.epsilon);
+        affine(s, encoder_input, &w.embedding, &mut t.x);
+        add_layer_norm(s, &mut t.x, &[], &w.embedding_norm);
         add_in_place(s, &mut t.x, &w.positions);
 
         for layer in &w.layers {
-            affine(s, &t.x, d, &layer.qkv.weight, &layer.qkv.bias, &mut t.qkv);
+            affine(s, &t.x, &layer.qkv, &mut t.qkv);
             for (step, row) in t.qkv.chunks_exact(3 * d).enumerate() {
                 for f in 0..d {
                     t.keys_t[f * l + step] = row[d + f];
@@ -152,31 +144,14 @@ impl WithSimd for Forward<'_> {
                     attend(s, view, &last_row[f.clone()], &mut t.scores, &mut last_context[f]);
                 }
             }
-            affine(
-                s,
-                &t.heads,
-                d,
-                &layer.output.weight,
-                &layer.output.bias,
-                &mut t.sublayer,
-            );
-            let norm = &layer.norm_1;
-            add_layer_norm(s, &mut t.x, &t.sublayer, &norm.gamma, &norm.beta, norm.epsilon);
-            affine(s, &t.x, d, &layer.inner.weight, &layer.inner.bias, &mut t.hidden);
+            affine(s, &t.heads, &layer.output, &mut t.sublayer);
+            add_layer_norm(s, &mut t.x, &t.sublayer, &layer.norm_1);
+            affine(s, &t.x, &layer.inner, &mut t.hidden);
             gelu_in_place(s, &mut t.hidden);
-            affine(
-                s,
-                &t.hidden,
-                layer.inner.outputs(),
-                &layer.outer.weight,
-                &layer.outer.bias,
-                &mut t.sublayer,
-            );
-            let norm = &layer.norm_2;
-            add_layer_norm(s, &mut t.x, &t.sublayer, &norm.gamma, &norm.beta, norm.epsilon);
+            affine(s, &t.hidden, &layer.outer, &mut t.sublayer);
+            add_layer_norm(s, &mut t.x, &t.sublayer, &layer.norm_2);
         }
-        let norm = &w.final_norm;
-        add_layer_norm(s, &mut t.x, &[], &norm.gamma, &norm.beta, norm.epsilon);
+        add_layer_norm(s, &mut t.x, &[], &w.final_norm);
         let inverse_width = 1.0 / d as f32;
         for (pooled, row) in t.pooled.iter_mut().zip(t.x.chunks_exact(d)) {
             *pooled = super::kernels::sum(s, row) * inverse_width;
@@ -186,14 +161,7 @@ impl WithSimd for Forward<'_> {
                 *p = *p * scale + shift;
             }
         }
-        affine(
-            s,
-            &t.pooled,
-            l,
-            &w.classifier.weight,
-            &w.classifier.bias,
-            probabilities,
-        );
+        affine(s, &t.pooled, &w.classifier, probabilities);
         softmax_in_place(probabilities);
     }
 }
@@ -225,14 +193,7 @@ fn modality_attention<S: Simd>(
         }
     }
     gelu_in_place(s, &mut t.series);
-    affine(
-        s,
-        &t.series,
-        m,
-        &mal.query.weight,
-        &mal.query.bias,
-        &mut t.queries,
-    );
+    affine(s, &t.series, &mal.query, &mut t.queries);
     // Keys and values: each modality's whole series (a column of `series`) through `L -> M`.
     for (j, (key, value)) in t
         .keys

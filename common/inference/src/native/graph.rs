@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use common::model::ModelMetadata;
 use tract_onnx::pb::{AttributeProto, GraphProto, NodeProto, TensorProto, tensor_proto::DataType};
 
+use super::kernels::HEAD_WIDTHS;
 use super::weights::{
     EncoderLayer, FoldedBatchNorm, HaptrWeights, LayerNorm, Linear, ModalityAttention, ModalitySqueeze,
 };
@@ -496,6 +497,11 @@ impl<'a> GraphReader<'a> {
         {
             return Err(format!("{heads} heads of {head_width} for a width of {width}"));
         }
+        if !HEAD_WIDTHS.contains(&(head_width as usize)) {
+            return Err(format!(
+                "heads of {head_width} features; the native engine runs heads of {HEAD_WIDTHS:?}"
+            ));
+        }
         let transposed = self.node("Transpose", &out(split))?;
         self.expect_ints(transposed, "perm", perm)?;
         Ok((linear, heads as usize, head_width as usize, out(transposed)))
@@ -569,7 +575,8 @@ impl<'a> GraphReader<'a> {
     }
 }
 
-/// An f32 initializer's values, from `raw_data` (little-endian) or `float_data`.
+/// An f32 initializer's values, from `raw_data` (little-endian) or `float_data` (the loader has
+/// already refused non-finite weights, for every engine).
 fn floats(tensor: &TensorProto) -> Result<Vec<f32>, Misfit> {
     if tensor.data_type != DataType::Float as i32 {
         return Err(format!("{} is not float32", tensor.name));
@@ -590,12 +597,6 @@ fn floats(tensor: &TensorProto) -> Result<Vec<f32>, Misfit> {
             tensor.name,
             values.len(),
             tensor.dims
-        ));
-    }
-    if let Some(i) = values.iter().position(|v| !v.is_finite()) {
-        return Err(format!(
-            "{} holds a non-finite value ({}) at index {i}",
-            tensor.name, values[i]
         ));
     }
     Ok(values)

@@ -10,6 +10,8 @@
 
 use pulp::{Simd, WithSimd};
 
+use super::weights::{LayerNorm, Linear};
+
 /// The instruction set the kernels run with, chosen once at load.
 #[derive(Debug, Clone, Copy)]
 pub enum Isa {
@@ -181,7 +183,8 @@ pub fn exp_scalar(x: f32) -> f32 {
 /// Register blocking: 4 rows by 2 vectors of outputs, 8 independent accumulators, enough to
 /// hide the multiply-add latency; each weight vector loaded once per 4 rows.
 #[inline(always)]
-pub fn affine<S: Simd>(s: S, a: &[f32], k: usize, w: &[f32], bias: &[f32], out: &mut [f32]) {
+pub fn affine<S: Simd>(s: S, a: &[f32], linear: &Linear, out: &mut [f32]) {
+    let (k, w, bias) = (linear.inputs, &linear.weight[..], &linear.bias[..]);
     let n = bias.len();
     let rows = a.len() / k;
     debug_assert_eq!(w.len(), k * n);
@@ -259,14 +262,8 @@ fn affine_scalar(a: &[f32], k: usize, w: &[f32], bias: &[f32], out: &mut [f32]) 
 /// `x[r] = LayerNorm(x[r] + residual[r])` for rows of `gamma.len()` features (pass an empty
 /// `residual` for a plain LayerNorm).
 #[inline(always)]
-pub fn add_layer_norm<S: Simd>(
-    s: S,
-    x: &mut [f32],
-    residual: &[f32],
-    gamma: &[f32],
-    beta: &[f32],
-    epsilon: f32,
-) {
+pub fn add_layer_norm<S: Simd>(s: S, x: &mut [f32], residual: &[f32], norm: &LayerNorm) {
+    let (gamma, beta, epsilon) = (&norm.gamma[..], &norm.beta[..], norm.epsilon);
     let width = gamma.len();
     let rows = x.len() / width;
     let lanes = lanes::<S>();
@@ -345,18 +342,24 @@ pub struct Head<'a> {
 /// p_j values[c, j]`. The softmax's normalisation is applied to the `q.len()` context values
 /// rather than to the `length` weights.
 ///
-/// Heads of 2, 4 and 8 features (every published variant has 2 or 4) get a version with the
-/// head width fixed at compile time: its per-feature accumulators stay in registers and each
-/// key and value vector is loaded once.
+/// The head width is fixed at compile time, one of [`HEAD_WIDTHS`] (every published variant
+/// has 2 or 4; the loader refuses others): the per-feature accumulators stay in registers and
+/// each key and value vector is loaded once.
 #[inline(always)]
 pub fn attend<S: Simd>(s: S, head: Head<'_>, q: &[f32], scores: &mut [f32], context: &mut [f32]) {
     match q.len() {
+        1 => attend_fixed::<S, 1, 1>(s, head, [q], scores, [context]),
         2 => attend_fixed::<S, 2, 1>(s, head, [q], scores, [context]),
         4 => attend_fixed::<S, 4, 1>(s, head, [q], scores, [context]),
         8 => attend_fixed::<S, 8, 1>(s, head, [q], scores, [context]),
-        _ => attend_any(s, head, q, scores, context),
+        16 => attend_fixed::<S, 16, 1>(s, head, [q], scores, [context]),
+        width => unreachable!("head width {width}: the loader admits only {HEAD_WIDTHS:?}"),
     }
 }
+
+/// The head widths (features per attention head) the kernels are compiled for: the divisors of
+/// the encoder's width 16.
+pub const HEAD_WIDTHS: [usize; 5] = [1, 2, 4, 8, 16];
 
 /// [`attend`] for two queries of the same head at once (`scores` holds `2 x length`): each
 /// key and value vector loaded once for both, twice the independent work per loop. For heads
@@ -453,59 +456,6 @@ fn attend_fixed<S: Simd, const W: usize, const Q: usize>(
     }
 }
 
-/// [`attend`] for any head width, one feature row at a time.
-#[inline(always)]
-fn attend_any<S: Simd>(s: S, head: Head<'_>, q: &[f32], scores: &mut [f32], context: &mut [f32]) {
-    let Head { keys, values, length } = head;
-    let scores = &mut scores[..length];
-    let (scored, tail) = S::as_mut_simd_f32s(scores);
-    for (c, (&qc, key)) in q.iter().zip(keys.chunks_exact(length)).enumerate() {
-        let (key_head, key_tail) = S::as_simd_f32s(key);
-        let qv = s.splat_f32s(qc);
-        if c == 0 {
-            for (score, &k) in scored.iter_mut().zip(key_head) {
-                *score = s.mul_f32s(qv, k);
-            }
-            for (score, &k) in tail.iter_mut().zip(key_tail) {
-                *score = qc * k;
-            }
-        } else {
-            for (score, &k) in scored.iter_mut().zip(key_head) {
-                *score = s.mul_add_e_f32s(qv, k, *score);
-            }
-            for (score, &k) in tail.iter_mut().zip(key_tail) {
-                *score += qc * k;
-            }
-        }
-    }
-    let mut max = s.splat_f32s(f32::NEG_INFINITY);
-    for &v in scored.iter() {
-        max = s.max_f32s(max, v);
-    }
-    let max = tail.iter().fold(s.reduce_max_f32s(max), |m, &v| m.max(v));
-    let m = s.splat_f32s(max);
-    let mut total = s.splat_f32s(0.0);
-    for v in scored.iter_mut() {
-        *v = exp(s, s.sub_f32s(*v, m));
-        total = s.add_f32s(total, *v);
-    }
-    let mut total = s.reduce_sum_f32s(total);
-    for v in tail.iter_mut() {
-        *v = exp_scalar(*v - max);
-        total += *v;
-    }
-    let inverse = 1.0 / total;
-    for (out, value) in context.iter_mut().zip(values.chunks_exact(length)) {
-        let (value_head, value_tail) = S::as_simd_f32s(value);
-        let mut acc = s.splat_f32s(0.0);
-        for (&p, &v) in scored.iter().zip(value_head) {
-            acc = s.mul_add_e_f32s(p, v, acc);
-        }
-        let rest: f32 = tail.iter().zip(value_tail).map(|(p, v)| p * v).sum();
-        *out = (s.reduce_sum_f32s(acc) + rest) * inverse;
-    }
-}
-
 /// Softmax of a short row in place (classes, modalities), in scalar code.
 pub fn softmax_in_place(x: &mut [f32]) {
     let max = x.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
@@ -596,16 +546,21 @@ mod tests {
                     .collect();
                 let w: Vec<f32> = (0..k * n).map(|i| ((i * 53 % 97) as f32 - 48.0) / 30.0).collect();
                 let bias: Vec<f32> = (0..n).map(|i| i as f32 * 0.1).collect();
+                let linear = Linear {
+                    inputs: k,
+                    weight: w.clone(),
+                    bias: bias.clone(),
+                };
                 let mut got = vec![0.0; rows * n];
-                struct Affine<'a>(&'a [f32], usize, &'a [f32], &'a [f32], &'a mut [f32]);
+                struct Affine<'a>(&'a [f32], &'a Linear, &'a mut [f32]);
                 impl WithSimd for Affine<'_> {
                     type Output = ();
                     #[inline(always)]
                     fn with_simd<S: Simd>(self, s: S) {
-                        affine(s, self.0, self.1, self.2, self.3, self.4)
+                        affine(s, self.0, self.1, self.2)
                     }
                 }
-                isa.run(Affine(&a, k, &w, &bias, &mut got));
+                isa.run(Affine(&a, &linear, &mut got));
                 for r in 0..rows {
                     for j in 0..n {
                         let want: f32 = bias[j] + (0..k).map(|i| a[r * k + i] * w[i * n + j]).sum::<f32>();
@@ -624,8 +579,10 @@ mod tests {
     #[test]
     fn attention_of_one_query_is_the_softmax_weighted_mean_of_the_values() {
         on_every_isa(|isa| {
-            for (length, features) in [(160usize, 4usize), (13, 4), (160, 2), (37, 3), (662, 8)] {
-                let q: Vec<f32> = [0.3f32, -1.2, 0.7, 2.0, -0.4, 0.9, 1.1, -2.0][..features].to_vec();
+            for (length, features) in [(160usize, 4usize), (13, 4), (160, 2), (37, 1), (662, 8), (45, 16)] {
+                let q: Vec<f32> = (0..features)
+                    .map(|c| [0.3f32, -1.2, 0.7, 2.0, -0.4, 0.9, 1.1, -2.0][c % 8] * (1.0 + c as f32 * 0.1))
+                    .collect();
                 let keys: Vec<f32> = (0..features * length)
                     .map(|i| ((i * 29 % 83) as f32 - 41.0) / 20.0)
                     .collect();

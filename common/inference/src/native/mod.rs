@@ -32,9 +32,9 @@ pub struct NativeHaptr {
 }
 
 impl NativeHaptr {
-    /// Reads the network from `graph`; the message says where the graph departs from the
-    /// architecture the engine implements.
-    pub fn from_graph(graph: &GraphProto, metadata: &ModelMetadata) -> Result<Self, String> {
+    /// Reads the network from `graph` (whose weights the loader checked are finite); the
+    /// message says where the graph departs from the architecture the engine implements.
+    pub(crate) fn from_graph(graph: &GraphProto, metadata: &ModelMetadata) -> Result<Self, String> {
         let weights = graph::read_haptr(graph, metadata)?;
         Ok(Self {
             weights,

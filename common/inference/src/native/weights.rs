@@ -99,15 +99,7 @@ impl HaptrWeights {
         self.attention.as_ref().map_or(0, |a| a.squeeze.len())
     }
 
-    pub fn classes(&self) -> usize {
-        self.classifier.outputs()
-    }
-
     pub fn feed_forward(&self) -> usize {
         self.layers.first().map_or(0, |l| l.inner.outputs())
-    }
-
-    pub fn max_heads(&self) -> usize {
-        self.layers.iter().map(|l| l.heads).max().unwrap_or(1)
     }
 }

@@ -193,7 +193,12 @@ impl DtwKnn {
 
     /// The k nearest training windows by computing every distance in full.
     pub fn neighbours_brute_force(&self, query: &[f32]) -> Vec<Neighbour> {
-        crate::simd::wide(|| self.brute_force(query))
+        crate::simd::wide(Search {
+            knn: self,
+            query,
+            brute_force: true,
+        })
+        .0
     }
 
     #[inline(always)]
@@ -223,7 +228,11 @@ impl DtwKnn {
 
     /// The k nearest training windows, on this thread, and how much the bounds pruned.
     pub fn neighbours(&self, query: &[f32]) -> (Vec<Neighbour>, SearchCounts) {
-        crate::simd::wide(|| self.pruned(query))
+        crate::simd::wide(Search {
+            knn: self,
+            query,
+            brute_force: false,
+        })
     }
 
     #[inline(always)]
@@ -279,7 +288,8 @@ impl DtwKnn {
         order
     }
 
-    /// The search over `order` (candidates sorted by LB_Kim).
+    /// The search over `order` (candidates sorted by LB_Kim). Candidates that pass the bounds
+    /// are gathered into batches of [`LANES`] and their DTW computed together.
     #[inline(always)]
     fn search(
         &self,
@@ -291,55 +301,75 @@ impl DtwKnn {
         let radius = self.band.radius(self.length);
         let mut best: Vec<Neighbour> = Vec::with_capacity(self.k + 1);
         let mut counts = SearchCounts::default();
-        for (position, &(kim, index)) in order.iter().enumerate() {
+        let mut batch = Batch::new(self.length * self.channels);
+        let kth_best = |best: &Vec<Neighbour>| {
             let local = if best.len() == self.k {
                 best[self.k - 1].distance
             } else {
                 f32::INFINITY
             };
-            let bound = local.min(shared.get());
-            if kim > bound {
-                counts.stopped_by_kim = order.len() - position;
+            local.min(shared.get())
+        };
+        let mut position = 0;
+        while position < order.len() || !batch.is_empty() {
+            // Fill the batch with candidates the bounds cannot rule out, against the k-th best
+            // distance so far (it only falls, so ruling out with it now is final).
+            while position < order.len() && !batch.is_full() {
+                let (kim, index) = order[position];
+                let bound = kth_best(&best);
+                if kim > bound {
+                    counts.stopped_by_kim = order.len() - position;
+                    position = order.len();
+                    break;
+                }
+                position += 1;
+                let candidate = self.window(index);
+                if lb_keogh(
+                    query,
+                    self.slice(&self.upper, index),
+                    self.slice(&self.lower, index),
+                    self.channels,
+                    bound,
+                ) > bound
+                {
+                    counts.pruned_by_keogh_query += 1;
+                    continue;
+                }
+                if lb_keogh(
+                    candidate,
+                    &query_envelope.0,
+                    &query_envelope.1,
+                    self.channels,
+                    bound,
+                ) > bound
+                {
+                    counts.pruned_by_keogh_candidate += 1;
+                    continue;
+                }
+                batch.push(index, candidate);
+            }
+            if batch.is_empty() {
                 break;
             }
-            let candidate = self.window(index);
-            if lb_keogh(
-                query,
-                self.slice(&self.upper, index),
-                self.slice(&self.lower, index),
-                self.channels,
-                bound,
-            ) > bound
-            {
-                counts.pruned_by_keogh_query += 1;
-                continue;
-            }
-            if lb_keogh(
-                candidate,
-                &query_envelope.0,
-                &query_envelope.1,
-                self.channels,
-                bound,
-            ) > bound
-            {
-                counts.pruned_by_keogh_candidate += 1;
-                continue;
-            }
-            counts.dtw_started += 1;
-            let distance = dtw(query, candidate, self.length, self.channels, radius, bound);
-            if distance == f32::INFINITY {
-                counts.dtw_abandoned += 1;
-                continue;
-            }
-            let found = Neighbour { index, distance };
-            if best.len() < self.k || found.precedes(&best[self.k - 1]) {
-                let at = best.iter().position(|b| found.precedes(b)).unwrap_or(best.len());
-                best.insert(at, found);
-                best.truncate(self.k);
-                if best.len() == self.k {
-                    shared.lower_to(best[self.k - 1].distance);
+            let bound = kth_best(&best);
+            let distances = dtw_lanes(query, &batch, self.length, self.channels, radius, bound);
+            counts.dtw_started += batch.indices.len();
+            for (&index, &distance) in batch.indices.iter().zip(&distances) {
+                if distance == f32::INFINITY {
+                    counts.dtw_abandoned += 1;
+                    continue;
+                }
+                let found = Neighbour { index, distance };
+                if best.len() < self.k || found.precedes(&best[self.k - 1]) {
+                    let at = best.iter().position(|b| found.precedes(b)).unwrap_or(best.len());
+                    best.insert(at, found);
+                    best.truncate(self.k);
+                    if best.len() == self.k {
+                        shared.lower_to(best[self.k - 1].distance);
+                    }
                 }
             }
+            batch.clear();
         }
         (best, counts)
     }
@@ -359,6 +389,26 @@ impl DtwKnn {
             .unwrap_or(0);
         let total = neighbours.len().max(1) as f32;
         (votes.iter().map(|&v| v as f32 / total).collect(), winner)
+    }
+}
+
+/// One query's neighbour search, compiled for the CPU's vectors (see [`crate::simd`]).
+struct Search<'a> {
+    knn: &'a DtwKnn,
+    query: &'a [f32],
+    brute_force: bool,
+}
+
+impl crate::simd::WithSimd for Search<'_> {
+    type Output = (Vec<Neighbour>, SearchCounts);
+
+    #[inline(always)]
+    fn with_simd<S: crate::simd::Simd>(self, _: S) -> Self::Output {
+        if self.brute_force {
+            (self.knn.brute_force(self.query), SearchCounts::default())
+        } else {
+            self.knn.pruned(self.query)
+        }
     }
 }
 
@@ -437,6 +487,110 @@ fn lb_keogh(series: &[f32], upper: &[f32], lower: &[f32], channels: usize, aband
     sum
 }
 
+/// Candidates whose DTW to the query is computed together, one per vector lane. The recurrence
+/// is one serial chain per pair of windows (each cell waits for the one to its left), which
+/// leaves the vector units idle on a single pair; sixteen independent pairs fill them (one
+/// AVX-512 register, two AVX2 ones).
+const LANES: usize = 16;
+
+/// One value per lane.
+type Lanes = [f32; LANES];
+
+/// Up to [`LANES`] candidate windows, interleaved: `values[t * channels + c][lane]` is value
+/// (step t, channel c) of the window in `lane`.
+struct Batch {
+    values: Vec<Lanes>,
+    indices: Vec<usize>,
+}
+
+impl Batch {
+    fn new(values_per_window: usize) -> Self {
+        Self {
+            values: vec![[0.0; LANES]; values_per_window],
+            indices: Vec::with_capacity(LANES),
+        }
+    }
+
+    fn push(&mut self, index: usize, window: &[f32]) {
+        let lane = self.indices.len();
+        for (v, &x) in self.values.iter_mut().zip(window) {
+            v[lane] = x;
+        }
+        self.indices.push(index);
+    }
+
+    fn is_full(&self) -> bool {
+        self.indices.len() == LANES
+    }
+
+    fn is_empty(&self) -> bool {
+        self.indices.is_empty()
+    }
+
+    /// Empties the batch; the lanes' old values stay and are ignored, as unused lanes are.
+    fn clear(&mut self) {
+        self.indices.clear();
+    }
+}
+
+/// [`dtw`] of `a` against every window of a batch at once: lane `l` of the result is
+/// `dtw(a, window_l, ...)`, the same bits (each lane does the same operations in the same order),
+/// `f32::INFINITY` for a lane once a whole row of it exceeds `abandon_above`. Stops when every
+/// lane in use has.
+#[inline(always)]
+fn dtw_lanes(
+    a: &[f32],
+    batch: &Batch,
+    length: usize,
+    channels: usize,
+    radius: usize,
+    abandon_above: f32,
+) -> Lanes {
+    let b = &batch.values;
+    let infinite = [f32::INFINITY; LANES];
+    let mut previous = vec![infinite; length + 1];
+    let mut current = vec![infinite; length + 1];
+    previous[0] = [0.0; LANES];
+    let mut abandoned: [bool; LANES] = std::array::from_fn(|lane| lane >= batch.indices.len());
+    for i in 0..length {
+        let (from, to) = (i.saturating_sub(radius), (i + radius).min(length - 1));
+        let ai = &a[i * channels..(i + 1) * channels];
+        current[from] = infinite;
+        let mut row_min = infinite;
+        for j in from..=to {
+            let mut cell = [0f32; LANES];
+            for (&x, bc) in ai.iter().zip(&b[j * channels..(j + 1) * channels]) {
+                for (cell, &y) in cell.iter_mut().zip(bc) {
+                    *cell += (x - y) * (x - y);
+                }
+            }
+            let (up_left, up, left) = (previous[j], previous[j + 1], current[j]);
+            for l in 0..LANES {
+                cell[l] += up_left[l].min(up[l]).min(left[l]);
+                row_min[l] = row_min[l].min(cell[l]);
+            }
+            current[j + 1] = cell;
+        }
+        if to + 2 <= length {
+            current[to + 2] = infinite;
+        }
+        for (abandoned, &m) in abandoned.iter_mut().zip(&row_min) {
+            *abandoned |= m > abandon_above;
+        }
+        if abandoned.iter().all(|&a| a) {
+            return infinite;
+        }
+        std::mem::swap(&mut previous, &mut current);
+    }
+    let mut distances = previous[length];
+    for (d, &abandoned) in distances.iter_mut().zip(&abandoned) {
+        if abandoned {
+            *d = f32::INFINITY;
+        }
+    }
+    distances
+}
+
 /// DTW between two windows within `radius`; `f32::INFINITY` once every cell of a row exceeds
 /// `abandon_above` (the final distance could only be larger).
 #[inline(always)]
@@ -495,6 +649,40 @@ mod tests {
         assert_eq!(dtw(&[0.0, 0.0], &[3.0, 4.0], 1, 2, 0, f32::INFINITY), 25.0);
         // Abandoned once a row exceeds the bound.
         assert_eq!(dtw(&[0.0, 0.0], &[3.0, 4.0], 1, 2, 0, 24.0), f32::INFINITY);
+    }
+
+    #[test]
+    fn batched_lanes_are_the_bits_of_one_pair_at_a_time() {
+        let (length, channels) = (30, 3);
+        let value = |i: usize| ((i * 7919) % 113) as f32 / 17.0 - 3.0;
+        let query: Vec<f32> = (0..length * channels).map(value).collect();
+        let windows: Vec<Vec<f32>> = (1..=11)
+            .map(|w| (0..length * channels).map(|i| value(i * w + w)).collect())
+            .collect();
+        let mut batch = Batch::new(length * channels);
+        for (index, w) in windows.iter().enumerate() {
+            batch.push(index, w);
+        }
+        for radius in [0, 4, length - 1] {
+            let exact: Vec<f32> = windows
+                .iter()
+                .map(|w| dtw(&query, w, length, channels, radius, f32::INFINITY))
+                .collect();
+            let lanes = dtw_lanes(&query, &batch, length, channels, radius, f32::INFINITY);
+            assert_eq!(&lanes[..windows.len()], &exact[..], "radius {radius}");
+            // Abandoned lanes are infinite, the others unchanged; below zero, all are abandoned
+            // at the first row.
+            let mut sorted = exact.clone();
+            sorted.sort_by(f32::total_cmp);
+            let bound = sorted[5];
+            let lanes = dtw_lanes(&query, &batch, length, channels, radius, bound);
+            for (l, &d) in lanes[..windows.len()].iter().enumerate() {
+                let expected = dtw(&query, &windows[l], length, channels, radius, bound);
+                assert_eq!(d, expected, "radius {radius}, lane {l}");
+            }
+            let none = dtw_lanes(&query, &batch, length, channels, radius, -1.0);
+            assert!(none.iter().all(|d| d.is_infinite()));
+        }
     }
 
     #[test]

@@ -33,6 +33,35 @@ pub struct MiniRocketClassifier {
     pub head: LinearHead,
 }
 
+/// A ridge model's class scores for one window, accumulated as the features are produced,
+/// compiled for the CPU's vectors (see [`simd`]).
+enum Scores<'a> {
+    Rocket(&'a Rocket, &'a [f32]),
+    MiniRocket(&'a MiniRocketClassifier, &'a [f32]),
+}
+
+impl simd::WithSimd for Scores<'_> {
+    type Output = Vec<f32>;
+
+    #[inline(always)]
+    fn with_simd<S: simd::Simd>(self, s: S) -> Vec<f32> {
+        match self {
+            Scores::Rocket(m, window) => {
+                let mut scores = m.head.start();
+                m.kernels
+                    .transform(s, window, m.channels, &mut |f, v| m.head.add(&mut scores, f, v));
+                scores
+            }
+            Scores::MiniRocket(m, window) => {
+                let mut scores = m.head.start();
+                m.transform
+                    .transform(window, &mut |f, v| m.head.add(&mut scores, f, v));
+                scores
+            }
+        }
+    }
+}
+
 /// A classical model, ready to classify.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ClassicalModel {
@@ -98,24 +127,8 @@ impl ClassicalModel {
                 let (probabilities, class) = m.vote(&neighbours);
                 Classification { class, probabilities }
             }
-            ClassicalModel::Rocket(m) => {
-                let scores = simd::wide(|| {
-                    let mut scores = m.head.start();
-                    m.kernels
-                        .transform(window, m.channels, &mut |f, v| m.head.add(&mut scores, f, v));
-                    scores
-                });
-                ridge_classification(&scores)
-            }
-            ClassicalModel::MiniRocket(m) => {
-                let scores = simd::wide(|| {
-                    let mut scores = m.head.start();
-                    m.transform
-                        .transform(window, &mut |f, v| m.head.add(&mut scores, f, v));
-                    scores
-                });
-                ridge_classification(&scores)
-            }
+            ClassicalModel::Rocket(m) => ridge_classification(&simd::wide(Scores::Rocket(m, window))),
+            ClassicalModel::MiniRocket(m) => ridge_classification(&simd::wide(Scores::MiniRocket(m, window))),
         }
     }
 }
@@ -156,11 +169,36 @@ impl FeatureTransform<'_> {
 
     /// Writes the features of one z-scored window into `out` (`feature_count` values).
     pub fn features_into(&self, window: &[f32], out: &mut [f32]) {
-        simd::wide(|| match self {
+        simd::wide(Features {
+            transform: *self,
+            window,
+            out,
+        })
+    }
+}
+
+/// One window's features, compiled for the CPU's vectors (see [`simd`]).
+struct Features<'a> {
+    transform: FeatureTransform<'a>,
+    window: &'a [f32],
+    out: &'a mut [f32],
+}
+
+impl simd::WithSimd for Features<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: simd::Simd>(self, s: S) {
+        let Features {
+            transform,
+            window,
+            out,
+        } = self;
+        match transform {
             FeatureTransform::Rocket { kernels, channels } => {
-                kernels.transform(window, *channels, &mut |f, v| out[f] = v)
+                kernels.transform(s, window, channels, &mut |f, v| out[f] = v)
             }
             FeatureTransform::MiniRocket(m) => m.transform(window, &mut |f, v| out[f] = v),
-        })
+        }
     }
 }

@@ -11,6 +11,7 @@
 //! positions innermost so that the compiler vectorises them (see [`crate::simd`]).
 
 use common::synthetic::random::Noise;
+use pulp::Simd;
 
 /// The candidate kernel lengths.
 pub const KERNEL_LENGTHS: [usize; 3] = [7, 9, 11];
@@ -106,13 +107,18 @@ impl RocketKernels {
     /// The features of one z-scored window (row-major `length x channels`), handed to `sink` as
     /// (feature index, value) in order: channel after channel, per kernel (PPV, max).
     #[inline(always)]
-    pub fn transform(&self, window: &[f32], channels: usize, sink: &mut impl FnMut(usize, f32)) {
+    pub fn transform<S: Simd>(
+        &self,
+        s: S,
+        window: &[f32],
+        channels: usize,
+        sink: &mut impl FnMut(usize, f32),
+    ) {
         let length = self.input_length;
         // Paddings are below `length` (see `validate`): pad every series by `length` zeros each
-        // side once, so that the inner loops need no bounds logic; no output is longer than
-        // the window.
-        let mut padded = vec![0f32; 3 * length];
-        let mut output = vec![0f32; length];
+        // side once, so that the inner loops need no bounds logic, plus one block, which the last
+        // (partial) block of outputs reads past the end.
+        let mut padded = vec![0f32; 3 * length + MAX_BLOCK];
         let mut feature = 0;
         for channel in 0..channels {
             for (t, value) in padded[length..2 * length].iter_mut().enumerate() {
@@ -125,18 +131,15 @@ impl RocketKernels {
                 let weights = &self.weights[weights_start..weights_start + kernel_length];
                 weights_start += kernel_length;
                 let outputs = length + 2 * padding - (kernel_length - 1) * dilation;
-                let out = &mut output[..outputs];
-                out.fill(self.biases[k]);
                 // Output t reads input t - padding + j * dilation.
-                let first = length - padding;
-                for (j, &w) in weights.iter().enumerate() {
-                    let source = &padded[first + j * dilation..first + j * dilation + outputs];
-                    for (o, &x) in out.iter_mut().zip(source) {
-                        *o += w * x;
-                    }
-                }
-                let positive: u32 = out.iter().map(|&v| u32::from(v > 0.0)).sum();
-                let max = max_of(out);
+                let (positive, max) = convolve(
+                    s,
+                    &padded[length - padding..],
+                    weights,
+                    dilation,
+                    self.biases[k],
+                    outputs,
+                );
                 sink(feature, positive as f32 / outputs as f32);
                 sink(feature + 1, max);
                 feature += 2;
@@ -145,25 +148,75 @@ impl RocketKernels {
     }
 }
 
-/// The maximum of `values`, kept in 8 independent lanes: the compiler does not vectorise a
-/// float max folded in one chain (it keeps the order of float operations), but max is exact,
-/// so any order gives the same value.
+/// Vectors of outputs computed together, kept in registers across a kernel's taps.
+const BLOCK_VECTORS: usize = 4;
+
+/// One kernel's convolution of `input` (output `t` reads `input[t + j * dilation]`), reduced on
+/// the fly to its count of positive outputs and its maximum.
+///
+/// The outputs are produced [`BLOCK_VECTORS`] vectors at a time and accumulated over the taps in
+/// registers: the loop with the taps outermost stored and re-read every output once per tap,
+/// and was bound by those loads and stores. Written with explicit vectors because the compiler
+/// left the same block as plain arrays in scalar registers (measured 4x slower). Each output
+/// still adds `bias`, then `w_0 x_0`, `w_1 x_1`, ... in that order, a multiply then an add (no
+/// fused multiply-add), so the features are the same bits at every vector width. `input` holds
+/// at least `outputs + (taps - 1) * dilation + MAX_BLOCK` values.
 #[inline(always)]
-fn max_of(values: &[f32]) -> f32 {
-    let mut lanes = [f32::NEG_INFINITY; 8];
-    let chunks = values.chunks_exact(8);
-    let tail = chunks
-        .remainder()
-        .iter()
-        .copied()
-        .fold(f32::NEG_INFINITY, f32::max);
-    for chunk in chunks {
-        for (lane, &v) in lanes.iter_mut().zip(chunk) {
-            *lane = lane.max(v);
+fn convolve<S: Simd>(
+    s: S,
+    input: &[f32],
+    weights: &[f32],
+    dilation: usize,
+    bias: f32,
+    outputs: usize,
+) -> (u32, f32) {
+    let lanes = core::mem::size_of::<S::f32s>() / core::mem::size_of::<f32>();
+    let width = BLOCK_VECTORS * lanes;
+    let (zero, one) = (s.splat_f32s(0.0), s.splat_u32s(1));
+    let mut positive = s.splat_u32s(0);
+    let mut max = s.splat_f32s(f32::NEG_INFINITY);
+    let (mut tail_positive, mut tail_max) = (0u32, f32::NEG_INFINITY);
+    for start in (0..outputs).step_by(width) {
+        let mut block = [s.splat_f32s(bias); BLOCK_VECTORS];
+        for (j, &w) in weights.iter().enumerate() {
+            let at = start + j * dilation;
+            let (x, _) = S::as_simd_f32s(&input[at..at + width]);
+            let w = s.splat_f32s(w);
+            for (o, &x) in block.iter_mut().zip(x) {
+                *o = s.add_f32s(*o, s.mul_f32s(w, x));
+            }
+        }
+        // The last block may run past the outputs: whole vectors of valid outputs are counted
+        // as vectors, the few valid lanes of a partial one one by one.
+        for (v, &o) in block.iter().enumerate() {
+            let valid = outputs.saturating_sub(start + v * lanes).min(lanes);
+            if valid == lanes {
+                let counted = s.select_u32s(s.less_than_f32s(zero, o), one, s.splat_u32s(0));
+                positive = s.add_u32s(positive, counted);
+                max = s.max_f32s(max, o);
+            } else if valid > 0 {
+                let mut values = [0f32; MAX_BLOCK];
+                S::as_mut_simd_f32s(&mut values[..lanes]).0[0] = o;
+                for &o in &values[..valid] {
+                    tail_positive += u32::from(o > 0.0);
+                    if o > tail_max {
+                        tail_max = o;
+                    }
+                }
+            }
         }
     }
-    lanes.into_iter().fold(tail, f32::max)
+    let (mut counts, mut maxima) = ([0u32; MAX_BLOCK], [f32::NEG_INFINITY; MAX_BLOCK]);
+    S::as_mut_simd_u32s(&mut counts[..lanes]).0[0] = positive;
+    S::as_mut_simd_f32s(&mut maxima[..lanes]).0[0] = max;
+    (
+        tail_positive + counts.iter().sum::<u32>(),
+        maxima.into_iter().fold(tail_max, f32::max),
+    )
 }
+
+/// The widest block: four AVX-512 vectors.
+const MAX_BLOCK: usize = 64;
 
 #[cfg(test)]
 mod tests {
@@ -188,7 +241,7 @@ mod tests {
 
     fn features(kernels: &RocketKernels, window: &[f32], channels: usize) -> Vec<f32> {
         let mut out = vec![f32::NAN; kernels.features_per_channel() * channels];
-        kernels.transform(window, channels, &mut |i, v| out[i] = v);
+        kernels.transform(pulp::Scalar::new(), window, channels, &mut |i, v| out[i] = v);
         out
     }
 
@@ -205,12 +258,71 @@ mod tests {
         assert_eq!(features(&k, &[0.0, 1.0, 3.0, 6.0, 10.0], 1), vec![1.0 / 5.0, 6.0]);
     }
 
+    /// `convolve` on every instruction set this CPU has.
+    struct Convolve<'a> {
+        input: &'a [f32],
+        weights: &'a [f32],
+        outputs: usize,
+    }
+
+    impl pulp::WithSimd for Convolve<'_> {
+        type Output = (u32, f32);
+
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) -> (u32, f32) {
+            convolve(s, self.input, self.weights, 3, 0.25, self.outputs)
+        }
+    }
+
     #[test]
-    fn the_lane_wise_maximum_is_the_maximum() {
-        let values: Vec<f32> = (0..37).map(|i| ((i * 17) % 23) as f32 - 11.0).collect();
-        for n in [0, 1, 7, 8, 9, 16, 37] {
-            let expected = values[..n].iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            assert_eq!(max_of(&values[..n]), expected, "{n} values");
+    fn blocked_outputs_are_the_bits_of_the_taps_outermost_loop() {
+        // 150 outputs: several blocks and a partial one at every width; the plain loop adds the
+        // taps in the same order, so the features must be equal, not close.
+        let mut noise = Noise::new(3, 3);
+        let input: Vec<f32> = (0..150 + 8 * 3 + MAX_BLOCK)
+            .map(|_| noise.normal() as f32)
+            .collect();
+        let weights: Vec<f32> = (0..9).map(|_| noise.normal() as f32).collect();
+        for outputs in [1, 3, 4, 5, 15, 16, 17, 63, 64, 65, 150] {
+            let plain: Vec<f32> = (0..outputs)
+                .map(|t| {
+                    let mut o = 0.25f32;
+                    for (j, &w) in weights.iter().enumerate() {
+                        o += w * input[t + j * 3];
+                    }
+                    o
+                })
+                .collect();
+            let positive = plain.iter().filter(|&&o| o > 0.0).count() as u32;
+            let max = plain.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let work = || Convolve {
+                input: &input,
+                weights: &weights,
+                outputs,
+            };
+            use pulp::Simd as _;
+            assert_eq!(
+                pulp::Scalar::new().vectorize(work()),
+                (positive, max),
+                "{outputs} outputs"
+            );
+            #[cfg(target_arch = "x86_64")]
+            {
+                if let Some(v3) = pulp::x86::V3::try_new() {
+                    assert_eq!(
+                        pulp::Simd::vectorize(v3, work()),
+                        (positive, max),
+                        "AVX2, {outputs} outputs"
+                    );
+                }
+                if let Some(v4) = pulp::x86::V4::try_new() {
+                    assert_eq!(
+                        pulp::Simd::vectorize(v4, work()),
+                        (positive, max),
+                        "AVX-512, {outputs} outputs"
+                    );
+                }
+            }
         }
     }
 

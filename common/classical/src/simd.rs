@@ -1,26 +1,20 @@
 //! Wider vectors where the CPU has them.
 //!
 //! The hot loops (DTW rows, convolutions, PPV counts) are plain iterator code that the compiler
-//! vectorises. The default x86-64 target only promises SSE2 (4 lanes); on a CPU with AVX2 the
-//! same code, compiled a second time inside an AVX2 function, runs 8 lanes wide. No FMA is
-//! enabled and Rust never fuses a multiply and an add by itself, so both paths give the same
-//! bits.
+//! vectorises. The default x86-64 target only promises SSE2 (4 lanes); on a CPU with AVX-512 or
+//! AVX2 the same code, compiled again inside a function with those features, runs 16 or 8 lanes
+//! wide. `pulp` detects the CPU and provides those functions. Rust never fuses a multiply and an
+//! add by itself (FMA being available changes nothing), so every path gives the same bits.
+//!
+//! The work is a [`WithSimd`] value whose `with_simd` is `#[inline(always)]`, so that its body is
+//! compiled into each of pulp's functions. A closure would not do: it is a function of its own,
+//! compiled once with the default features and called from them, and the dispatch then changes
+//! nothing (measured: MiniRocket ran its SSE2 code at every width).
 
-/// Runs `work` compiled with AVX2 when the CPU has it, as is otherwise.
+pub use pulp::{Simd, WithSimd};
+
+/// Runs `work` compiled for the widest vectors this CPU has.
 #[inline(always)]
-pub fn wide<R>(work: impl FnOnce() -> R) -> R {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU was just checked to support AVX2.
-            return unsafe { with_avx2(work) };
-        }
-    }
-    work()
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn with_avx2<R>(work: impl FnOnce() -> R) -> R {
-    work()
+pub fn wide<W: WithSimd>(work: W) -> W::Output {
+    pulp::Arch::new().dispatch(work)
 }

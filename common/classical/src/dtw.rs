@@ -301,8 +301,8 @@ impl DtwKnn {
         let radius = self.band.radius(self.length);
         let mut best: Vec<Neighbour> = Vec::with_capacity(self.k + 1);
         let mut counts = SearchCounts::default();
-        let mut batch = Batch::new(self.length * self.channels);
-        let kth_best = |best: &Vec<Neighbour>| {
+        let mut batch = Batch::new(self.length, self.channels);
+        let kth_best = |best: &[Neighbour]| {
             let local = if best.len() == self.k {
                 best[self.k - 1].distance
             } else {
@@ -311,7 +311,8 @@ impl DtwKnn {
             local.min(shared.get())
         };
         let mut position = 0;
-        while position < order.len() || !batch.is_empty() {
+        // The batch is empty at the top of every round: each round fills, runs and clears it.
+        while position < order.len() {
             // Fill the batch with candidates the bounds cannot rule out, against the k-th best
             // distance so far (it only falls, so ruling out with it now is final).
             while position < order.len() && !batch.is_full() {
@@ -352,7 +353,7 @@ impl DtwKnn {
                 break;
             }
             let bound = kth_best(&best);
-            let distances = dtw_lanes(query, &batch, self.length, self.channels, radius, bound);
+            let distances = batch.dtw(query, self.length, self.channels, radius, bound);
             counts.dtw_started += batch.indices.len();
             for (&index, &distance) in batch.indices.iter().zip(&distances) {
                 if distance == f32::INFINITY {
@@ -497,17 +498,20 @@ const LANES: usize = 16;
 type Lanes = [f32; LANES];
 
 /// Up to [`LANES`] candidate windows, interleaved: `values[t * channels + c][lane]` is value
-/// (step t, channel c) of the window in `lane`.
+/// (step t, channel c) of the window in `lane`; and the two cost-matrix rows their DTW rolls
+/// through, allocated once per search rather than once per batch.
 struct Batch {
     values: Vec<Lanes>,
     indices: Vec<usize>,
+    rows: [Vec<Lanes>; 2],
 }
 
 impl Batch {
-    fn new(values_per_window: usize) -> Self {
+    fn new(length: usize, channels: usize) -> Self {
         Self {
-            values: vec![[0.0; LANES]; values_per_window],
+            values: vec![[0.0; LANES]; length * channels],
             indices: Vec::with_capacity(LANES),
+            rows: [vec![[0.0; LANES]; length + 1], vec![[0.0; LANES]; length + 1]],
         }
     }
 
@@ -533,62 +537,58 @@ impl Batch {
     }
 }
 
-/// [`dtw`] of `a` against every window of a batch at once: lane `l` of the result is
-/// `dtw(a, window_l, ...)`, the same bits (each lane does the same operations in the same order),
-/// `f32::INFINITY` for a lane once a whole row of it exceeds `abandon_above`. Stops when every
-/// lane in use has.
-#[inline(always)]
-fn dtw_lanes(
-    a: &[f32],
-    batch: &Batch,
-    length: usize,
-    channels: usize,
-    radius: usize,
-    abandon_above: f32,
-) -> Lanes {
-    let b = &batch.values;
-    let infinite = [f32::INFINITY; LANES];
-    let mut previous = vec![infinite; length + 1];
-    let mut current = vec![infinite; length + 1];
-    previous[0] = [0.0; LANES];
-    let mut abandoned: [bool; LANES] = std::array::from_fn(|lane| lane >= batch.indices.len());
-    for i in 0..length {
-        let (from, to) = (i.saturating_sub(radius), (i + radius).min(length - 1));
-        let ai = &a[i * channels..(i + 1) * channels];
-        current[from] = infinite;
-        let mut row_min = infinite;
-        for j in from..=to {
-            let mut cell = [0f32; LANES];
-            for (&x, bc) in ai.iter().zip(&b[j * channels..(j + 1) * channels]) {
-                for (cell, &y) in cell.iter_mut().zip(bc) {
-                    *cell += (x - y) * (x - y);
+impl Batch {
+    /// [`dtw`] of `a` against every window of the batch at once: lane `l` of the result is
+    /// `dtw(a, window_l, ...)`, the same bits (each lane does the same operations in the same
+    /// order), `f32::INFINITY` for a lane once a whole row of it exceeds `abandon_above`. Stops
+    /// when every lane in use has.
+    #[inline(always)]
+    fn dtw(&mut self, a: &[f32], length: usize, channels: usize, radius: usize, abandon_above: f32) -> Lanes {
+        let b = &self.values;
+        let infinite = [f32::INFINITY; LANES];
+        let [previous, current] = &mut self.rows;
+        previous.fill(infinite);
+        current.fill(infinite);
+        previous[0] = [0.0; LANES];
+        let mut abandoned: [bool; LANES] = std::array::from_fn(|lane| lane >= self.indices.len());
+        for i in 0..length {
+            let (from, to) = (i.saturating_sub(radius), (i + radius).min(length - 1));
+            let ai = &a[i * channels..(i + 1) * channels];
+            current[from] = infinite;
+            let mut row_min = infinite;
+            for j in from..=to {
+                let mut cell = [0f32; LANES];
+                for (&x, bc) in ai.iter().zip(&b[j * channels..(j + 1) * channels]) {
+                    for (cell, &y) in cell.iter_mut().zip(bc) {
+                        *cell += (x - y) * (x - y);
+                    }
                 }
+                let (up_left, up, left) = (previous[j], previous[j + 1], current[j]);
+                for l in 0..LANES {
+                    cell[l] += up_left[l].min(up[l]).min(left[l]);
+                    row_min[l] = row_min[l].min(cell[l]);
+                }
+                current[j + 1] = cell;
             }
-            let (up_left, up, left) = (previous[j], previous[j + 1], current[j]);
-            for l in 0..LANES {
-                cell[l] += up_left[l].min(up[l]).min(left[l]);
-                row_min[l] = row_min[l].min(cell[l]);
+            if to + 2 <= length {
+                current[to + 2] = infinite;
             }
-            current[j + 1] = cell;
+            for (abandoned, &m) in abandoned.iter_mut().zip(&row_min) {
+                *abandoned |= m > abandon_above;
+            }
+            if abandoned.iter().all(|&a| a) {
+                return infinite;
+            }
+            std::mem::swap(previous, current);
         }
-        if to + 2 <= length {
-            current[to + 2] = infinite;
+        let mut distances = previous[length];
+        for (d, &abandoned) in distances.iter_mut().zip(&abandoned) {
+            if abandoned {
+                *d = f32::INFINITY;
+            }
         }
-        for (abandoned, &m) in abandoned.iter_mut().zip(&row_min) {
-            *abandoned |= m > abandon_above;
-        }
-        if abandoned.iter().all(|&a| a) {
-            return infinite;
-        }
-        std::mem::swap(&mut previous, &mut current);
+        distances
     }
-    let mut distances = previous[length];
-    for (d, &abandoned) in distances.iter_mut().zip(&abandoned) {
-        if abandoned {
-            *d = f32::INFINITY;
-        }
-    }
-    distances
 }
 
 /// DTW between two windows within `radius`; `f32::INFINITY` once every cell of a row exceeds
@@ -659,7 +659,7 @@ mod tests {
         let windows: Vec<Vec<f32>> = (1..=11)
             .map(|w| (0..length * channels).map(|i| value(i * w + w)).collect())
             .collect();
-        let mut batch = Batch::new(length * channels);
+        let mut batch = Batch::new(length, channels);
         for (index, w) in windows.iter().enumerate() {
             batch.push(index, w);
         }
@@ -668,19 +668,19 @@ mod tests {
                 .iter()
                 .map(|w| dtw(&query, w, length, channels, radius, f32::INFINITY))
                 .collect();
-            let lanes = dtw_lanes(&query, &batch, length, channels, radius, f32::INFINITY);
+            let lanes = batch.dtw(&query, length, channels, radius, f32::INFINITY);
             assert_eq!(&lanes[..windows.len()], &exact[..], "radius {radius}");
             // Abandoned lanes are infinite, the others unchanged; below zero, all are abandoned
             // at the first row.
             let mut sorted = exact.clone();
             sorted.sort_by(f32::total_cmp);
             let bound = sorted[5];
-            let lanes = dtw_lanes(&query, &batch, length, channels, radius, bound);
+            let lanes = batch.dtw(&query, length, channels, radius, bound);
             for (l, &d) in lanes[..windows.len()].iter().enumerate() {
                 let expected = dtw(&query, &windows[l], length, channels, radius, bound);
                 assert_eq!(d, expected, "radius {radius}, lane {l}");
             }
-            let none = dtw_lanes(&query, &batch, length, channels, radius, -1.0);
+            let none = batch.dtw(&query, length, channels, radius, -1.0);
             assert!(none.iter().all(|d| d.is_infinite()));
         }
     }

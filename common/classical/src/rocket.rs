@@ -7,11 +7,11 @@
 //! `(length - 1) * dilation / 2` with probability 1/2, else none. Drawn from a seeded ChaCha
 //! stream, so the same seed gives the same kernels everywhere.
 //!
-//! Written by hand: no Rust crate implements ROCKET. The convolution loops run over output
-//! positions innermost so that the compiler vectorises them (see [`crate::simd`]).
+//! Written by hand: no Rust crate implements ROCKET. The convolution is written with explicit
+//! vectors, run at the CPU's widest (see [`crate::simd`]).
 
+use crate::simd::Simd;
 use common::synthetic::random::Noise;
-use pulp::Simd;
 
 /// The candidate kernel lengths.
 pub const KERNEL_LENGTHS: [usize; 3] = [7, 9, 11];
@@ -195,7 +195,7 @@ fn convolve<S: Simd>(
                 positive = s.add_u32s(positive, counted);
                 max = s.max_f32s(max, o);
             } else if valid > 0 {
-                let mut values = [0f32; MAX_BLOCK];
+                let mut values = [0f32; MAX_LANES];
                 S::as_mut_simd_f32s(&mut values[..lanes]).0[0] = o;
                 for &o in &values[..valid] {
                     tail_positive += u32::from(o > 0.0);
@@ -206,7 +206,7 @@ fn convolve<S: Simd>(
             }
         }
     }
-    let (mut counts, mut maxima) = ([0u32; MAX_BLOCK], [f32::NEG_INFINITY; MAX_BLOCK]);
+    let (mut counts, mut maxima) = ([0u32; MAX_LANES], [f32::NEG_INFINITY; MAX_LANES]);
     S::as_mut_simd_u32s(&mut counts[..lanes]).0[0] = positive;
     S::as_mut_simd_f32s(&mut maxima[..lanes]).0[0] = max;
     (
@@ -215,8 +215,9 @@ fn convolve<S: Simd>(
     )
 }
 
-/// The widest block: four AVX-512 vectors.
-const MAX_BLOCK: usize = 64;
+/// Lanes of the widest vector (AVX-512), and the widest block.
+const MAX_LANES: usize = 16;
+const MAX_BLOCK: usize = BLOCK_VECTORS * MAX_LANES;
 
 #[cfg(test)]
 mod tests {

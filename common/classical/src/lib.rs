@@ -55,7 +55,7 @@ impl simd::WithSimd for Scores<'_> {
             Scores::MiniRocket(m, window) => {
                 let mut scores = m.head.start();
                 m.transform
-                    .transform(window, &mut |f, v| m.head.add(&mut scores, f, v));
+                    .transform(s, window, &mut |f, v| m.head.add(&mut scores, f, v));
                 scores
             }
         }
@@ -198,7 +198,7 @@ impl simd::WithSimd for Features<'_> {
             FeatureTransform::Rocket { kernels, channels } => {
                 kernels.transform(s, window, channels, &mut |f, v| out[f] = v)
             }
-            FeatureTransform::MiniRocket(m) => m.transform(window, &mut |f, v| out[f] = v),
+            FeatureTransform::MiniRocket(m) => m.transform(s, window, &mut |f, v| out[f] = v),
         }
     }
 }

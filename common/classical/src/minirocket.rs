@@ -10,6 +10,9 @@
 //! which then only add their three 3x taps.
 
 use common::synthetic::random::Noise;
+use pulp::Simd;
+
+use crate::rocket::MAX_LANES;
 
 /// Taps of the kernel, and the three among them weighted 2 (every combination of 3 of 9).
 pub const KERNEL_LENGTH: usize = 9;
@@ -102,32 +105,55 @@ fn quantile(sorted: &[f32], q: f64) -> f32 {
     (f64::from(sorted[below]) + fraction * (f64::from(sorted[above]) - f64::from(sorted[below]))) as f32
 }
 
-/// One window's convolutions at one dilation, ready to be combined per kernel.
+/// One window's convolutions at one dilation, ready to be combined per kernel. The buffers are
+/// sized for the largest dilation and reused for every dilation of a window.
 struct DilatedWindow {
     length: usize,
+    channels: usize,
     dilation: usize,
     /// Per channel: the sum of the nine -1 taps at every position.
     alpha: Vec<f32>,
     /// Per channel: 3x the series, with `4 * dilation` zeros each side.
     gamma: Vec<f32>,
     padded_length: usize,
+    /// The negated series of one channel, padded.
+    negated: Vec<f32>,
 }
 
 impl DilatedWindow {
+    fn with_capacity(length: usize, channels: usize, max_dilation: usize) -> Self {
+        let padded = length + 2 * (KERNEL_LENGTH / 2) * max_dilation;
+        Self {
+            length,
+            channels,
+            dilation: 0,
+            alpha: vec![0f32; channels * length],
+            gamma: vec![0f32; channels * padded],
+            padded_length: 0,
+            negated: vec![0f32; padded],
+        }
+    }
+
+    /// Computes the window's sums at `dilation` (at most the capacity's).
     #[inline(always)]
-    fn new(window: &[f32], length: usize, channels: usize, dilation: usize) -> Self {
+    fn prepare(&mut self, window: &[f32], dilation: usize) {
+        let (length, channels) = (self.length, self.channels);
         let pad = (KERNEL_LENGTH / 2) * dilation;
         let padded_length = length + 2 * pad;
-        let mut negated = vec![0f32; padded_length];
-        let mut gamma = vec![0f32; channels * padded_length];
-        let mut alpha = vec![0f32; channels * length];
+        self.dilation = dilation;
+        self.padded_length = padded_length;
+        let negated = &mut self.negated[..padded_length];
+        negated.fill(0.0);
         for c in 0..channels {
+            let gamma = &mut self.gamma[c * padded_length..(c + 1) * padded_length];
+            gamma[..pad].fill(0.0);
+            gamma[pad + length..].fill(0.0);
             for t in 0..length {
                 let x = window[t * channels + c];
                 negated[pad + t] = -x;
-                gamma[c * padded_length + pad + t] = x + x + x;
+                gamma[pad + t] = x + x + x;
             }
-            let a = &mut alpha[c * length..(c + 1) * length];
+            let a = &mut self.alpha[c * length..(c + 1) * length];
             a.copy_from_slice(&negated[pad..pad + length]);
             // The middle tap is already in; add the four before and the four after it.
             for j in (0..KERNEL_LENGTH).filter(|&j| j != KERNEL_LENGTH / 2) {
@@ -136,32 +162,112 @@ impl DilatedWindow {
                 }
             }
         }
-        Self {
-            length,
-            dilation,
-            alpha,
-            gamma,
-            padded_length,
+    }
+
+    /// The convolution of kernel `taps`, summed over `channels`, into `out`. Written with
+    /// explicit vectors, a block of outputs summed over the channels in registers: the plain
+    /// loop, channels outermost, stored and reloaded every output once per channel (and the
+    /// compiler left it scalar once the buffers were reused). The adds keep the plain loop's
+    /// order, so the values are the same bits.
+    #[inline(always)]
+    fn combine<S: Simd>(&self, s: S, taps: [usize; 3], channels: &[usize], out: &mut [f32]) {
+        let (l, d, p) = (self.length, self.dilation, self.padded_length);
+        let lanes = core::mem::size_of::<S::f32s>() / core::mem::size_of::<f32>();
+        let vectors = l / lanes;
+        let sources = |c: usize| {
+            let g = &self.gamma[c * p..(c + 1) * p];
+            let [g0, g1, g2] = taps.map(|tap| &g[tap * d..tap * d + l]);
+            [&self.alpha[c * l..(c + 1) * l], g0, g1, g2]
+        };
+        let (out_head, out_tail) = S::as_mut_simd_f32s(out);
+        let mut start = 0;
+        while start < vectors {
+            let out = &mut out_head[start..];
+            start += match vectors - start {
+                1 => self.combine_block::<S, 1>(s, channels, &sources, start, out),
+                2 => self.combine_block::<S, 2>(s, channels, &sources, start, out),
+                3 => self.combine_block::<S, 3>(s, channels, &sources, start, out),
+                _ => self.combine_block::<S, COMBINE_BLOCK>(s, channels, &sources, start, out),
+            };
+        }
+        out_tail.fill(0.0);
+        for &c in channels {
+            let [a, g0, g1, g2] = sources(c).map(|x| S::as_simd_f32s(x).1);
+            for (i, o) in out_tail.iter_mut().enumerate() {
+                *o += a[i] + g0[i] + g1[i] + g2[i];
+            }
         }
     }
 
-    /// The convolution of kernel `taps`, summed over `channels`, into `out`.
+    /// `N` output vectors from vector `start` on, summed over `channels` in registers (a
+    /// fixed `N`, so that the accumulators are registers, not a stack array); returns `N`.
     #[inline(always)]
-    fn combine(&self, taps: [usize; 3], channels: &[usize], out: &mut [f32]) {
-        let (l, d, p) = (self.length, self.dilation, self.padded_length);
-        out.fill(0.0);
+    fn combine_block<'a, S: Simd, const N: usize>(
+        &self,
+        s: S,
+        channels: &[usize],
+        sources: &impl Fn(usize) -> [&'a [f32]; 4],
+        start: usize,
+        out: &mut [S::f32s],
+    ) -> usize {
+        let mut acc = [s.splat_f32s(0.0); N];
         for &c in channels {
-            let alpha = &self.alpha[c * l..(c + 1) * l];
-            let g = &self.gamma[c * p..(c + 1) * p];
-            let (g0, g1, g2) = (
-                &g[taps[0] * d..taps[0] * d + l],
-                &g[taps[1] * d..taps[1] * d + l],
-                &g[taps[2] * d..taps[2] * d + l],
-            );
-            for t in 0..l {
-                out[t] += alpha[t] + g0[t] + g1[t] + g2[t];
+            let [a, g0, g1, g2] = sources(c).map(|x| S::as_simd_f32s(x).0);
+            for (i, acc) in acc.iter_mut().enumerate() {
+                let t = start + i;
+                *acc = s.add_f32s(
+                    *acc,
+                    s.add_f32s(s.add_f32s(s.add_f32s(a[t], g0[t]), g1[t]), g2[t]),
+                );
             }
         }
+        out[..N].copy_from_slice(&acc);
+        N
+    }
+}
+
+/// Output vectors of a kernel summed over its channels at once (4 accumulators and 4 loads in
+/// flight per channel).
+const COMBINE_BLOCK: usize = 4;
+
+/// Biases compared in one pass over a convolution: each vector of it is loaded once for this
+/// many counts, which stay in registers. Four wastes little on the dilations with 3 biases,
+/// the commonest at 10,000 features (the reference's split is 30, 15, 12, 8 and then 4s and 3s).
+const BIAS_BLOCK: usize = 4;
+
+/// `counts[i]` = how many of `values` exceed `biases[i]` (the PPV's numerators).
+#[inline(always)]
+fn count_above<S: Simd>(s: S, values: &[f32], biases: &[f32], counts: &mut [u32]) {
+    for (biases, counts) in biases.chunks(BIAS_BLOCK).zip(counts.chunks_mut(BIAS_BLOCK)) {
+        match biases.len() {
+            1 => count_block::<S, 1>(s, values, biases, counts),
+            2 => count_block::<S, 2>(s, values, biases, counts),
+            3 => count_block::<S, 3>(s, values, biases, counts),
+            _ => count_block::<S, BIAS_BLOCK>(s, values, biases, counts),
+        }
+    }
+}
+
+#[inline(always)]
+fn count_block<S: Simd, const N: usize>(s: S, values: &[f32], biases: &[f32], counts: &mut [u32]) {
+    let (head, tail) = S::as_simd_f32s(values);
+    let bias: [S::f32s; N] = core::array::from_fn(|i| s.splat_f32s(biases[i]));
+    let (one, zero) = (s.splat_u32s(1), s.splat_u32s(0));
+    let mut above = [zero; N];
+    for &v in head {
+        for i in 0..N {
+            above[i] = s.add_u32s(
+                above[i],
+                s.select_u32s(s.greater_than_f32s(v, bias[i]), one, zero),
+            );
+        }
+    }
+    let lanes = core::mem::size_of::<S::u32s>() / core::mem::size_of::<u32>();
+    for i in 0..N {
+        let mut per_lane = [0u32; MAX_LANES];
+        S::as_mut_simd_u32s(&mut per_lane[..lanes]).0[0] = above[i];
+        counts[i] =
+            per_lane.iter().sum::<u32>() + tail.iter().map(|&v| u32::from(v > biases[i])).sum::<u32>();
     }
 }
 
@@ -209,6 +315,7 @@ impl MiniRocket {
         let quantiles = quantiles(model.feature_count());
         let taps = kernel_taps();
         let mut convolution = vec![0f32; length];
+        let mut dilated = DilatedWindow::with_capacity(length, channels, model.max_dilation());
         let mut combination_start = 0;
         for (d, &dilation) in model.dilations.iter().enumerate() {
             for (kernel, &kernel_taps) in taps.iter().enumerate() {
@@ -218,11 +325,8 @@ impl MiniRocket {
                 combination_start += n;
                 let example = noise.index(count);
                 let window = &windows[example * per_window..(example + 1) * per_window];
-                DilatedWindow::new(window, length, channels, dilation).combine(
-                    kernel_taps,
-                    chosen,
-                    &mut convolution,
-                );
+                dilated.prepare(window, dilation);
+                dilated.combine(pulp::Scalar::new(), kernel_taps, chosen, &mut convolution);
                 convolution.sort_by(f32::total_cmp);
                 let start = model.biases.len();
                 for q in &quantiles[start..start + model.features_per_dilation[d]] {
@@ -278,23 +382,31 @@ impl MiniRocket {
         Ok(())
     }
 
+    fn max_dilation(&self) -> usize {
+        self.dilations.iter().copied().max().unwrap_or(1)
+    }
+
     /// The features of one z-scored window, handed to `sink` as (feature index, value) in
     /// order.
     #[inline(always)]
-    pub fn transform(&self, window: &[f32], sink: &mut impl FnMut(usize, f32)) {
+    pub fn transform<S: Simd>(&self, s: S, window: &[f32], sink: &mut impl FnMut(usize, f32)) {
         let length = self.input_length;
         let taps = kernel_taps();
         let mut convolution = vec![0f32; length];
+        let mut dilated = DilatedWindow::with_capacity(length, self.channels, self.max_dilation());
+        let most_biases = self.features_per_dilation.iter().copied().max().unwrap_or(0);
+        let mut counts = vec![0u32; most_biases];
         let mut feature = 0;
         let mut combination_start = 0;
         for (d, &dilation) in self.dilations.iter().enumerate() {
-            let dilated = DilatedWindow::new(window, length, self.channels, dilation);
+            dilated.prepare(window, dilation);
             let padding = (KERNEL_LENGTH - 1) * dilation / 2;
+            let biases_here = self.features_per_dilation[d];
             for (kernel, &kernel_taps) in taps.iter().enumerate() {
                 let n = self.channels_per_combination[d * KERNELS + kernel];
                 let chosen = &self.channel_indices[combination_start..combination_start + n];
                 combination_start += n;
-                dilated.combine(kernel_taps, chosen, &mut convolution);
+                dilated.combine(s, kernel_taps, chosen, &mut convolution);
                 // The reference alternates, by dilation and kernel, between the whole
                 // convolution and the part computed without padding.
                 let measured = if (d + kernel) % 2 == 0 {
@@ -302,8 +414,9 @@ impl MiniRocket {
                 } else {
                     &convolution[padding..length - padding]
                 };
-                for &bias in &self.biases[feature..feature + self.features_per_dilation[d]] {
-                    let positive: u32 = measured.iter().map(|&v| u32::from(v > bias)).sum();
+                let counts = &mut counts[..biases_here];
+                count_above(s, measured, &self.biases[feature..feature + biases_here], counts);
+                for &positive in counts.iter() {
                     sink(feature, positive as f32 / measured.len() as f32);
                     feature += 1;
                 }
@@ -344,15 +457,117 @@ mod tests {
         // One channel, dilation 1, the series 0..9 (a single position in the middle sees all
         // nine taps). Kernel 0 weights taps 0, 1, 2 by 2 and the rest by -1.
         let window: Vec<f32> = (0..9).map(|v| v as f32).collect();
-        let dilated = DilatedWindow::new(&window, 9, 1, 1);
+        let mut dilated = DilatedWindow::with_capacity(9, 1, 1);
+        dilated.prepare(&window, 1);
         let mut out = vec![0.0; 9];
-        dilated.combine([0, 1, 2], &[0], &mut out);
+        dilated.combine(pulp::Scalar::new(), [0, 1, 2], &[0], &mut out);
         // Position 4: 2 (0 + 1 + 2) - (3 + ... + 8) = 6 - 33 = -27.
         assert_eq!(out[4], -27.0);
         // Position 0 sees x0..x4 at taps 4..8 (all -1): -(0 + 1 + 2 + 3 + 4) = -10.
         assert_eq!(out[0], -10.0);
         // Position 8 sees x4..x8 at taps 0..4: 2 (4 + 5 + 6) - (7 + 8) = 15.
         assert_eq!(out[8], 15.0);
+    }
+
+    /// `combine` on one instruction set.
+    struct Combine<'a>(&'a DilatedWindow, [usize; 3], &'a [usize]);
+
+    impl pulp::WithSimd for Combine<'_> {
+        type Output = Vec<f32>;
+
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) -> Vec<f32> {
+            let mut out = vec![f32::NAN; self.0.length];
+            self.0.combine(s, self.1, self.2, &mut out);
+            out
+        }
+    }
+
+    #[test]
+    fn blocked_combination_is_the_bits_of_the_channels_outermost_loop() {
+        // Lengths with several blocks, a partial block and a partial vector at every width.
+        let mut noise = Noise::new(4, 4);
+        for length in [9, 40, 81, 160] {
+            let channels = 5;
+            let window: Vec<f32> = (0..length * channels).map(|_| noise.normal() as f32).collect();
+            let mut dilated = DilatedWindow::with_capacity(length, channels, 1);
+            dilated.prepare(&window, 1);
+            let (taps, chosen) = ([1, 4, 8], [3, 0, 4]);
+            let plain: Vec<f32> = (0..length)
+                .map(|t| {
+                    let mut o = 0f32;
+                    for &c in &chosen {
+                        let g = |tap: usize| dilated.gamma[c * dilated.padded_length + tap + t];
+                        o += dilated.alpha[c * length + t] + g(taps[0]) + g(taps[1]) + g(taps[2]);
+                    }
+                    o
+                })
+                .collect();
+            let work = || Combine(&dilated, taps, &chosen);
+            assert_eq!(pulp::Simd::vectorize(pulp::Scalar::new(), work()), plain);
+            #[cfg(target_arch = "x86_64")]
+            {
+                if let Some(v3) = pulp::x86::V3::try_new() {
+                    assert_eq!(pulp::Simd::vectorize(v3, work()), plain, "AVX2, {length} steps");
+                }
+                if let Some(v4) = pulp::x86::V4::try_new() {
+                    assert_eq!(
+                        pulp::Simd::vectorize(v4, work()),
+                        plain,
+                        "AVX-512, {length} steps"
+                    );
+                }
+            }
+        }
+    }
+
+    /// `count_above` on one instruction set.
+    struct CountAbove<'a>(&'a [f32], &'a [f32]);
+
+    impl pulp::WithSimd for CountAbove<'_> {
+        type Output = Vec<u32>;
+
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, s: S) -> Vec<u32> {
+            let mut counts = vec![u32::MAX; self.1.len()];
+            count_above(s, self.0, self.1, &mut counts);
+            counts
+        }
+    }
+
+    #[test]
+    fn blocked_counts_are_the_plain_counts_on_every_instruction_set() {
+        // Lengths with and without a partial vector at 4, 8 and 16 lanes, and bias counts that
+        // leave every remainder of the block; values that equal a bias are not above it.
+        let mut noise = Noise::new(9, 9);
+        let values: Vec<f32> = (0..160)
+            .map(|_| (noise.normal() * 4.0).round() as f32 / 4.0)
+            .collect();
+        for length in [1, 7, 8, 15, 16, 17, 95, 152, 160] {
+            for biases in 1..=11 {
+                let biases = values[..biases].to_vec();
+                let values = &values[160 - length..];
+                let plain: Vec<u32> = biases
+                    .iter()
+                    .map(|&b| values.iter().filter(|&&v| v > b).count() as u32)
+                    .collect();
+                let work = || CountAbove(values, &biases);
+                assert_eq!(pulp::Simd::vectorize(pulp::Scalar::new(), work()), plain);
+                #[cfg(target_arch = "x86_64")]
+                {
+                    if let Some(v3) = pulp::x86::V3::try_new() {
+                        assert_eq!(pulp::Simd::vectorize(v3, work()), plain, "AVX2, {length} values");
+                    }
+                    if let Some(v4) = pulp::x86::V4::try_new() {
+                        assert_eq!(
+                            pulp::Simd::vectorize(v4, work()),
+                            plain,
+                            "AVX-512, {length} values"
+                        );
+                    }
+                }
+            }
+        }
     }
 
     #[test]
@@ -374,7 +589,7 @@ mod tests {
         let mut sum = 0.0;
         let mut values = 0;
         for w in windows.chunks(length * channels) {
-            model.transform(w, &mut |_, v| {
+            model.transform(pulp::Scalar::new(), w, &mut |_, v| {
                 assert!((0.0..=1.0).contains(&v));
                 sum += f64::from(v);
                 values += 1;

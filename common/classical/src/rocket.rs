@@ -216,7 +216,7 @@ fn convolve<S: Simd>(
 }
 
 /// Lanes of the widest vector (AVX-512), and the widest block.
-const MAX_LANES: usize = 16;
+pub(crate) const MAX_LANES: usize = 16;
 const MAX_BLOCK: usize = BLOCK_VECTORS * MAX_LANES;
 
 #[cfg(test)]

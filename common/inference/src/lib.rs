@@ -29,7 +29,7 @@ use tract_onnx::prelude::Framework;
 
 pub use common::engine::Engine;
 pub use engine::EngineChoice;
-use native::{NativeHaptr, Scratch};
+use native::{NativeNetwork, Scratch};
 use tract_network::TractNetwork;
 
 /// Names of the graph's input and outputs (see the training tool's exporter).
@@ -131,7 +131,7 @@ pub struct TerrainModel {
 
 enum Runtime {
     Tract(TractNetwork),
-    Native(NativeHaptr),
+    Native(NativeNetwork),
     Classical(ClassicalModel),
 }
 
@@ -259,7 +259,7 @@ impl TerrainModel {
             return Ok(model);
         }
         let graph = proto.graph.as_ref().expect("parse checked the graph");
-        let native = NativeHaptr::from_graph(graph, &model.metadata)
+        let native = NativeNetwork::from_graph(graph, &model.metadata)
             .map_err(|reason| ModelError::NativeUnsupported {
                 path: path.to_owned(),
                 reason,
@@ -275,7 +275,7 @@ impl TerrainModel {
 
     /// Runs a few windows through `native` and through tract (the runtime `self` was built
     /// with) and keeps `native` only if they agree within [`PARITY_TOLERANCE`].
-    fn check_native(&self, native: NativeHaptr) -> Result<NativeHaptr, ModelError> {
+    fn check_native(&self, native: NativeNetwork) -> Result<NativeNetwork, ModelError> {
         let windows = check_windows(&self.metadata, self.batch);
         let (mut tract_out, mut native_out) = (self.buffers(), Inference::default());
         let mut scratch = native.scratch();
@@ -317,9 +317,15 @@ impl TerrainModel {
 
     /// `native` on `windows` (the model's batch) into `out`'s probabilities and modality
     /// weights; allocates nothing once `out` has held this model's results.
-    fn run_native(&self, native: &NativeHaptr, windows: &[f32], out: &mut Inference, scratch: &mut Scratch) {
+    fn run_native(
+        &self,
+        native: &NativeNetwork,
+        windows: &[f32],
+        out: &mut Inference,
+        scratch: &mut Scratch,
+    ) {
         let classes = self.metadata.class_count();
-        let step = self.metadata.window_length * native.weights().modalities();
+        let step = self.metadata.window_length * native.modalities();
         out.probabilities.resize(self.batch * classes, 0.0);
         let mut weights = out.modality_weights.take().unwrap_or_default();
         weights.resize(self.batch * step, 0.0);
@@ -358,7 +364,7 @@ impl TerrainModel {
     }
 
     /// The native network, when that is the engine (for benchmarks of its instruction sets).
-    pub fn native(&self) -> Option<&NativeHaptr> {
+    pub fn native(&self) -> Option<&NativeNetwork> {
         match &self.runtime {
             Runtime::Native(native) => Some(native),
             _ => None,
@@ -401,7 +407,7 @@ impl TerrainModel {
         let weights = self.batch * self.metadata.window_length * self.metadata.modalities.len();
         let has_weights = match &self.runtime {
             Runtime::Tract(tract) => tract.has_modality_weights(),
-            Runtime::Native(native) => native.weights().attention.is_some(),
+            Runtime::Native(native) => native.modalities() > 0,
             Runtime::Classical(_) => false,
         };
         InferenceBuffers {
@@ -410,7 +416,7 @@ impl TerrainModel {
                 probabilities: vec![0.0; self.batch * classes],
                 modality_weights: has_weights.then(|| vec![0.0; weights]),
             },
-            scratch: self.native().map(NativeHaptr::scratch),
+            scratch: self.native().map(NativeNetwork::scratch),
         }
     }
 

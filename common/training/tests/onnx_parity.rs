@@ -80,18 +80,7 @@ fn check_parity(architecture: Architecture, mal: bool, parameters: usize) {
                 (other.0.is_some(), other.1.is_some())
             ),
         }
-        if matches!(architecture, Architecture::Haptr2 | Architecture::HaptrV1) {
-            check_native_against_tract(&path, &onnx, &raw, batch);
-        } else {
-            // Not an architecture the native engine implements: auto runs tract, saying why.
-            let auto = TerrainModel::load(&path, batch).unwrap();
-            assert_eq!(auto.engine(), Engine::Tract);
-            assert!(
-                auto.fallback().unwrap().contains("runs HAPTR2 and HAPTR"),
-                "{:?}",
-                auto.fallback()
-            );
-        }
+        check_native_against_tract(&path, &onnx, &raw, batch);
     }
     std::fs::remove_file(&path).unwrap();
 }
@@ -123,11 +112,12 @@ fn check_native_against_tract(path: &std::path::Path, tract: &TerrainModel, raw:
     assert_eq!(got.modality_weights.is_some(), want.modality_weights.is_some());
 }
 
-/// Base and Large (4 and 8 layers of 8 heads of 2 features), with and without the MAL, and a
-/// shape of another data set (QCAT: 22 channels, window 662, 6 classes, two modalities of 12
-/// and 10 channels): the native engine reads each from its file and agrees with tract.
+/// HAPTR2 Base and Large (4 and 8 layers of 8 heads of 2 features), with and without the MAL,
+/// TCN Base (8 levels of 16 channels), and a shape of another data set (QCAT: 22 channels,
+/// window 662, 6 classes, two modalities of 12 and 10 channels) for HAPTR2, the TCN and the
+/// CNN-RNN: the native engine reads each from its file and agrees with tract.
 #[test]
-fn the_native_engine_matches_tract_for_every_haptr2_variant_and_shape() {
+fn the_native_engine_matches_tract_for_every_variant_and_shape() {
     use common::dataset::{ChannelStats, DatasetInfo, Modality, Windowing};
     let putany = small_data().dataset.info;
     let qcat = DatasetInfo {
@@ -140,13 +130,16 @@ fn the_native_engine_matches_tract_for_every_haptr2_variant_and_shape() {
         windowing: Windowing::Contact,
     };
     let cases = [
-        (Variant::Base, true, &putany),
-        (Variant::Large, false, &putany),
-        (Variant::Large, true, &putany),
-        (Variant::Light, true, &qcat),
+        (Architecture::Haptr2, Variant::Base, true, &putany),
+        (Architecture::Haptr2, Variant::Large, false, &putany),
+        (Architecture::Haptr2, Variant::Large, true, &putany),
+        (Architecture::Haptr2, Variant::Light, true, &qcat),
+        (Architecture::Tcn, Variant::Base, false, &putany),
+        (Architecture::Tcn, Variant::Light, false, &qcat),
+        (Architecture::CnnRnn, Variant::Light, false, &qcat),
     ];
-    for (variant, mal, info) in cases {
-        let config = NetworkConfig::for_data(Architecture::Haptr2, variant, mal, info);
+    for (architecture, variant, mal, info) in cases {
+        let config = NetworkConfig::for_data(architecture, variant, mal, info);
         let model = config.init(&Device::flex());
         let channels = info.channel_names.len();
         let normalisation = ChannelStats {
@@ -161,7 +154,12 @@ fn the_native_engine_matches_tract_for_every_haptr2_variant_and_shape() {
             info,
             &normalisation,
         );
-        let path = scratch(&format!("{}-{mal}-{}", variant.name(), info.window_length));
+        let path = scratch(&format!(
+            "{}-{}-{mal}-{}",
+            architecture.model_name(),
+            variant.name(),
+            info.window_length
+        ));
         std::fs::write(&path, export_network(&model, &meta)).unwrap();
         let tract = TerrainModel::load_with(&path, 2, EngineChoice::Tract).unwrap();
         let raw: Vec<f32> = (0..tract.input_len())

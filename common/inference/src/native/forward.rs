@@ -4,13 +4,14 @@
 use pulp::{Simd, WithSimd};
 
 use super::kernels::{
-    Head, add_in_place, add_layer_norm, affine, attend, attend_two, gelu_in_place, softmax_in_place,
+    Head, add_in_place, add_layer_norm, affine, attend, attend_two, gelu_in_place, normalise,
+    softmax_in_place,
 };
 use super::weights::{HaptrWeights, ModalityAttention};
 
 /// Every intermediate value of one window, allocated at load.
 #[derive(Debug, Clone)]
-pub struct Scratch {
+pub struct HaptrScratch {
     /// `L x C`, the z-scored window.
     z: Vec<f32>,
     /// `L x (C + M)`, the encoder's input (z and the attended values).
@@ -40,7 +41,7 @@ pub struct Scratch {
     pooled: Vec<f32>,
 }
 
-impl Scratch {
+impl HaptrScratch {
     pub fn new(w: &HaptrWeights) -> Self {
         let (l, c, m, d) = (w.length, w.channels, w.modalities(), w.width());
         Self {
@@ -68,7 +69,7 @@ impl Scratch {
 /// with the MAL, `modality_weights` (`L x M`).
 pub struct Forward<'a> {
     pub weights: &'a HaptrWeights,
-    pub scratch: &'a mut Scratch,
+    pub scratch: &'a mut HaptrScratch,
     pub window: &'a [f32],
     pub probabilities: &'a mut [f32],
     pub modality_weights: &'a mut [f32],
@@ -87,11 +88,7 @@ impl WithSimd for Forward<'_> {
             modality_weights,
         } = self;
         let (l, c, d) = (w.length, w.channels, w.width());
-        for (z, row) in t.z.chunks_exact_mut(c).zip(window.chunks_exact(c)) {
-            for ((z, &x), (mean, std)) in z.iter_mut().zip(row).zip(w.input_mean.iter().zip(&w.input_std)) {
-                *z = (x - mean) / std;
-            }
-        }
+        normalise(window, &w.input_mean, &w.input_std, &mut t.z);
         let encoder_input: &[f32] = match &w.attention {
             Some(mal) => {
                 modality_attention(s, mal, l, c, t, modality_weights);
@@ -175,7 +172,7 @@ fn modality_attention<S: Simd>(
     mal: &ModalityAttention,
     l: usize,
     c: usize,
-    t: &mut Scratch,
+    t: &mut HaptrScratch,
     weights: &mut [f32],
 ) {
     let m = mal.squeeze.len();

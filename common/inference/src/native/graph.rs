@@ -1,4 +1,5 @@
-//! Reads a HAPTR2 / HAPTR network out of its ONNX graph, node by node, in the order the
+//! Reads a HAPTR2 / HAPTR network out of its ONNX graph (and holds the reader the other
+//! architectures' readers use), node by node, in the order the
 //! training tool's exporter writes it, and refuses any graph that is not exactly that
 //! architecture: each node's operator, its data input (the previous node's output), its
 //! attributes and its initializers' names and shapes are checked, and nothing may be left over.
@@ -22,20 +23,9 @@ pub type Misfit = String;
 
 /// Reads the network of `graph`, whose model file declares `metadata`.
 pub fn read_haptr(graph: &GraphProto, metadata: &ModelMetadata) -> Result<HaptrWeights, Misfit> {
-    if !matches!(metadata.model.as_str(), "haptr2" | "haptr") {
-        return Err(format!(
-            "the native engine runs HAPTR2 and HAPTR, this file is a {} model",
-            metadata.model
-        ));
-    }
     let mut reader = GraphReader::new(graph);
     let (length, channels) = (metadata.window_length, metadata.channel_count());
-
-    let centred = reader.node("Sub", INPUT)?;
-    let input_mean = reader.constant(centred, 1, "input_mean", &[channels])?;
-    let z = reader.node("Div", &out(centred))?;
-    let input_std = reader.constant(z, 1, "input_std", &[channels])?;
-    let z = out(z);
+    let (input_mean, input_std, z) = reader.normalisation(channels)?;
 
     let (attention, encoder_input, encoder_width) = if metadata.modality_attention {
         let (attention, attended) = reader.modality_attention(&z, metadata)?;
@@ -89,23 +79,7 @@ pub fn read_haptr(graph: &GraphProto, metadata: &ModelMetadata) -> Result<HaptrW
             if head_norm.is_some() { "has" } else { "lacks" }
         ));
     }
-    let (classifier, logits) = reader.linear(&x, length)?;
-    if logits != LOGITS || classifier.outputs() != metadata.class_count() {
-        return Err(format!(
-            "the head gives {} values as {logits:?}, expected {} classes as {LOGITS:?}",
-            classifier.outputs(),
-            metadata.class_count()
-        ));
-    }
-    let softmax = reader.node("Softmax", LOGITS)?;
-    reader.expect_int(softmax, "axis", -1)?;
-    if out(softmax) != PROBABILITIES {
-        return Err(format!(
-            "the last Softmax gives {:?}, expected {PROBABILITIES:?}",
-            out(softmax)
-        ));
-    }
-    reader.finish()?;
+    let classifier = reader.head(&x, length, metadata)?;
     Ok(HaptrWeights {
         length,
         channels,
@@ -122,18 +96,18 @@ pub fn read_haptr(graph: &GraphProto, metadata: &ModelMetadata) -> Result<HaptrW
     })
 }
 
-fn out(node: &NodeProto) -> String {
+pub(super) fn out(node: &NodeProto) -> String {
     node.output[0].clone()
 }
 
-struct GraphReader<'a> {
+pub(super) struct GraphReader<'a> {
     nodes: &'a [NodeProto],
     next: usize,
     initializers: HashMap<&'a str, &'a TensorProto>,
 }
 
 impl<'a> GraphReader<'a> {
-    fn new(graph: &'a GraphProto) -> Self {
+    pub(super) fn new(graph: &'a GraphProto) -> Self {
         Self {
             nodes: &graph.node,
             next: 0,
@@ -141,12 +115,12 @@ impl<'a> GraphReader<'a> {
         }
     }
 
-    fn peek_op(&self) -> Option<&'a str> {
+    pub(super) fn peek_op(&self) -> Option<&'a str> {
         self.nodes.get(self.next).map(|n| n.op_type.as_str())
     }
 
     /// The next node, which must be a one-output `op` whose first input is `input`.
-    fn node(&mut self, op: &str, input: &str) -> Result<&'a NodeProto, Misfit> {
+    pub(super) fn node(&mut self, op: &str, input: &str) -> Result<&'a NodeProto, Misfit> {
         let index = self.next;
         let node = self
             .nodes
@@ -166,7 +140,7 @@ impl<'a> GraphReader<'a> {
     }
 
     /// Input `index` of `node`: an f32 initializer named `prefix_N` of shape `dims`.
-    fn constant(
+    pub(super) fn constant(
         &self,
         node: &NodeProto,
         index: usize,
@@ -186,7 +160,7 @@ impl<'a> GraphReader<'a> {
 
     /// Input `index` of `node`: an f32 initializer named `prefix_N` of rank `rank`; returns its
     /// dimensions and values.
-    fn constant_of_rank(
+    pub(super) fn constant_of_rank(
         &self,
         node: &NodeProto,
         index: usize,
@@ -203,11 +177,16 @@ impl<'a> GraphReader<'a> {
         Ok((tensor.dims.iter().map(|&d| d as usize).collect(), floats(tensor)?))
     }
 
-    fn scalar(&self, node: &NodeProto, index: usize, prefix: &str) -> Result<f32, Misfit> {
+    pub(super) fn scalar(&self, node: &NodeProto, index: usize, prefix: &str) -> Result<f32, Misfit> {
         Ok(self.constant(node, index, prefix, &[])?[0])
     }
 
-    fn int_constant(&self, node: &NodeProto, index: usize, prefix: &str) -> Result<Vec<i64>, Misfit> {
+    pub(super) fn int_constant(
+        &self,
+        node: &NodeProto,
+        index: usize,
+        prefix: &str,
+    ) -> Result<Vec<i64>, Misfit> {
         let tensor = self.initializer(node, index, prefix)?;
         if tensor.data_type != DataType::Int64 as i32 || tensor.dims.len() != 1 {
             return Err(format!("{} is not a list of int64", tensor.name));
@@ -253,14 +232,14 @@ impl<'a> GraphReader<'a> {
         Ok(tensor)
     }
 
-    fn attribute(&self, node: &'a NodeProto, name: &str) -> Result<&'a AttributeProto, Misfit> {
+    pub(super) fn attribute(&self, node: &'a NodeProto, name: &str) -> Result<&'a AttributeProto, Misfit> {
         node.attribute
             .iter()
             .find(|a| a.name == name)
             .ok_or_else(|| format!("{} {:?} has no attribute {name}", node.op_type, node.name))
     }
 
-    fn expect_int(&self, node: &'a NodeProto, name: &str, value: i64) -> Result<(), Misfit> {
+    pub(super) fn expect_int(&self, node: &'a NodeProto, name: &str, value: i64) -> Result<(), Misfit> {
         let found = self.attribute(node, name)?.i;
         if found != value {
             return Err(format!(
@@ -271,7 +250,7 @@ impl<'a> GraphReader<'a> {
         Ok(())
     }
 
-    fn expect_ints(&self, node: &'a NodeProto, name: &str, value: &[i64]) -> Result<(), Misfit> {
+    pub(super) fn expect_ints(&self, node: &'a NodeProto, name: &str, value: &[i64]) -> Result<(), Misfit> {
         let found = &self.attribute(node, name)?.ints;
         if found != value {
             return Err(format!(
@@ -282,7 +261,7 @@ impl<'a> GraphReader<'a> {
         Ok(())
     }
 
-    fn finish(&self) -> Result<(), Misfit> {
+    pub(super) fn finish(&self) -> Result<(), Misfit> {
         match self.nodes.get(self.next) {
             None => Ok(()),
             Some(node) => Err(format!(
@@ -294,8 +273,46 @@ impl<'a> GraphReader<'a> {
         }
     }
 
+    /// The graph's first two nodes, `Sub(windows, input_mean)` and `Div(., input_std)`;
+    /// returns the mean, the standard deviation and the z-scored value.
+    pub(super) fn normalisation(&mut self, channels: usize) -> Result<(Vec<f32>, Vec<f32>, String), Misfit> {
+        let centred = self.node("Sub", INPUT)?;
+        let mean = self.constant(centred, 1, "input_mean", &[channels])?;
+        let z = self.node("Div", &out(centred))?;
+        let std = self.constant(z, 1, "input_std", &[channels])?;
+        Ok((mean, std, out(z)))
+    }
+
+    /// The graph's last nodes: the classifier (a Linear of `x`'s `inputs` values to the
+    /// metadata's classes, named `logits`) and its Softmax, named `probabilities`.
+    pub(super) fn head(
+        &mut self,
+        x: &str,
+        inputs: usize,
+        metadata: &ModelMetadata,
+    ) -> Result<Linear, Misfit> {
+        let (classifier, logits) = self.linear(x, inputs)?;
+        if logits != LOGITS || classifier.outputs() != metadata.class_count() {
+            return Err(format!(
+                "the head gives {} values as {logits:?}, expected {} classes as {LOGITS:?}",
+                classifier.outputs(),
+                metadata.class_count()
+            ));
+        }
+        let softmax = self.node("Softmax", LOGITS)?;
+        self.expect_int(softmax, "axis", -1)?;
+        if out(softmax) != PROBABILITIES {
+            return Err(format!(
+                "the last Softmax gives {:?}, expected {PROBABILITIES:?}",
+                out(softmax)
+            ));
+        }
+        self.finish()?;
+        Ok(classifier)
+    }
+
     /// `MatMul(x, weight)` and, if the next node adds a bias to it, `Add(., bias)`.
-    fn linear(&mut self, x: &str, inputs: usize) -> Result<(Linear, String), Misfit> {
+    pub(super) fn linear(&mut self, x: &str, inputs: usize) -> Result<(Linear, String), Misfit> {
         let product = self.node("MatMul", x)?;
         let (dims, weight) = self.constant_of_rank(product, 1, "weight", 2)?;
         if dims[0] != inputs {
@@ -375,7 +392,7 @@ impl<'a> GraphReader<'a> {
         Ok((scale, out(softmax)))
     }
 
-    fn second_input_is(node: &NodeProto, value: &str) -> Result<(), Misfit> {
+    pub(super) fn second_input_is(node: &NodeProto, value: &str) -> Result<(), Misfit> {
         if node.input.get(1).map(String::as_str) != Some(value) || node.input.len() != 2 {
             return Err(format!(
                 "{} {:?} takes {:?}, expected {value:?} second",

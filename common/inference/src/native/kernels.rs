@@ -44,6 +44,31 @@ impl Isa {
         Isa::Portable
     }
 
+    /// The best instruction set whose vectors divide every one of `widths` (a network's
+    /// product widths), or the best one when none does. A product whose width is not a
+    /// multiple of the lanes runs in scalar code ([`affine`]), so a network 8 channels wide
+    /// runs faster with AVX2's 8 lanes than with AVX-512's 16 (measured on the TCN Light:
+    /// 61 us against 144 us p50).
+    pub fn detect_for(widths: &[usize]) -> Self {
+        let all = Self::available();
+        all.iter()
+            .copied()
+            .filter(|isa| !matches!(isa, Isa::Portable))
+            .find(|isa| widths.iter().all(|w| w % isa.lanes() == 0))
+            .unwrap_or(all[0])
+    }
+
+    /// Lanes of one vector.
+    pub fn lanes(self) -> usize {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512(_) => 16,
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma(_) => 8,
+            Isa::Portable => 1,
+        }
+    }
+
     /// Every instruction set this CPU runs, the best first (for tests and benchmarks).
     pub fn available() -> Vec<Isa> {
         let mut all = vec![Self::detect()];
@@ -200,6 +225,14 @@ pub fn affine<S: Simd>(s: S, a: &[f32], linear: &Linear, out: &mut [f32]) {
     let mut row = 0;
     while row + 4 <= rows {
         let mut column = 0;
+        // AVX-512 has 32 registers: 16 accumulators and the 8 loads feeding them fit, and
+        // each broadcast input then serves four multiply-adds instead of two. Measured: the
+        // CNN-RNN (k = 64 to 192) 9 % faster; HAPTR2 Light (k = 16) 8 % slower, its short
+        // sums not paying for 16 accumulators, so it keeps the 4 x 2 blocks.
+        while lanes == 16 && k >= 64 && column + 4 <= vectors {
+            block::<S, 4, 4>(s, a, k, row, w, vectors, column, bias, out);
+            column += 4;
+        }
         while column + 2 <= vectors {
             block::<S, 4, 2>(s, a, k, row, w, vectors, column, bias, out);
             column += 2;
@@ -209,9 +242,17 @@ pub fn affine<S: Simd>(s: S, a: &[f32], linear: &Linear, out: &mut [f32]) {
         }
         row += 4;
     }
+    // Single rows (a GRU step's matrix-vector product, a head): eight accumulators side by
+    // side, since one row has no other independent work to hide the multiply-add latency.
     while row < rows {
-        for column in 0..vectors {
+        let mut column = 0;
+        while column + 8 <= vectors {
+            block::<S, 1, 8>(s, a, k, row, w, vectors, column, bias, out);
+            column += 8;
+        }
+        while column < vectors {
             block::<S, 1, 1>(s, a, k, row, w, vectors, column, bias, out);
+            column += 1;
         }
         row += 1;
     }
@@ -456,6 +497,31 @@ fn attend_fixed<S: Simd, const W: usize, const Q: usize>(
     }
 }
 
+/// `z = (x - mean) / std` per channel of time-major rows (`window` and `z` are
+/// `length x channels`): the graph's input normalisation.
+#[inline(always)]
+pub fn normalise(window: &[f32], mean: &[f32], std: &[f32], z: &mut [f32]) {
+    let channels = mean.len();
+    for (z, row) in z.chunks_exact_mut(channels).zip(window.chunks_exact(channels)) {
+        for ((z, &x), (mean, std)) in z.iter_mut().zip(row).zip(mean.iter().zip(std)) {
+            *z = (x - mean) / std;
+        }
+    }
+}
+
+/// `x = max(x, 0)`, element by element.
+#[inline(always)]
+pub fn relu_in_place<S: Simd>(s: S, x: &mut [f32]) {
+    let (head, tail) = S::as_mut_simd_f32s(x);
+    let zero = s.splat_f32s(0.0);
+    for v in head {
+        *v = s.max_f32s(*v, zero);
+    }
+    for v in tail {
+        *v = v.max(0.0);
+    }
+}
+
 /// Softmax of a short row in place (classes, modalities), in scalar code.
 pub fn softmax_in_place(x: &mut [f32]) {
     let max = x.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
@@ -538,9 +604,34 @@ mod tests {
     }
 
     #[test]
+    fn the_vector_width_is_one_that_divides_the_networks_widths() {
+        let best = Isa::detect();
+        assert_eq!(Isa::detect_for(&[]).name(), best.name());
+        assert_eq!(Isa::detect_for(&[64, 288]).name(), best.name());
+        // 8 wide: AVX2 where the CPU has it (AVX-512's 16 lanes would leave it scalar).
+        let eight = Isa::detect_for(&[8, 128]);
+        assert_eq!(8 % eight.lanes(), 0, "{}", eight.name());
+        if let Some(avx2) = Isa::available().into_iter().find(|i| i.lanes() == 8) {
+            assert_eq!(eight.name(), avx2.name());
+        }
+        // Nothing divides 25: the best one, whose products then take the scalar path.
+        assert_eq!(Isa::detect_for(&[25, 128]).name(), best.name());
+    }
+
+    #[test]
     fn affine_matches_the_plain_product_for_every_blocking_remainder() {
         on_every_isa(|isa| {
-            for (rows, k, n) in [(160, 16, 48), (7, 5, 16), (3, 128, 16), (5, 3, 8), (6, 4, 3)] {
+            for (rows, k, n) in [
+                (160, 16, 48),
+                (7, 5, 16),
+                (3, 128, 16),
+                (5, 3, 8),
+                (6, 4, 3),
+                (1, 96, 288),
+                (3, 7, 160),
+                (9, 64, 64),
+                (5, 192, 288),
+            ] {
                 let a: Vec<f32> = (0..rows * k)
                     .map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0)
                     .collect();

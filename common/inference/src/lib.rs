@@ -61,6 +61,8 @@ pub enum ModelError {
     Tract { path: PathBuf, reason: String },
     #[error("{path}: the native engine cannot run this file: {reason}")]
     NativeUnsupported { path: PathBuf, reason: String },
+    #[error("{path}: tract runs this file faster than the native engine: {reason}")]
+    NativeSlower { path: PathBuf, reason: String },
     #[error(
         "{path}: the native engine differs from tract by {difference:e} on the load-time check windows (allowed {PARITY_TOLERANCE:e}); not using it"
     )]
@@ -264,7 +266,14 @@ impl TerrainModel {
                 path: path.to_owned(),
                 reason,
             })
-            .and_then(|native| model.check_native(native));
+            .and_then(|native| model.check_native(native))
+            .and_then(|native| match (choice, native.slower_than_tract()) {
+                (EngineChoice::Auto, Some(reason)) => Err(ModelError::NativeSlower {
+                    path: path.to_owned(),
+                    reason,
+                }),
+                _ => Ok(native),
+            });
         match (native, choice) {
             (Ok(native), _) => model.runtime = Runtime::Native(native),
             (Err(err), EngineChoice::Auto) => model.fallback = Some(err.to_string()),

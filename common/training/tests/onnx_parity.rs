@@ -113,7 +113,7 @@ fn check_native_against_tract(path: &std::path::Path, tract: &TerrainModel, raw:
 }
 
 /// HAPTR2 Base and Large (4 and 8 layers of 8 heads of 2 features), with and without the MAL,
-/// TCN Base (8 levels of 16 channels), and a shape of another data set (QCAT: 22 channels,
+/// TCN Base and Large (8 levels of 16 channels, 16 of 25), and a shape of another data set (QCAT: 22 channels,
 /// window 662, 6 classes, two modalities of 12 and 10 channels) for HAPTR2, the TCN and the
 /// CNN-RNN: the native engine reads each from its file and agrees with tract.
 #[test]
@@ -135,6 +135,7 @@ fn the_native_engine_matches_tract_for_every_variant_and_shape() {
         (Architecture::Haptr2, Variant::Large, true, &putany),
         (Architecture::Haptr2, Variant::Light, true, &qcat),
         (Architecture::Tcn, Variant::Base, false, &putany),
+        (Architecture::Tcn, Variant::Large, false, &putany),
         (Architecture::Tcn, Variant::Light, false, &qcat),
         (Architecture::CnnRnn, Variant::Light, false, &qcat),
     ];
@@ -166,6 +167,24 @@ fn the_native_engine_matches_tract_for_every_variant_and_shape() {
             .map(|i| ((i * 7919) % 1000) as f32 / 100.0 - 5.0)
             .collect();
         check_native_against_tract(&path, &tract, &raw, 2);
+        // TCN Large is 25 channels wide, which no vector width divides: asked for, the native
+        // engine runs it; auto runs tract, which is faster there, and says so.
+        let auto = TerrainModel::load(&path, 2).unwrap();
+        let scalar_tcn = architecture == Architecture::Tcn && variant == Variant::Large;
+        let cnn_rnn_without_avx512 = architecture == Architecture::CnnRnn
+            && !terrain_inference::native::Isa::available()
+                .iter()
+                .any(|isa| isa.lanes() == 16);
+        if scalar_tcn || cnn_rnn_without_avx512 {
+            assert_eq!(auto.engine(), Engine::Tract);
+            assert!(
+                auto.fallback().unwrap().contains("faster than the native engine"),
+                "{:?}",
+                auto.fallback()
+            );
+        } else {
+            assert_eq!(auto.engine(), Engine::Native, "{:?}", auto.fallback());
+        }
         std::fs::remove_file(&path).unwrap();
     }
 }

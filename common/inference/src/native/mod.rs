@@ -110,6 +110,30 @@ impl NativeNetwork {
         self.isa
     }
 
+    /// Why `auto` runs tract rather than this network natively: where the native engine was
+    /// measured no more than 1.5x faster than tract (README, "Engines"). A TCN whose widths
+    /// no vector width divides runs its products in scalar code (TCN Large, 25 wide: 1.4x
+    /// slower than tract); the CNN-RNN without AVX-512 was 1.0-1.2x tract's speed.
+    pub fn slower_than_tract(&self) -> Option<String> {
+        let widths = self.weights.product_widths();
+        let lanes = self.isa.lanes();
+        match &self.weights {
+            NativeWeights::Haptr(_) => None,
+            NativeWeights::Tcn(_) => widths.iter().find(|&&w| w % lanes != 0).map(|w| {
+                format!(
+                    "its width {w} is no multiple of the {lanes} lanes of {}, so the native products would run in scalar code, slower than tract",
+                    self.isa.name()
+                )
+            }),
+            NativeWeights::CnnRnn(_) => (lanes < 16).then(|| {
+                format!(
+                    "on {} the native CNN-RNN is not 1.5x faster than tract (it is with AVX-512)",
+                    self.isa.name()
+                )
+            }),
+        }
+    }
+
     pub fn weights(&self) -> &NativeWeights {
         &self.weights
     }

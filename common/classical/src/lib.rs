@@ -177,6 +177,54 @@ impl FeatureTransform<'_> {
     }
 }
 
+/// ROCKET's features of kernels `range` only, on every channel, into `out` (`2 x range.len()
+/// x channels` values) in the whole transform's order (channel by channel, two per kernel):
+/// for fitting the head a block of kernels at a time.
+pub fn rocket_kernels_into(
+    kernels: &RocketKernels,
+    channels: usize,
+    window: &[f32],
+    range: std::ops::Range<usize>,
+    out: &mut [f32],
+) {
+    simd::wide(RocketBlock {
+        kernels,
+        channels,
+        window,
+        range,
+        out,
+    })
+}
+
+struct RocketBlock<'a> {
+    kernels: &'a RocketKernels,
+    channels: usize,
+    window: &'a [f32],
+    range: std::ops::Range<usize>,
+    out: &'a mut [f32],
+}
+
+impl simd::WithSimd for RocketBlock<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: simd::Simd>(self, s: S) {
+        let RocketBlock {
+            kernels,
+            channels,
+            window,
+            range,
+            out,
+        } = self;
+        let (per_channel, width) = (kernels.features_per_channel(), 2 * range.len());
+        let first = 2 * range.start;
+        kernels.transform_kernels(s, window, channels, range, &mut |f, v| {
+            let channel = f / per_channel;
+            out[channel * width + f - channel * per_channel - first] = v;
+        })
+    }
+}
+
 /// One window's features, compiled for the CPU's vectors (see [`simd`]).
 struct Features<'a> {
     transform: FeatureTransform<'a>,

@@ -114,18 +114,31 @@ impl RocketKernels {
         channels: usize,
         sink: &mut impl FnMut(usize, f32),
     ) {
+        self.transform_kernels(s, window, channels, 0..self.count(), sink)
+    }
+
+    /// The features of kernels `kernels` only, on every channel, with their indices in the
+    /// whole transform (fitting the head a block of kernels at a time).
+    pub fn transform_kernels<S: Simd>(
+        &self,
+        s: S,
+        window: &[f32],
+        channels: usize,
+        kernels: std::ops::Range<usize>,
+        sink: &mut impl FnMut(usize, f32),
+    ) {
         let length = self.input_length;
         // Paddings are below `length` (see `validate`): pad every series by `length` zeros each
         // side once, so that the inner loops need no bounds logic, plus one block, which the last
         // (partial) block of outputs reads past the end.
         let mut padded = vec![0f32; 3 * length + MAX_BLOCK];
-        let mut feature = 0;
+        let first_weight: usize = self.lengths[..kernels.start].iter().sum();
         for channel in 0..channels {
             for (t, value) in padded[length..2 * length].iter_mut().enumerate() {
                 *value = window[t * channels + channel];
             }
-            let mut weights_start = 0;
-            for k in 0..self.count() {
+            let mut weights_start = first_weight;
+            for k in kernels.clone() {
                 let (kernel_length, dilation, padding) =
                     (self.lengths[k], self.dilations[k], self.paddings[k]);
                 let weights = &self.weights[weights_start..weights_start + kernel_length];
@@ -140,9 +153,9 @@ impl RocketKernels {
                     self.biases[k],
                     outputs,
                 );
+                let feature = 2 * (channel * self.count() + k);
                 sink(feature, positive as f32 / outputs as f32);
                 sink(feature + 1, max);
-                feature += 2;
             }
         }
     }

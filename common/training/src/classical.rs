@@ -15,7 +15,8 @@ use terrain_classical::{
     Band, ClassicalModel, DtwKnn, FeatureTransform, MiniRocketClassifier, Rocket, RocketKernels,
 };
 
-use crate::ridge::{default_penalties, fit_ridge};
+use crate::ridge::{FeatureColumns, default_penalties, fit_ridge, fit_ridge_columns};
+use crate::rocket_columns::RocketColumns;
 
 /// Which classical model, with its settings.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -77,11 +78,7 @@ pub fn fit_classical(
         ),
         ClassicalSpec::Rocket { kernels, seed } => {
             let kernels = RocketKernels::generate(kernels, info.window_length, seed);
-            let transform = FeatureTransform::Rocket {
-                kernels: &kernels,
-                channels: shape.1,
-            };
-            let (features, fit) = transform_and_fit(transform, &windows, shape, &labels, classes, progress)?;
+            let (features, fit) = fit_rocket_head(&kernels, shape.1, &windows, &labels, classes, progress)?;
             let model = ClassicalModel::Rocket(Rocket {
                 kernels,
                 channels: shape.1,
@@ -117,6 +114,35 @@ pub fn fit_classical(
             seconds: started.elapsed().as_secs_f64(),
         },
     ))
+}
+
+/// ROCKET's head, fitted on its features a block of kernels at a time (see
+/// [`RocketColumns`]); a progress bar over the blocks, each computed twice.
+fn fit_rocket_head(
+    kernels: &RocketKernels,
+    channels: usize,
+    windows: &[f32],
+    labels: &[u16],
+    classes: usize,
+    progress: bool,
+) -> Result<(usize, crate::ridge::RidgeFit), String> {
+    let bar = if progress {
+        ProgressBar::new(0)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} feature blocks computed, ETA {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let columns = RocketColumns::new(kernels, channels, windows, bar.clone());
+    bar.set_length(2 * columns.blocks().len() as u64);
+    let fit = fit_ridge_columns(&columns, labels, classes, &default_penalties())?;
+    bar.finish_and_clear();
+    Ok((columns.features(), fit))
 }
 
 /// Transforms every training window (a progress bar over them) and fits the ridge head.

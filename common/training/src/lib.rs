@@ -14,6 +14,7 @@ pub mod onnx_export;
 pub mod paper;
 pub mod plots;
 pub mod ridge;
+pub mod rocket_columns;
 pub mod table;
 pub mod tcn;
 pub mod train;

@@ -10,7 +10,8 @@
 //! `H = A diag(l / (l + a)) A^T`, `W = Z^T A diag(1 / (l + a)) A^T Y`. faer does the dense
 //! algebra.
 
-use faer::{Mat, Side};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, Par, Side};
 use terrain_classical::LinearHead;
 
 /// The penalties searched: `logspace(-3, 3, 10)`, as the paper's ROCKET.
@@ -27,6 +28,52 @@ pub struct RidgeFit {
     pub loo_errors: Vec<(f64, f64)>,
 }
 
+/// The feature matrix as the fit reads it: a block of columns at a time, every window's
+/// values of those features. A transform with many features (ROCKET: 120,000 on six channels)
+/// recomputes its blocks when asked instead of holding all `n x p` values: with `n <= p` the
+/// fit keeps only the `n x n` Gram matrix and one block, and reads every block twice (the Gram
+/// matrix, then the weights).
+pub trait FeatureColumns: Sync {
+    fn windows(&self) -> usize;
+    fn features(&self) -> usize;
+    /// The blocks, each a list of feature indices; together every feature once.
+    fn blocks(&self) -> Vec<Vec<usize>>;
+    /// The values of block `block`'s features for every window, row-major
+    /// `windows x blocks()[block].len()`.
+    fn block(&self, block: usize, features: &[usize], out: &mut [f32]);
+}
+
+/// A feature matrix already in memory (row-major `windows x p`), one block.
+pub struct StoredFeatures<'a> {
+    pub values: &'a [f32],
+    pub p: usize,
+}
+
+impl FeatureColumns for StoredFeatures<'_> {
+    fn windows(&self) -> usize {
+        self.values.len() / self.p.max(1)
+    }
+
+    fn features(&self) -> usize {
+        self.p
+    }
+
+    fn blocks(&self) -> Vec<Vec<usize>> {
+        vec![(0..self.p).collect()]
+    }
+
+    fn block(&self, _: usize, features: &[usize], out: &mut [f32]) {
+        for (row, values) in out
+            .chunks_exact_mut(features.len())
+            .zip(self.values.chunks_exact(self.p))
+        {
+            for (o, &f) in row.iter_mut().zip(features) {
+                *o = values[f];
+            }
+        }
+    }
+}
+
 /// Fits the head on `features` (row-major `windows x p`) with `labels` in `0..classes`.
 pub fn fit_ridge(
     features: &[f32],
@@ -35,35 +82,81 @@ pub fn fit_ridge(
     classes: usize,
     penalties: &[f64],
 ) -> Result<RidgeFit, String> {
-    let n = labels.len();
-    if n < 2 || p == 0 || features.len() != n * p {
+    if p == 0 || features.len() != labels.len() * p {
         return Err(format!(
-            "{} feature values for {n} windows of {p} features",
-            features.len()
+            "{} feature values for {} windows of {p} features",
+            features.len(),
+            labels.len()
+        ));
+    }
+    fit_ridge_columns(
+        &StoredFeatures { values: features, p },
+        labels,
+        classes,
+        penalties,
+    )
+}
+
+/// Block `block`'s values (`windows x features.len()`) into `scratch`.
+fn read_block<'s>(
+    columns: &impl FeatureColumns,
+    block: usize,
+    features: &[usize],
+    scratch: &'s mut Vec<f32>,
+) -> &'s [f32] {
+    scratch.resize(columns.windows() * features.len(), 0.0);
+    columns.block(block, features, scratch);
+    scratch
+}
+
+/// Population mean and standard deviation (in f64; a constant feature keeps std 1) of each
+/// of a block's `features` over its `values`, into `mean` and `std` (indexed by feature).
+fn statistics(values: &[f32], features: &[usize], mean: &mut [f64], std: &mut [f64]) {
+    let width = features.len();
+    let n = (values.len() / width) as f64;
+    for (j, &f) in features.iter().enumerate() {
+        let (mut sum, mut square) = (0f64, 0f64);
+        for row in values.chunks_exact(width) {
+            let v = f64::from(row[j]);
+            sum += v;
+            square += v * v;
+        }
+        let m = sum / n;
+        let var = (square / n - m * m).max(0.0);
+        mean[f] = m;
+        std[f] = if var > 1e-12 { var.sqrt() } else { 1.0 };
+    }
+}
+
+/// A block's `values` standardised, in f64 (`windows x features.len()`).
+fn standardised(values: &[f32], features: &[usize], mean: &[f64], std: &[f64]) -> Mat<f64> {
+    let width = features.len();
+    Mat::<f64>::from_fn(values.len() / width, width, |i, j| {
+        let f = features[j];
+        (f64::from(values[i * width + j]) - mean[f]) / std[f]
+    })
+}
+
+/// [`fit_ridge`] on features read a block of columns at a time (see [`FeatureColumns`]).
+pub fn fit_ridge_columns(
+    columns: &impl FeatureColumns,
+    labels: &[u16],
+    classes: usize,
+    penalties: &[f64],
+) -> Result<RidgeFit, String> {
+    let (n, p) = (labels.len(), columns.features());
+    if n < 2 || p == 0 || columns.windows() != n {
+        return Err(format!(
+            "features of {} windows, {p} each, for {n} labels",
+            columns.windows()
         ));
     }
     if classes < 2 {
         return Err(format!("{classes} classes"));
     }
-    // Standardise (population statistics, in f64); a constant feature keeps std 1.
-    let mut mean = vec![0f64; p];
-    let mut square = vec![0f64; p];
-    for row in features.chunks(p) {
-        for (f, &v) in row.iter().enumerate() {
-            mean[f] += f64::from(v);
-            square[f] += f64::from(v) * f64::from(v);
-        }
-    }
-    let std: Vec<f64> = mean
-        .iter_mut()
-        .zip(&square)
-        .map(|(m, s)| {
-            *m /= n as f64;
-            let var = (s / n as f64 - *m * *m).max(0.0);
-            if var > 1e-12 { var.sqrt() } else { 1.0 }
-        })
-        .collect();
-    let z = Mat::<f64>::from_fn(n, p, |i, f| (f64::from(features[i * p + f]) - mean[f]) / std[f]);
+    let blocks = columns.blocks();
+    let mut scratch = Vec::new();
+    let (mut mean, mut std) = (vec![0f64; p], vec![1f64; p]);
     // Targets +1 / -1, centred (the intercept is their mean).
     let target = |i: usize, c: usize| if usize::from(labels[i]) == c { 1.0 } else { -1.0 };
     let intercepts: Vec<f64> = (0..classes)
@@ -71,15 +164,32 @@ pub fn fit_ridge(
         .collect();
     let y = Mat::<f64>::from_fn(n, classes, |i, c| target(i, c) - intercepts[c]);
 
+    // `z` is kept whole only when p < n (its p x p Gram matrix is then the smaller one).
+    let mut z = None;
     let (basis, eigenvalues) = if n <= p {
-        let gram = &z * z.transpose();
+        let mut gram = Mat::<f64>::zeros(n, n);
+        for (b, features) in blocks.iter().enumerate() {
+            let values = read_block(columns, b, features, &mut scratch);
+            statistics(values, features, &mut mean, &mut std);
+            let zb = standardised(values, features, &mean, &std);
+            matmul(&mut gram, Accum::Add, &zb, zb.transpose(), 1.0, Par::Seq);
+        }
         let eigen = gram
             .self_adjoint_eigen(Side::Lower)
             .map_err(|e| format!("eigendecomposition: {e:?}"))?;
         let values: Vec<f64> = eigen.S().column_vector().iter().map(|&l| l.max(0.0)).collect();
         (eigen.U().to_owned(), values)
     } else {
-        let gram = z.transpose() * &z;
+        let mut whole = Mat::<f64>::zeros(n, p);
+        for (b, features) in blocks.iter().enumerate() {
+            let values = read_block(columns, b, features, &mut scratch);
+            statistics(values, features, &mut mean, &mut std);
+            let zb = standardised(values, features, &mean, &std);
+            for (j, &f) in features.iter().enumerate() {
+                whole.col_mut(f).copy_from(zb.col(j));
+            }
+        }
+        let gram = whole.transpose() * &whole;
         let eigen = gram
             .self_adjoint_eigen(Side::Lower)
             .map_err(|e| format!("eigendecomposition: {e:?}"))?;
@@ -88,9 +198,10 @@ pub fn fit_ridge(
         let kept: Vec<usize> = (0..p)
             .filter(|&j| eigen.S().column_vector()[j] > largest * 1e-12)
             .collect();
-        let zv = &z * eigen.U();
+        let zv = &whole * eigen.U();
         let values: Vec<f64> = kept.iter().map(|&j| eigen.S().column_vector()[j]).collect();
         let basis = Mat::<f64>::from_fn(n, kept.len(), |i, k| zv[(i, kept[k])] / values[k].sqrt());
+        z = Some(whole);
         (basis, values)
     };
     let projected = basis.transpose() * &y;
@@ -121,15 +232,31 @@ pub fn fit_ridge(
         .min_by(|a, b| a.1.total_cmp(&b.1))
         .expect("at least one penalty");
 
+    // W = Z^T M with M = A diag(1 / (l + a)) A^T Y, block by block when Z is not kept.
     let scaled = Mat::<f64>::from_fn(r, classes, |j, c| projected[(j, c)] / (eigenvalues[j] + penalty));
-    let weights = z.transpose() * (&basis * &scaled);
+    let m = &basis * &scaled;
+    let mut weights = vec![0f32; classes * p];
+    let mut place = |features: &[usize], wb: &Mat<f64>| {
+        for (j, &f) in features.iter().enumerate() {
+            for c in 0..classes {
+                weights[c * p + f] = wb[(j, c)] as f32;
+            }
+        }
+    };
+    match &z {
+        Some(whole) => place(&(0..p).collect::<Vec<_>>(), &(whole.transpose() * &m)),
+        None => {
+            for (b, features) in blocks.iter().enumerate() {
+                let values = read_block(columns, b, features, &mut scratch);
+                let zb = standardised(values, features, &mean, &std);
+                place(features, &(zb.transpose() * &m));
+            }
+        }
+    }
     let head = LinearHead::new(
         mean.iter().map(|&m| m as f32).collect(),
         std.iter().map(|&s| s as f32).collect(),
-        (0..classes)
-            .flat_map(|c| (0..p).map(move |f| (c, f)))
-            .map(|(c, f)| weights[(f, c)] as f32)
-            .collect(),
+        weights,
         intercepts.iter().map(|&b| b as f32).collect(),
     )?;
     Ok(RidgeFit {

@@ -11,7 +11,7 @@
 //! algebra.
 
 use faer::linalg::matmul::matmul;
-use faer::{Accum, Mat, Par, Side};
+use faer::{Accum, Mat, Side};
 use terrain_classical::LinearHead;
 
 /// The penalties searched: `logspace(-3, 3, 10)`, as the paper's ROCKET.
@@ -172,7 +172,16 @@ pub fn fit_ridge_columns(
             let values = read_block(columns, b, features, &mut scratch);
             statistics(values, features, &mut mean, &mut std);
             let zb = standardised(values, features, &mean, &std);
-            matmul(&mut gram, Accum::Add, &zb, zb.transpose(), 1.0, Par::Seq);
+            // In place: `gram += zb zb^T` with an n x n temporary would double the memory. The
+            // threads faer uses for its other products (`*` takes the global setting).
+            matmul(
+                &mut gram,
+                Accum::Add,
+                &zb,
+                zb.transpose(),
+                1.0,
+                faer::get_global_parallelism(),
+            );
         }
         let eigen = gram
             .self_adjoint_eigen(Side::Lower)

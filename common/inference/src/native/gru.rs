@@ -87,24 +87,18 @@ fn step<S: Simd>(s: S, x: &[f32], r: &[f32], state: &mut [f32]) {
     let h = state.len();
     let (xz, xr, xh) = (&x[..h], &x[h..2 * h], &x[2 * h..]);
     let (rz, rr, rh) = (&r[..h], &r[h..2 * h], &r[2 * h..]);
-    if h % lanes::<S>() == 0 {
-        let [xz, xr, xh, rz, rr, rh] = [xz, xr, xh, rz, rr, rh].map(|a| S::as_simd_f32s(a).0);
-        let (state, _) = S::as_mut_simd_f32s(state);
-        for (i, h) in state.iter_mut().enumerate() {
-            let z = sigmoid(s, s.add_f32s(xz[i], rz[i]));
-            let reset = sigmoid(s, s.add_f32s(xr[i], rr[i]));
-            let n = tanh(s, s.mul_add_e_f32s(reset, rh[i], xh[i]));
-            // (1 - z) n + z h = n + z (h - n).
-            *h = s.mul_add_e_f32s(z, s.sub_f32s(*h, n), n);
-        }
-    } else {
-        let scalar = pulp::Scalar::new();
-        for i in 0..h {
-            let z = sigmoid(scalar, xz[i] + rz[i]);
-            let reset = sigmoid(scalar, xr[i] + rr[i]);
-            let n = tanh(scalar, reset.mul_add(rh[i], xh[i]));
-            state[i] = z.mul_add(state[i] - n, n);
-        }
+    if h % lanes::<S>() != 0 {
+        // The same code on single lanes (the scalar "vectors" divide every width).
+        return step(pulp::Scalar::new(), x, r, state);
+    }
+    let [xz, xr, xh, rz, rr, rh] = [xz, xr, xh, rz, rr, rh].map(|a| S::as_simd_f32s(a).0);
+    let (state, _) = S::as_mut_simd_f32s(state);
+    for (i, h) in state.iter_mut().enumerate() {
+        let z = sigmoid(s, s.add_f32s(xz[i], rz[i]));
+        let reset = sigmoid(s, s.add_f32s(xr[i], rr[i]));
+        let n = tanh(s, s.mul_add_e_f32s(reset, rh[i], xh[i]));
+        // (1 - z) n + z h = n + z (h - n).
+        *h = s.mul_add_e_f32s(z, s.sub_f32s(*h, n), n);
     }
 }
 

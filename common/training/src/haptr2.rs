@@ -7,12 +7,14 @@
 use std::ops::Range;
 
 use burn::module::Param;
-use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
+use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig};
 use burn::nn::{
     BatchNorm, BatchNormConfig, Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig,
 };
 use burn::prelude::*;
 use burn::tensor::activation::{gelu, softmax};
+
+use crate::fused_attention::fused_attention;
 
 /// Width of the signal encoder and transformer in every variant.
 pub const MODEL_WIDTH: usize = 16;
@@ -333,9 +335,7 @@ impl Haptr2 {
             None => (x, None),
         };
         let encoded = self.embedding_norm.forward(self.embedding.forward(input)) + self.positions.value();
-        let encoded = self
-            .final_norm
-            .forward(self.encoder.forward(TransformerEncoderInput::new(encoded)));
+        let encoded = self.final_norm.forward(encode(&self.encoder, encoded));
         // Feature-wise average pooling: one value per time step.
         let pooled: Tensor<2> = encoded.mean_dim(2).squeeze_dim(2);
         let pooled = match &self.head_norm {
@@ -348,6 +348,29 @@ impl Haptr2 {
             modality_weights,
         }
     }
+}
+
+/// burn's post-norm `TransformerEncoder::forward`, layer for layer on its own weights, with
+/// the self-attention core (scores, softmax, dropout on the weights, values) as one fused
+/// operation: that core was most of a training step (profiled: the weights' dropout mask alone
+/// a third), and the weights, checkpoints and ONNX export stay burn's.
+fn encode(encoder: &TransformerEncoder, mut x: Tensor<3>) -> Tensor<3> {
+    for layer in &encoder.layers {
+        debug_assert!(!layer.norm_first, "HAPTR's encoder is post-norm");
+        let mha = &layer.mha;
+        let context = fused_attention(
+            mha.query.forward(x.clone()),
+            mha.key.forward(x.clone()),
+            mha.value.forward(x.clone()),
+            mha.n_heads,
+            &mha.dropout,
+        );
+        let attended = mha.output.forward(context);
+        x = layer.norm_1.forward(x + layer.dropout.forward(attended));
+        let fed = layer.pwff.forward(x.clone());
+        x = layer.norm_2.forward(x + layer.dropout.forward(fed));
+    }
+    x
 }
 
 #[cfg(test)]
@@ -373,6 +396,26 @@ mod tests {
         }
         .init(&Device::flex())
         .parameter_count()
+    }
+
+    #[test]
+    fn the_encoder_with_fused_attention_equals_burns() {
+        use burn::nn::transformer::TransformerEncoderInput;
+        let device = Device::flex();
+        device.seed(1);
+        let encoder = TransformerEncoderConfig::new(MODEL_WIDTH, FEED_FORWARD, 4, 2)
+            .with_dropout(DROPOUT)
+            .with_layer_norm_eps(NORM_EPSILON)
+            .init(&device);
+        let x = Tensor::<3>::random(
+            [3, 20, MODEL_WIDTH],
+            burn::tensor::Distribution::Normal(0.0, 1.0),
+            &device,
+        );
+        let ours = encode(&encoder, x.clone());
+        let burns = encoder.forward(TransformerEncoderInput::new(x));
+        ours.into_data()
+            .assert_approx_eq::<f32>(&burns.into_data(), burn::tensor::Tolerance::absolute(1e-5));
     }
 
     #[test]

@@ -3,11 +3,13 @@
 //! ROCKET, MiniRocket), and evaluation through the classifier's runtime. Only this crate links
 //! burn.
 
+pub mod attention_kernel;
 pub mod bench;
 pub mod classical;
 pub mod cnn_rnn;
 pub mod commands;
 pub mod cv;
+pub mod fused_attention;
 pub mod haptr2;
 pub mod network;
 pub mod onnx_export;

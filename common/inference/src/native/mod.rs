@@ -23,7 +23,8 @@ mod tcn;
 mod weights;
 
 pub use cnn_rnn::CnnRnnWeights;
-pub use kernels::Isa;
+// The vector exp is shared with the training tool's fused attention (`terrain-training`).
+pub use kernels::{Isa, exp, lanes};
 pub use tcn::TcnWeights;
 pub use weights::HaptrWeights;
 

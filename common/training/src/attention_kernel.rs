@@ -9,14 +9,15 @@
 //! scores of one query are a row of `length` values that never leave registers and a small
 //! buffer, the probabilities are recomputed in the backward pass from the row's log-sum-exp (as
 //! flash attention does) instead of being stored, and the dropout mask is a hash of the element's
-//! position and a seed, so the backward pass regenerates the mask the forward pass used.
+//! position and a seed ([`DropoutMask`]), so the backward pass regenerates the mask the forward
+//! pass used.
 //!
-//! Dropout follows PyTorch and burn: an element is kept with probability `keep` and then scaled
-//! by `1 / keep`.
 
 use pulp::{Simd, WithSimd};
 use rayon::prelude::*;
 use terrain_inference::native::{Isa, exp, lanes};
+
+use crate::dropout::DropoutMask;
 
 /// Rows are padded to a multiple of the widest vector (AVX-512's 16 lanes) so that every
 /// instruction set runs whole vectors; padded keys get a score of -inf's stand-in and a mask of 0.
@@ -54,80 +55,13 @@ impl AttentionShape {
     }
 }
 
-/// Dropout on the attention weights: keep probability and the seed of this call's mask.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AttentionDropout {
-    pub keep: f32,
-    pub seed: u64,
-}
-
-impl AttentionDropout {
-    /// No dropout (evaluation, or a probability of 0).
-    pub const NONE: AttentionDropout = AttentionDropout { keep: 1.0, seed: 0 };
-
-    /// The mask's threshold on a 32-bit hash: kept when the hash is below it.
-    fn threshold(&self) -> u64 {
-        (f64::from(self.keep) * 4_294_967_296.0) as u64
-    }
-
-    /// The seed of the (window, head) pair `tile`, so that every pair draws its own mask.
-    fn tile_seed(&self, tile: usize) -> u32 {
-        let mixed = splitmix64(self.seed ^ (tile as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        (mixed >> 32) as u32 ^ mixed as u32
-    }
-
-    /// The factor of the weight of key `key` for query `query` in tile `tile`: 0 when dropped,
-    /// `1 / keep` when kept (public for the tests that build the same mask by other means).
-    pub fn factor(&self, tile: usize, length: usize, query: usize, key: usize) -> f32 {
-        let mut row = vec![0.0; length.div_ceil(PAD) * PAD];
-        self.row_factors(self.tile_seed(tile), query * length, length, &mut row);
-        row[key]
-    }
-
-    /// The factors of one query's row (`row[key]`, padded keys 0).
-    #[inline(always)]
-    fn row_factors(&self, tile_seed: u32, first: usize, length: usize, row: &mut [f32]) {
-        if self.keep >= 1.0 {
-            row[..length].fill(1.0);
-            row[length..].fill(0.0);
-            return;
-        }
-        let (threshold, scale) = (self.threshold(), 1.0 / self.keep);
-        // Plain code the compiler vectorises (32-bit multiplies and shifts) inside the
-        // instruction set's function.
-        for (key, factor) in row[..length].iter_mut().enumerate() {
-            let kept = u64::from(hash32((first + key) as u32 ^ tile_seed)) < threshold;
-            *factor = if kept { scale } else { 0.0 };
-        }
-        row[length..].fill(0.0);
-    }
-}
-
-/// MurmurHash3's 32-bit finaliser: every input bit flips about half the output bits.
-#[inline(always)]
-fn hash32(x: u32) -> u32 {
-    let mut h = x.wrapping_mul(0x9E37_79B1);
-    h ^= h >> 16;
-    h = h.wrapping_mul(0x85EB_CA6B);
-    h ^= h >> 13;
-    h = h.wrapping_mul(0xC2B2_AE35);
-    h ^ (h >> 16)
-}
-
-fn splitmix64(x: u64) -> u64 {
-    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// `out = dropout(softmax(q k^T / sqrt(head_width))) v` per head; `lse` gets each row's
 /// log-sum-exp of the scaled scores for [`backward`]. (Window, head) pairs are shared out over
 /// rayon's threads; each writes only its own rows, so the result does not depend on the
 /// thread count.
 pub fn forward(
     shape: AttentionShape,
-    dropout: AttentionDropout,
+    dropout: DropoutMask,
     q: &[f32],
     k: &[f32],
     v: &[f32],
@@ -167,7 +101,7 @@ pub fn forward(
 #[allow(clippy::too_many_arguments)]
 pub fn backward(
     shape: AttentionShape,
-    dropout: AttentionDropout,
+    dropout: DropoutMask,
     q: &[f32],
     k: &[f32],
     v: &[f32],
@@ -327,7 +261,7 @@ fn scores<S: Simd>(s: S, query: &[f32], keys: &[f32], length: usize, row: &mut [
 
 struct ForwardTile<'a> {
     shape: AttentionShape,
-    dropout: AttentionDropout,
+    dropout: DropoutMask,
     index: usize,
     q: &'a [f32],
     tile: &'a mut Tile,
@@ -346,7 +280,7 @@ impl WithSimd for ForwardTile<'_> {
             tile,
         } = self;
         let (length, d, padded) = (shape.length, shape.head_width, shape.padded());
-        let tile_seed = dropout.tile_seed(index);
+        let tile_seed = dropout.stream_seed(index);
         let mut result = TileResult {
             rows: vec![0.0; length * d],
             lse: vec![0.0; length],
@@ -355,7 +289,7 @@ impl WithSimd for ForwardTile<'_> {
         for i in 0..length {
             scaled_query(shape, index, q, i, &mut query);
             scores(s, &query, &tile.keys, length, &mut tile.row);
-            dropout.row_factors(tile_seed, i * length, length, &mut tile.factors);
+            dropout.fill_row(tile_seed, i * length, length, &mut tile.factors);
             let (row, _) = S::as_mut_simd_f32s(&mut tile.row);
             let mut max = s.splat_f32s(f32::MIN);
             for &score in row.iter() {
@@ -390,7 +324,7 @@ impl WithSimd for ForwardTile<'_> {
 
 struct BackwardTile<'a> {
     shape: AttentionShape,
-    dropout: AttentionDropout,
+    dropout: DropoutMask,
     index: usize,
     q: &'a [f32],
     out: &'a [f32],
@@ -417,7 +351,7 @@ impl WithSimd for BackwardTile<'_> {
         let (length, d, padded) = (shape.length, shape.head_width, shape.padded());
         let (b, h) = (index / shape.heads, index % shape.heads);
         let scale = 1.0 / (d as f32).sqrt();
-        let tile_seed = dropout.tile_seed(index);
+        let tile_seed = dropout.stream_seed(index);
         let mut result = BackwardResult {
             dq: vec![0.0; length * d],
             dk: vec![0.0; d * padded],
@@ -429,7 +363,7 @@ impl WithSimd for BackwardTile<'_> {
         for i in 0..length {
             scaled_query(shape, index, q, i, &mut query);
             scores(s, &query, &tile.keys, length, &mut tile.row);
-            dropout.row_factors(tile_seed, i * length, length, &mut tile.factors);
+            dropout.fill_row(tile_seed, i * length, length, &mut tile.factors);
             let at = (b * length + i) * shape.width() + h * d;
             dout_row.copy_from_slice(&dout[at..at + d]);
             // delta = sum_j p_j dP_j, which is dout . out for the row.
@@ -479,13 +413,7 @@ mod tests {
     }
 
     /// The textbook computation in f64, with the kernel's mask.
-    fn reference(
-        shape: AttentionShape,
-        dropout: AttentionDropout,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-    ) -> Vec<f64> {
+    fn reference(shape: AttentionShape, dropout: DropoutMask, q: &[f32], k: &[f32], v: &[f32]) -> Vec<f64> {
         let (l, d, w) = (shape.length, shape.head_width, shape.width());
         let mut out = vec![0.0; shape.elements()];
         for b in 0..shape.batch {
@@ -504,7 +432,8 @@ mod tests {
                     let max = scores.iter().cloned().fold(f64::MIN, f64::max);
                     let sum: f64 = scores.iter().map(|s| (s - max).exp()).sum();
                     for j in 0..l {
-                        let weight = (scores[j] - max).exp() / sum * f64::from(dropout.factor(tile, l, i, j));
+                        let weight =
+                            (scores[j] - max).exp() / sum * f64::from(dropout.factor(tile, i * l + j));
                         for c in 0..d {
                             out[at(i, c)] += weight * f64::from(v[at(j, c)]);
                         }
@@ -515,13 +444,7 @@ mod tests {
         out
     }
 
-    fn forward_of(
-        shape: AttentionShape,
-        dropout: AttentionDropout,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-    ) -> Vec<f32> {
+    fn forward_of(shape: AttentionShape, dropout: DropoutMask, q: &[f32], k: &[f32], v: &[f32]) -> Vec<f32> {
         let mut out = vec![0.0; shape.elements()];
         let mut lse = vec![0.0; shape.rows()];
         forward(shape, dropout, q, k, v, &mut out, &mut lse);
@@ -541,7 +464,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let n = SHAPE.elements();
         let (q, k, v) = (random(n, &mut rng), random(n, &mut rng), random(n, &mut rng));
-        for dropout in [AttentionDropout::NONE, AttentionDropout { keep: 0.7, seed: 42 }] {
+        for dropout in [DropoutMask::NONE, DropoutMask { keep: 0.7, seed: 42 }] {
             let out = forward_of(SHAPE, dropout, &q, &k, &v);
             let expected = reference(SHAPE, dropout, &q, &k, &v);
             for (a, b) in out.iter().zip(&expected) {
@@ -554,35 +477,12 @@ mod tests {
     }
 
     #[test]
-    fn the_mask_keeps_the_asked_share_and_differs_by_seed_and_head() {
-        let dropout = AttentionDropout { keep: 0.9, seed: 7 };
-        let length = 160;
-        let kept = |dropout: AttentionDropout, tile: usize| -> Vec<bool> {
-            (0..length * length)
-                .map(|e| dropout.factor(tile, length, e / length, e % length) > 0.0)
-                .collect()
-        };
-        let first = kept(dropout, 0);
-        let share = first.iter().filter(|&&k| k).count() as f64 / first.len() as f64;
-        assert!((share - 0.9).abs() < 0.01, "kept {share}");
-        assert_ne!(first, kept(dropout, 1), "two heads share a mask");
-        assert_ne!(
-            first,
-            kept(AttentionDropout { seed: 8, ..dropout }, 0),
-            "two seeds share a mask"
-        );
-        assert!(
-            (dropout.factor(0, length, 0, first.iter().position(|&k| k).unwrap()) - 1.0 / 0.9).abs() < 1e-6
-        );
-    }
-
-    #[test]
     fn backward_equals_finite_differences_of_the_forward_pass() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let n = SHAPE.elements();
         let (q, k, v) = (random(n, &mut rng), random(n, &mut rng), random(n, &mut rng));
         let weights = random(n, &mut rng);
-        let dropout = AttentionDropout { keep: 0.8, seed: 3 };
+        let dropout = DropoutMask { keep: 0.8, seed: 3 };
         let mut out = vec![0.0; n];
         let mut lse = vec![0.0; SHAPE.rows()];
         forward(SHAPE, dropout, &q, &k, &v, &mut out, &mut lse);
@@ -622,7 +522,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         let n = SHAPE.elements();
         let (q, k, v) = (random(n, &mut rng), random(n, &mut rng), random(n, &mut rng));
-        let dropout = AttentionDropout { keep: 0.9, seed: 1 };
+        let dropout = DropoutMask { keep: 0.9, seed: 1 };
         let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
         let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
         assert_eq!(

@@ -30,9 +30,10 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, backend_extension};
 use burn::nn::Dropout;
 use burn::prelude::*;
-use burn::tensor::{DType, Distribution, TensorData};
+use burn::tensor::{DType, TensorData};
 
-use crate::attention_kernel::{self, AttentionDropout, AttentionShape};
+use crate::attention_kernel::{self, AttentionShape};
+use crate::dropout::DropoutMask;
 
 /// `softmax(q k^T / sqrt(head width))` per head, dropout on those weights as `dropout` says (on
 /// while training, off in evaluation, exactly where burn's own `Dropout` would be), times `v`.
@@ -48,13 +49,7 @@ pub fn fused_attention(
     heads: usize,
     dropout: &Dropout,
 ) -> Tensor<3> {
-    let device = q.device();
-    let active = dropout.training.is_enabled() && device.is_autodiff() && dropout.prob > 0.0;
-    let (keep, seed) = if active {
-        (1.0 - dropout.prob as f32, draw_seed(&device))
-    } else {
-        (1.0, 0)
-    };
+    let DropoutMask { keep, seed } = DropoutMask::for_layer(dropout, &q.device());
     Tensor::from_dispatch(Dispatch::fused_attention(
         q.into_dispatch(),
         k.into_dispatch(),
@@ -63,16 +58,6 @@ pub fn fused_attention(
         keep,
         seed,
     ))
-}
-
-/// 48 random bits from the device's generator (two draws of 24 bits, which an f32 holds exactly).
-fn draw_seed(device: &Device) -> u64 {
-    let bits = Tensor::<1>::random([2], Distribution::Uniform(0.0, 16_777_216.0), device)
-        .into_data()
-        .try_to_vec::<f32>()
-        .expect("f32 values from a float tensor");
-    bits.iter()
-        .fold(0u64, |seed, &b| (seed << 24) | u64::from(b as u32 & 0xFF_FFFF))
 }
 
 #[backend_extension(Flex, Autodiff)]
@@ -97,7 +82,7 @@ impl FusedAttentionBackend for Flex {
         keep: f32,
         seed: u64,
     ) -> FlexTensor {
-        Forward::run(&q, &k, &v, heads, AttentionDropout { keep, seed }).out
+        Forward::run(&q, &k, &v, heads, DropoutMask { keep, seed }).out
     }
 }
 
@@ -110,7 +95,7 @@ impl<C: CheckpointStrategy> FusedAttentionBackend for Autodiff<Flex, C> {
         keep: f32,
         seed: u64,
     ) -> FloatTensor<Self> {
-        let dropout = AttentionDropout { keep, seed };
+        let dropout = DropoutMask { keep, seed };
         let prepared = FusedAttentionBackward
             .prepare::<C>([q.node(), k.node(), v.node()])
             .compute_bound()
@@ -147,13 +132,7 @@ struct Forward {
 }
 
 impl Forward {
-    fn run(
-        q: &FlexTensor,
-        k: &FlexTensor,
-        v: &FlexTensor,
-        heads: usize,
-        dropout: AttentionDropout,
-    ) -> Forward {
+    fn run(q: &FlexTensor, k: &FlexTensor, v: &FlexTensor, heads: usize, dropout: DropoutMask) -> Forward {
         let shape = attention_shape(q, heads);
         let (q, k, v) = (contiguous(q), contiguous(k), contiguous(v));
         let mut out = vec![0.0; shape.elements()];
@@ -186,7 +165,7 @@ struct BackwardState {
     out: FlexTensor,
     lse: Vec<f32>,
     shape: AttentionShape,
-    dropout: AttentionDropout,
+    dropout: DropoutMask,
 }
 
 impl Backward<Flex, 3> for FusedAttentionBackward {
@@ -264,6 +243,7 @@ fn to_tensor(values: Vec<f32>, shape: AttentionShape) -> FlexTensor {
 mod tests {
     use super::*;
     use burn::nn::DropoutConfig;
+    use burn::tensor::Distribution;
     use burn::tensor::activation::softmax;
 
     /// burn's own composition of the same attention (what `MultiHeadAttention` computes).

@@ -14,6 +14,7 @@ use burn::nn::{
 use burn::prelude::*;
 use burn::tensor::activation::{gelu, softmax};
 
+use crate::dropout::dropout;
 use crate::fused_attention::fused_attention;
 
 /// Width of the signal encoder and transformer in every variant.
@@ -253,7 +254,7 @@ impl ModalityAttention {
             .zip(self.modality_start.iter().zip(&self.modality_width))
             .map(|((squeeze, norm), (&start, &width))| {
                 let one = squeeze.forward(x.clone().narrow(2, start, width)).swap_dims(1, 2);
-                self.dropout.forward(gelu(norm.forward(one)))
+                dropout(gelu(norm.forward(one)), &self.dropout)
             })
             .collect();
         // [batch, modalities, length]
@@ -342,7 +343,7 @@ impl Haptr2 {
             Some(norm) => norm.forward(pooled),
             None => pooled,
         };
-        let logits = self.classifier.forward(self.head_dropout.forward(pooled));
+        let logits = self.classifier.forward(dropout(pooled, &self.head_dropout));
         Haptr2Output {
             logits,
             modality_weights,
@@ -352,8 +353,9 @@ impl Haptr2 {
 
 /// burn's post-norm `TransformerEncoder::forward`, layer for layer on its own weights, with
 /// the self-attention core (scores, softmax, dropout on the weights, values) as one fused
-/// operation: that core was most of a training step (profiled: the weights' dropout mask alone
-/// a third), and the weights, checkpoints and ONNX export stay burn's.
+/// operation and the other dropouts drawn by hash ([`crate::dropout`]): those were most of a
+/// training step (profiled: the weights' dropout mask alone a third); the weights, checkpoints
+/// and ONNX export stay burn's.
 fn encode(encoder: &TransformerEncoder, mut x: Tensor<3>) -> Tensor<3> {
     for layer in &encoder.layers {
         debug_assert!(!layer.norm_first, "HAPTR's encoder is post-norm");
@@ -366,9 +368,11 @@ fn encode(encoder: &TransformerEncoder, mut x: Tensor<3>) -> Tensor<3> {
             &mha.dropout,
         );
         let attended = mha.output.forward(context);
-        x = layer.norm_1.forward(x + layer.dropout.forward(attended));
-        let fed = layer.pwff.forward(x.clone());
-        x = layer.norm_2.forward(x + layer.dropout.forward(fed));
+        x = layer.norm_1.forward(x + dropout(attended, &layer.dropout));
+        let pwff = &layer.pwff;
+        let inner = pwff.activation.forward(pwff.linear_inner.forward(x.clone()));
+        let fed = pwff.linear_outer.forward(dropout(inner, &pwff.dropout));
+        x = layer.norm_2.forward(x + dropout(fed, &layer.dropout));
     }
     x
 }

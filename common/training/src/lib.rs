@@ -9,6 +9,7 @@ pub mod classical;
 pub mod cnn_rnn;
 pub mod commands;
 pub mod cv;
+pub mod dropout;
 pub mod fused_attention;
 pub mod haptr2;
 pub mod network;

@@ -5,9 +5,7 @@
 //! against the brute-force search.
 
 use std::error::Error;
-use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Instant;
 
 use common::dataset::WindowSet;
@@ -20,6 +18,8 @@ use terrain_inference::{Engine, EngineChoice, TerrainModel};
 
 use crate::commands::{benchmark_windows, check_fit};
 use crate::network::NetworkConfig;
+use crate::python_child::PythonChild;
+use crate::training_bench::{TrainingStepFigures, training_steps};
 
 /// onnxruntime's side of the benchmark, run with the user's Python.
 const ONNXRUNTIME_SCRIPT: &str = include_str!("../scripts/onnxruntime_bench.py");
@@ -38,9 +38,12 @@ pub struct BenchArgs {
     /// Single-window inferences per engine and round.
     #[arg(long, default_value_t = 100)]
     pub per_round: usize,
-    /// Training steps to time (after 3 warm-up steps); 0 for none.
+    /// Training steps to time per engine and thread count (after 3 warm-up steps); 0 for none.
     #[arg(long, default_value_t = 20)]
     pub train_steps: usize,
+    /// Thread counts of the training-step comparison with PyTorch, one after the other.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub train_threads: Vec<usize>,
     #[arg(long, default_value_t = 64)]
     pub batch_size: usize,
     /// The Python that runs onnxruntime (skipped, with a note, when it cannot import it).
@@ -75,7 +78,8 @@ pub struct BenchReport {
     /// Engine name -> figures, in the order they ran in each round.
     pub engines: serde_json::Map<String, serde_json::Value>,
     pub notes: Vec<String>,
-    pub training_step_us: Option<LatencySummary>,
+    /// The training step, burn and PyTorch, per thread count.
+    pub training: Vec<TrainingStepFigures>,
 }
 
 /// A timed engine: a name and a way to run `n` windows from `start` into a histogram.
@@ -172,16 +176,21 @@ pub fn bench(args: &BenchArgs) -> Result<(), Box<dyn Error>> {
         native_isa,
         engines,
         notes,
-        training_step_us: None,
+        training: Vec::new(),
     };
     let mut extra_rows = Vec::new();
     if let Ok(network) = NetworkConfig::from_metadata(&meta)
         && args.train_steps > 0
     {
-        let steps = crate::train::time_training_steps(&network, &data, args.batch_size, args.train_steps);
-        let training = LatencySummary::from_nanos(&steps);
-        extra_rows.push((format!("burn training step, batch {}", args.batch_size), training));
-        report.training_step_us = Some(training);
+        report.training = training_steps(
+            &network,
+            &data,
+            args.batch_size,
+            args.train_steps,
+            &args.train_threads,
+            &args.python,
+            &mut report.notes,
+        )?;
     }
     let classical = match &runners[0].1 {
         Runner::Rust(model) => model.classical(),
@@ -245,6 +254,10 @@ fn report_markdown(report: &BenchReport, extra: &[(String, LatencySummary)]) -> 
         let rows: Vec<(&str, LatencySummary)> = extra.iter().map(|(n, s)| (n.as_str(), *s)).collect();
         out.push_str(&LatencySummary::markdown(&rows));
     }
+    if !report.training.is_empty() {
+        out.push_str("\nTraining step, burn and PyTorch, interleaved rounds:\n\n");
+        out.push_str(&crate::training_bench::markdown(&report.training));
+    }
     for note in &report.notes {
         out.push_str(&format!("\n{note}\n"));
     }
@@ -274,85 +287,29 @@ impl Runner {
 
 /// onnxruntime in a Python child process, fed the same windows.
 struct OnnxRuntime {
-    child: Child,
-    stdin: ChildStdin,
-    stdout: BufReader<ChildStdout>,
+    child: PythonChild,
     version: String,
 }
 
 impl OnnxRuntime {
     fn start(python: &str, model: &Path, windows: &WindowSet, meta: &ModelMetadata) -> Result<Self, String> {
-        let mut child = Command::new(python)
-            .arg("-c")
-            .arg(ONNXRUNTIME_SCRIPT)
-            .arg(model)
-            .env("OMP_NUM_THREADS", "1")
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .map_err(|e| format!("cannot start {python}: {e}"))?;
-        let mut stdin = child.stdin.take().expect("piped");
-        let mut stdout = BufReader::new(child.stdout.take().expect("piped"));
         let (length, channels) = (meta.window_length, meta.channel_count());
         let mut bytes = format!("{} {length} {channels}\n", windows.len()).into_bytes();
         for i in 0..windows.len() {
             bytes.extend(windows.window(i).iter().flat_map(|v| v.to_le_bytes()));
         }
-        // The child may have exited already (onnxruntime not importable): read its answer
-        // whatever the write gave.
-        let written = stdin.write_all(&bytes).and_then(|()| stdin.flush());
-        let mut line = String::new();
-        stdout
-            .read_line(&mut line)
-            .map_err(|e| format!("no answer from {python}: {e}"))?;
-        let line = line.trim();
-        let version = match line.strip_prefix("ready ") {
-            Some(version) => version.to_owned(),
-            None if line.starts_with("unavailable") => {
-                let _ = child.wait();
-                return Err(format!(
-                    "{python} cannot import it ({}); pip install onnxruntime",
-                    &line[12..]
-                ));
-            }
-            None => {
-                let _ = child.kill();
-                return Err(format!("{python} answered {line:?} ({written:?})"));
-            }
-        };
+        let args = [model.display().to_string()];
+        let child = PythonChild::start(python, ONNXRUNTIME_SCRIPT, &args, &bytes, "onnxruntime", 1)?;
         Ok(Self {
+            version: child.ready.clone(),
             child,
-            stdin,
-            stdout,
-            version,
         })
     }
 
-    fn ask(&mut self, command: &str) -> Result<String, Box<dyn Error>> {
-        writeln!(self.stdin, "{command}")?;
-        self.stdin.flush()?;
-        let mut line = String::new();
-        if self.stdout.read_line(&mut line)? == 0 {
-            return Err("onnxruntime's process ended mid-benchmark".into());
-        }
-        Ok(line)
-    }
-
     fn time(&mut self, start: usize, n: usize) -> Result<Vec<u64>, Box<dyn Error>> {
-        let line = self.ask(&format!("{n} {start}"))?;
-        let times: Vec<u64> = line
-            .split_whitespace()
-            .map(str::parse)
-            .collect::<Result<_, _>>()?;
-        if times.len() != n {
-            return Err(format!("onnxruntime timed {} runs, asked {n}", times.len()).into());
-        }
-        Ok(times)
+        self.child.durations(&format!("{n} {start}"), n)
     }
 
-    /// The largest difference between onnxruntime's probabilities and `model`'s on a few
-    /// windows, as a note (the engines must agree for their times to be comparable).
     fn check_parity(
         &mut self,
         model: &TerrainModel,
@@ -360,7 +317,7 @@ impl OnnxRuntime {
     ) -> Result<Vec<String>, Box<dyn Error>> {
         let mut worst = 0f32;
         for start in (0..windows.len()).step_by((windows.len() / 8).max(1)) {
-            let line = self.ask(&format!("probe {start}"))?;
+            let line = self.child.ask(&format!("probe {start}"))?;
             let theirs: Vec<f32> = line
                 .split_whitespace()
                 .map(str::parse)
@@ -375,14 +332,6 @@ impl OnnxRuntime {
             "onnxruntime and the {} engine differ by at most {worst:.1e} on the probabilities of 8 windows",
             model.engine()
         )])
-    }
-}
-
-impl Drop for OnnxRuntime {
-    fn drop(&mut self) {
-        let _ = writeln!(self.stdin, "quit");
-        let _ = self.stdin.flush();
-        let _ = self.child.wait();
     }
 }
 
@@ -470,7 +419,7 @@ mod tests {
             native_isa: Some("avx2+fma"),
             engines,
             notes: vec!["onnxruntime 1.32.0".into()],
-            training_step_us: None,
+            training: Vec::new(),
         };
         let json = serde_json::to_value(&report).unwrap();
         assert_eq!(json["engines"]["native"]["p50_us"], 200.0);

@@ -349,44 +349,65 @@ fn train_step(
     (optimizer.step(lr, model, grads), value)
 }
 
-/// Times `steps` training steps of `config` at `batch_size` on the training split of `data`
-/// (after three untimed warm-up steps), in nanoseconds per step.
-pub fn time_training_steps(
-    config: &NetworkConfig,
-    data: &LoadedDataset,
+/// A network training step by step on the training split of a data set, each step timed
+/// (benchmarks): the same step as [`train`] (AdamW at a fixed learning rate of 1e-3), batches
+/// taken in order. The device is seeded, so the steps are the same from run to run.
+pub struct TimedSteps {
+    model: Option<Network>,
+    optimizer: burn::optim::ModuleOptimizer,
+    loss_fn: burn::nn::loss::CrossEntropyLoss,
+    set: Prepared,
+    shape: [usize; 2],
     batch_size: usize,
-    steps: usize,
-) -> hdrhistogram::Histogram<u64> {
-    let device = Device::flex().autodiff();
-    device.seed(0);
-    let mut model = config.init(&device);
-    let mut optimizer = AdamWConfig::new().init();
-    let loss_fn = CrossEntropyLossConfig::new().init(&device);
-    let set = Prepared::new(&data.dataset.train, &data.normalisation);
-    let (window_length, channels, _) = config.shape();
-    let shape = [window_length, channels];
-    let mut histogram = common::metrics::latency_histogram();
-    let windows = data.dataset.train.len();
-    for step in 0..steps + 3 {
-        let batch: Vec<usize> = (0..batch_size)
-            .map(|i| (step * batch_size + i) % windows)
-            .collect();
-        let started = Instant::now();
-        (model, _) = train_step(
-            model,
-            &mut optimizer,
-            &loss_fn,
-            &set,
-            &batch,
-            shape,
-            1e-3,
-            &device,
-        );
-        if step >= 3 {
-            histogram.saturating_record(started.elapsed().as_nanos() as u64);
+    windows: usize,
+    step: usize,
+    device: Device,
+}
+
+impl TimedSteps {
+    pub fn new(config: &NetworkConfig, data: &LoadedDataset, batch_size: usize) -> Self {
+        let device = Device::flex().autodiff();
+        device.seed(0);
+        let (window_length, channels, _) = config.shape();
+        Self {
+            model: Some(config.init(&device)),
+            optimizer: AdamWConfig::new().init(),
+            loss_fn: CrossEntropyLossConfig::new().init(&device),
+            set: Prepared::new(&data.dataset.train, &data.normalisation),
+            shape: [window_length, channels],
+            batch_size,
+            windows: data.dataset.train.len(),
+            step: 0,
+            device,
         }
     }
-    histogram
+
+    /// Runs `n` steps on the calling thread (and the rayon pool it is in); nanoseconds of each.
+    pub fn run(&mut self, n: usize) -> Vec<u64> {
+        (0..n)
+            .map(|_| {
+                let batch: Vec<usize> = (0..self.batch_size)
+                    .map(|i| (self.step * self.batch_size + i) % self.windows)
+                    .collect();
+                self.step += 1;
+                let model = self.model.take().expect("a model between steps");
+                let started = Instant::now();
+                let (model, _) = train_step(
+                    model,
+                    &mut self.optimizer,
+                    &self.loss_fn,
+                    &self.set,
+                    &batch,
+                    self.shape,
+                    1e-3,
+                    &self.device,
+                );
+                let elapsed = started.elapsed().as_nanos() as u64;
+                self.model = Some(model);
+                elapsed
+            })
+            .collect()
+    }
 }
 
 /// Cosine annealing from `initial` to 0 over `total` steps (PyTorch's `CosineAnnealingLR`),

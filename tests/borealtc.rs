@@ -82,7 +82,8 @@ fn held_out_runs_replayed_live_get_the_fold_models_own_predictions() {
         .collect();
     assert_eq!(runs.len(), 5, "one run of each class");
     let model = TerrainModel::load(&model_path, 1).unwrap();
-    let (length, hop) = (protocol.window_length(), protocol.hop());
+    let samples = protocol.at(data.sample_rate_hz);
+    let (length, hop) = (samples.window, samples.hop);
     let expected_windows: usize = runs
         .iter()
         .map(|&r| (data.runs[r].len() - length) / hop + 1)

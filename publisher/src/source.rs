@@ -315,12 +315,13 @@ pub enum RunSelection {
     Fold { fold: usize, folds: usize },
 }
 
-/// BorealTC runs replayed at their 100 Hz, one stream per run, all starting together; a run's
+/// BorealTC runs replayed at their recorded rate, one stream per run, all starting together; a run's
 /// stream ends with the run. Wheel data is held onto the IMU timestamps as in training.
 pub struct BorealTcRuns {
     dir: std::path::PathBuf,
     runs: Vec<BorealRun>,
     class_names: Vec<String>,
+    sample_rate_hz: f64,
     /// Of the runs not replayed (all runs when every run is): the perturbations' unit.
     stats: ChannelStats,
     cursor: usize,
@@ -373,6 +374,7 @@ impl BorealTcRuns {
             dir: dir.to_owned(),
             stats: ChannelStats::from_training(&background),
             class_names: data.class_names.clone(),
+            sample_rate_hz: data.sample_rate_hz,
             runs: chosen.into_iter().map(|r| data.runs[r].clone()).collect(),
             cursor: 0,
         })
@@ -387,8 +389,8 @@ impl SampleSource for BorealTcRuns {
             self.dir.display(),
             self.runs.len(),
             names.join(", "),
-            self.tick_count() as f64 / borealtc::SAMPLE_RATE_HZ,
-            borealtc::SAMPLE_RATE_HZ,
+            self.tick_count() as f64 / self.sample_rate_hz,
+            self.sample_rate_hz,
             self.class_names.join(", ")
         )
     }
@@ -402,7 +404,7 @@ impl SampleSource for BorealTcRuns {
     }
 
     fn sample_rate_hz(&self) -> f64 {
-        borealtc::SAMPLE_RATE_HZ
+        self.sample_rate_hz
     }
 
     fn modalities(&self) -> Vec<Modality> {

@@ -1,6 +1,10 @@
 //! BorealTC (Husky A200, five terrains): one folder per class, and per run `imu_XX.csv`
-//! (`time,wx,wy,wz,ax,ay,az`, about 100 Hz) and `pro_XX.csv` (`time,curL,curR,velL,velR`,
-//! about 6.5 Hz).
+//! (`time,wx,wy,wz,ax,ay,az`, 100 Hz in the published set) and `pro_XX.csv`
+//! (`time,curL,curR,velL,velR`, about 6.5 Hz).
+//!
+//! The IMU rate is read off the timestamps (the median interval of each run), so a recording in
+//! the same layout at another rate reads as well; every run of a directory must have the same
+//! rate, and the protocol's seconds become samples at that rate.
 //!
 //! A run becomes one 10-channel stream on the IMU's timestamps, the wheel service data held at
 //! its last value (its first value before its first reading). The published protocol cuts
@@ -17,10 +21,14 @@ use crate::folds::{PooledWindows, balanced_folds};
 const IMU_COLUMNS: [&str; 6] = ["wx", "wy", "wz", "ax", "ay", "az"];
 const WHEEL_COLUMNS: [&str; 4] = ["curL", "curR", "velL", "velR"];
 pub const CHANNELS: usize = IMU_COLUMNS.len() + WHEEL_COLUMNS.len();
-/// The IMU rate every run must have.
-pub const SAMPLE_RATE_HZ: f64 = 100.0;
 /// Consecutive IMU readings further apart than this many periods are a gap in the recording.
 const MAX_GAP_PERIODS: f64 = 1.5;
+/// Runs whose rates differ by more than this share are not one data set.
+const RATE_TOLERANCE: f64 = 0.02;
+/// The published data set: its class folders and IMU rate (the published figures belong to it
+/// and to nothing else in this layout).
+pub const PUBLISHED_CLASSES: [&str; 5] = ["ASPHALT", "FLOORING", "ICE", "SANDY_LOAM", "SNOW"];
+pub const PUBLISHED_RATE_HZ: f64 = 100.0;
 
 /// The four modalities of a run's ten channels.
 pub fn modalities() -> Vec<Modality> {
@@ -32,7 +40,7 @@ pub fn modalities() -> Vec<Modality> {
     ]
 }
 
-/// One run: a 10-channel stream at 100 Hz.
+/// One run: a 10-channel stream at the data set's rate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BorealRun {
     pub class: u16,
@@ -63,6 +71,8 @@ pub struct BorealTc {
     pub dir: PathBuf,
     /// Folder names, in sorted order: the class indices.
     pub class_names: Vec<String>,
+    /// The IMU rate every run has, from the timestamps.
+    pub sample_rate_hz: f64,
     /// By class, then run number.
     pub runs: Vec<BorealRun>,
 }
@@ -86,30 +96,34 @@ impl Default for BorealTcProtocol {
     }
 }
 
-impl BorealTcProtocol {
-    fn samples(seconds: f64) -> usize {
-        (seconds * SAMPLE_RATE_HZ).round() as usize
-    }
+/// The protocol's lengths in samples at one rate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ProtocolSamples {
+    pub window: usize,
+    /// At least 1.
+    pub hop: usize,
+    pub partition: usize,
+}
 
-    pub fn window_length(&self) -> usize {
-        Self::samples(self.window_s)
-    }
-
-    pub fn hop(&self) -> usize {
-        Self::samples(self.stride_s)
-    }
-
-    pub fn partition_length(&self) -> usize {
-        Self::samples(self.partition_s)
-    }
-
+impl ProtocolSamples {
     /// Windows in one partition (0 when a window is longer than a partition).
     pub fn windows_per_partition(&self) -> usize {
-        let (partition, length) = (self.partition_length(), self.window_length());
-        if length > partition {
+        if self.window > self.partition {
             0
         } else {
-            (partition - length) / self.hop() + 1
+            (self.partition - self.window) / self.hop + 1
+        }
+    }
+}
+
+impl BorealTcProtocol {
+    /// The protocol's seconds in samples at `rate_hz`, rounded.
+    pub fn at(&self, rate_hz: f64) -> ProtocolSamples {
+        let samples = |seconds: f64| (seconds * rate_hz).round() as usize;
+        ProtocolSamples {
+            window: samples(self.window_s),
+            hop: samples(self.stride_s).max(1),
+            partition: samples(self.partition_s),
         }
     }
 }
@@ -142,6 +156,8 @@ impl BorealTc {
         }
         let mut class_names = Vec::new();
         let mut runs = Vec::new();
+        // The first run's rate and file, which every other run must match.
+        let mut rate: Option<(f64, PathBuf)> = None;
         for (class, class_dir) in class_dirs.iter().enumerate() {
             let class_name = class_dir
                 .file_name()
@@ -170,15 +186,39 @@ impl BorealTc {
             }
             numbers.sort();
             for number in numbers {
-                runs.push(read_run(class_dir, &number, class as u16, &class_name)?);
+                let (run, run_rate) = read_run(class_dir, &number, class as u16, &class_name)?;
+                let imu_path = class_dir.join(format!("imu_{number}.csv"));
+                match &rate {
+                    None => rate = Some((run_rate, imu_path)),
+                    Some((first, first_path)) if (run_rate / first - 1.0).abs() > RATE_TOLERANCE => {
+                        return Err(file_error(
+                            &imu_path,
+                            format!(
+                                "readings at {run_rate:.2} Hz, while {} has {first:.2} Hz (every run of a \
+                                 data set must have one rate)",
+                                first_path.display()
+                            ),
+                        ));
+                    }
+                    Some(_) => {}
+                }
+                runs.push(run);
             }
             class_names.push(class_name);
         }
         Ok(Self {
             dir: dir.to_owned(),
             class_names,
+            sample_rate_hz: rate.map_or(PUBLISHED_RATE_HZ, |(r, _)| r),
             runs,
         })
+    }
+
+    /// Whether this is the published data set (its five class folders at its 100 Hz), whose
+    /// published figures may be printed beside ours; a recording in the same layout is not.
+    pub fn is_published_set(&self) -> bool {
+        self.class_names == PUBLISHED_CLASSES
+            && (self.sample_rate_hz / PUBLISHED_RATE_HZ - 1.0).abs() <= RATE_TOLERANCE
     }
 
     /// What windows of this data set are, under `protocol`.
@@ -193,9 +233,11 @@ impl BorealTc {
             class_names: self.class_names.iter().map(|c| c.to_lowercase()).collect(),
             channel_names,
             modalities: modalities(),
-            sample_rate_hz: SAMPLE_RATE_HZ,
-            window_length: protocol.window_length(),
-            windowing: Windowing::Sliding { hop: protocol.hop() },
+            sample_rate_hz: self.sample_rate_hz,
+            window_length: protocol.at(self.sample_rate_hz).window,
+            windowing: Windowing::Sliding {
+                hop: protocol.at(self.sample_rate_hz).hop,
+            },
         }
     }
 
@@ -203,14 +245,14 @@ impl BorealTc {
     /// assignment as [`PooledWindows::assign_folds`] with [`crate::folds::FoldUnit::Recording`]);
     /// `None` for a run shorter than one partition, which has no windows.
     pub fn recording_folds(&self, protocol: &BorealTcProtocol, folds: usize) -> Vec<Option<usize>> {
-        let windows_per_partition = protocol.windows_per_partition();
+        let samples = protocol.at(self.sample_rate_hz);
         let with_windows: Vec<usize> = (0..self.runs.len())
-            .filter(|&r| self.runs[r].len() >= protocol.partition_length())
+            .filter(|&r| self.runs[r].len() >= samples.partition)
             .collect();
         let labels: Vec<u16> = with_windows.iter().map(|&r| self.runs[r].class).collect();
         let sizes: Vec<usize> = with_windows
             .iter()
-            .map(|&r| self.runs[r].len() / protocol.partition_length() * windows_per_partition)
+            .map(|&r| self.runs[r].len() / samples.partition * samples.windows_per_partition())
             .collect();
         let mut fold_of_run = vec![None; self.runs.len()];
         for (&run, fold) in with_windows.iter().zip(balanced_folds(&labels, &sizes, folds)) {
@@ -224,17 +266,14 @@ impl BorealTc {
     /// window's group is its run's index in `runs`, its unit its partition.
     pub fn pooled_windows(&self, protocol: &BorealTcProtocol) -> PooledWindows {
         let info = self.info(protocol);
-        let (length, hop, partition) = (
-            protocol.window_length(),
-            protocol.hop(),
-            protocol.partition_length(),
-        );
+        let samples = protocol.at(self.sample_rate_hz);
+        let (length, hop, partition) = (samples.window, samples.hop, samples.partition);
         let mut windows = WindowSet::empty(length, CHANNELS);
         let mut units = Vec::new();
         let mut next_partition = 0u32;
         for (index, run) in self.runs.iter().enumerate() {
             for p in 0..run.len() / partition {
-                for w in 0..protocol.windows_per_partition() {
+                for w in 0..samples.windows_per_partition() {
                     let start = p * partition + w * hop;
                     let values = &run.samples[start * CHANNELS..(start + length) * CHANNELS];
                     windows.push(values, run.class, index as u32);
@@ -248,8 +287,13 @@ impl BorealTc {
 }
 
 /// Reads run `number` of the class folder `dir`: the IMU file on its own timestamps, the wheel
-/// file held onto them.
-pub fn read_run(dir: &Path, number: &str, class: u16, class_name: &str) -> Result<BorealRun, DataError> {
+/// file held onto them; and the IMU rate, one over the median interval between readings.
+pub fn read_run(
+    dir: &Path,
+    number: &str,
+    class: u16,
+    class_name: &str,
+) -> Result<(BorealRun, f64), DataError> {
     let imu_path = dir.join(format!("imu_{number}.csv"));
     let wheel_path = dir.join(format!("pro_{number}.csv"));
     if !wheel_path.is_file() {
@@ -268,7 +312,18 @@ pub fn read_run(dir: &Path, number: &str, class: u16, class_name: &str) -> Resul
     let (imu_time, wheel_time) = (&imu.values[0], &wheel.values[0]);
     check_increasing(&imu_path, "time", imu_time)?;
     check_increasing(&wheel_path, "time", wheel_time)?;
-    let period = 1.0 / SAMPLE_RATE_HZ;
+    if imu_time.len() < 2 {
+        return Err(file_error(
+            &imu_path,
+            format!(
+                "{} reading(s): at least 2 are needed to know the rate",
+                imu_time.len()
+            ),
+        ));
+    }
+    let mut intervals: Vec<f64> = imu_time.windows(2).map(|pair| pair[1] - pair[0]).collect();
+    intervals.sort_by(f64::total_cmp);
+    let period = intervals[intervals.len() / 2];
     if let Some(i) = imu_time
         .windows(2)
         .position(|pair| pair[1] - pair[0] > MAX_GAP_PERIODS * period)
@@ -276,7 +331,8 @@ pub fn read_run(dir: &Path, number: &str, class: u16, class_name: &str) -> Resul
         return Err(file_error(
             &imu_path,
             format!(
-                "line {}: {:.3} s after the previous reading (expected readings every {period} s)",
+                "line {}: {:.3} s after the previous reading (expected readings every {period:.4} s, \
+                 the run's median interval)",
                 i + 3,
                 imu_time[i + 1] - imu_time[i]
             ),
@@ -291,11 +347,16 @@ pub fn read_run(dir: &Path, number: &str, class: u16, class_name: &str) -> Resul
         samples.extend(imu.values[1..].iter().map(|c| c[row] as f32));
         samples.extend(wheel.values[1..].iter().map(|c| c[held] as f32));
     }
-    Ok(BorealRun {
-        class,
-        name: format!("{class_name}/{number}"),
-        samples,
-    })
+    Ok((
+        BorealRun {
+            class,
+            name: format!("{class_name}/{number}"),
+            samples,
+        },
+        // To a thousandth of a hertz: the timestamps' decimal steps (0.02 s) are not exact in
+        // binary, and a rate of 49.99999999999996 Hz would print as such.
+        (1000.0 / period).round() / 1000.0,
+    ))
 }
 
 #[cfg(test)]
@@ -310,11 +371,16 @@ mod tests {
 
     /// Two classes, one run each: `n` IMU readings at 100 Hz and wheel readings every 0.15 s.
     fn write_runs(dir: &Path, n: usize) {
-        for class in ["ICE", "SNOW"] {
+        write_runs_at(dir, n, ["ICE", "SNOW"], [0.01, 0.01]);
+    }
+
+    /// Classes `classes`, one run each: `n` IMU readings every `periods[c]` s.
+    fn write_runs_at(dir: &Path, n: usize, classes: [&str; 2], periods: [f64; 2]) {
+        for (class, period) in classes.into_iter().zip(periods) {
             std::fs::create_dir_all(dir.join(class)).unwrap();
             let mut imu = String::from("time,wx,wy,wz,ax,ay,az\n");
             for i in 0..n {
-                imu.push_str(&format!("{},{i},0,0,0,0,9.81\n", i as f64 * 0.01));
+                imu.push_str(&format!("{},{i},0,0,0,0,9.81\n", i as f64 * period));
             }
             std::fs::write(dir.join(class).join("imu_00.csv"), imu).unwrap();
             let mut wheel = String::from("time,curL,curR,velL,velR\n");
@@ -368,6 +434,54 @@ mod tests {
     }
 
     #[test]
+    fn the_rate_comes_from_the_timestamps_and_must_be_one_for_all_runs() {
+        let dir = scratch("rate");
+        // 50 Hz: 1.7 s windows are 85 samples, 5 s partitions 250, the 0.1 s hop 5.
+        write_runs_at(&dir, 600, ["ICE", "SNOW"], [0.02, 0.02]);
+        let data = BorealTc::read(&dir).unwrap();
+        assert!(
+            (data.sample_rate_hz - 50.0).abs() < 1e-9,
+            "{}",
+            data.sample_rate_hz
+        );
+        let pooled = data.pooled_windows(&BorealTcProtocol::default());
+        assert_eq!(pooled.windows.window_length(), 85);
+        assert_eq!(pooled.info.windowing, Windowing::Sliding { hop: 5 });
+        assert_eq!(pooled.info.sample_rate_hz, 50.0);
+        // Two 250-sample partitions per run, (250 - 85) / 5 + 1 = 34 windows each.
+        assert_eq!(pooled.windows.len(), 2 * 2 * 34);
+        assert!(!data.is_published_set(), "two classes are not the published five");
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        write_runs_at(&dir, 600, ["ICE", "SNOW"], [0.02, 0.01]);
+        let message = BorealTc::read(&dir).unwrap_err().to_string();
+        assert!(
+            message.contains("SNOW/imu_00.csv")
+                && message.contains("readings at 100.00 Hz, while")
+                && message.contains("ICE/imu_00.csv has 50.00 Hz"),
+            "{message}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn only_the_published_five_classes_at_100_hz_are_the_published_set() {
+        let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/borealtc");
+        let mut data = BorealTc::read(&fixture).unwrap();
+        assert!(
+            (data.sample_rate_hz - 100.0).abs() < 0.5,
+            "{}",
+            data.sample_rate_hz
+        );
+        assert!(data.is_published_set());
+        data.sample_rate_hz = 50.0;
+        assert!(!data.is_published_set(), "the same classes at another rate");
+        data.sample_rate_hz = 100.0;
+        data.class_names[4] = "GRAVEL".into();
+        assert!(!data.is_published_set(), "another class");
+    }
+
+    #[test]
     fn bad_runs_are_refused_by_file_and_line() {
         let dir = scratch("bad");
         write_runs(&dir, 30);
@@ -392,7 +506,10 @@ mod tests {
         assert!(message(&dir).contains("line 31: 5 fields, the header has 7"));
 
         std::fs::write(&imu, text.replace("0.05,5,", "0.059,5,")).unwrap();
-        assert!(message(&dir).contains("line 7: 0.019 s after the previous reading"));
+        assert!(
+            message(&dir)
+                .contains("line 7: 0.019 s after the previous reading (expected readings every 0.0100 s")
+        );
 
         std::fs::write(&imu, &text).unwrap();
         std::fs::remove_file(dir.join("SNOW/pro_00.csv")).unwrap();

@@ -199,6 +199,14 @@ struct CvReport<'a> {
     protocols: Vec<ProtocolResult>,
     published: &'a [PublishedResult],
     published_note: &'a str,
+    /// Protocols asked for that could not run, and why.
+    failed: Vec<ProtocolFailure>,
+}
+
+#[derive(Debug, Serialize)]
+struct ProtocolFailure {
+    protocol: &'static str,
+    reason: String,
 }
 
 /// PUTany test accuracy in the HAPTR2 paper (SPEC 5): its fixed split, not folds.
@@ -234,14 +242,23 @@ fn read_published(dataset: PublishedDataset, path: &Path) -> Result<PublishedDat
             published: &[],
             note: "no published QCAT figures are recorded in this project's reference",
         }),
-        PublishedDataset::Borealtc => Ok(PublishedData {
-            pool: BorealTc::read(path)?.pooled_windows(&BorealTcProtocol::default()),
-            fixed: None,
-            published: &BOREALTC_PUBLISHED,
-            note: "published: 5-fold over 5 s partitions of the full BorealTC (116 min); this copy may \
-                   lack runs (see its SUBSET.md), so the comparison is close to, not identical with, \
-                   the published setting",
-        }),
+        PublishedDataset::Borealtc => {
+            let data = BorealTc::read(path)?;
+            let published = data.is_published_set();
+            Ok(PublishedData {
+                pool: data.pooled_windows(&BorealTcProtocol::default()),
+                fixed: None,
+                published: if published { &BOREALTC_PUBLISHED } else { &[] },
+                note: if published {
+                    "published: 5-fold over 5 s partitions of the full BorealTC (116 min); this copy may \
+                     lack runs (see its SUBSET.md), so the comparison is close to, not identical with, \
+                     the published setting"
+                } else {
+                    "no published figures: this directory has BorealTC's layout but not the published \
+                     data set's five class folders at 100 Hz, so BorealTC's table does not apply to it"
+                },
+            })
+        }
     }
 }
 
@@ -264,107 +281,22 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
         info.class_names.join(", ")
     );
     let folds_run = args.run_folds.unwrap_or(folds).min(folds);
+    let several = protocols_asked.len() > 1;
     let mut protocols = Vec::new();
+    let mut failed = Vec::new();
     for protocol in protocols_asked {
-        // Each run: its name within the protocol, and its data set with its normalisation.
-        // Each fold's data set is cut when its turn comes: holding every fold at once would
-        // keep as many copies of the pool.
-        let fold_of_window = match protocol {
-            Protocol::Fixed => None,
-            Protocol::Folds(unit) => Some(pool.assign_folds(unit, folds, args.fold_seed)?),
-        };
-        let runs = if fold_of_window.is_some() { folds_run } else { 1 };
-        let mut pooled = ConfusionMatrix::new(info.class_count());
-        let mut per_fold = Vec::new();
-        for k in 0..runs {
-            let (name, mut data) = match &fold_of_window {
-                None => (
-                    "fixed".to_owned(),
-                    data.fixed
-                        .clone()
-                        .expect("the fixed split is PUTany's, read with it"),
-                ),
-                Some(fold_of_window) => (
-                    format!("fold-{k}"),
-                    LoadedDataset::from_dataset(pool.fold(fold_of_window, k, folds)),
-                ),
-            };
-            let dataset = &mut data.dataset;
-            if args.train_every > 1 {
-                let thin = |n: usize| (0..n).step_by(args.train_every).collect::<Vec<_>>();
-                dataset.train = dataset.train.select(&thin(dataset.train.len()));
-                dataset.validation = dataset.validation.select(&thin(dataset.validation.len()));
+        match run_protocol(args, &data, protocol, folds, folds_run) {
+            Ok(result) => protocols.push(result),
+            // With two protocols asked, one that cannot run does not cost the other's report.
+            Err(e) if several => {
+                eprintln!("\n{}: could not run: {e}", protocol.name());
+                failed.push(ProtocolFailure {
+                    protocol: protocol.name(),
+                    reason: e.to_string(),
+                });
             }
-            let missing: Vec<&str> = dataset
-                .train
-                .class_counts(info.class_count())
-                .iter()
-                .zip(&info.class_names)
-                .filter(|(n, _)| **n == 0)
-                .map(|(_, c)| c.as_str())
-                .collect();
-            if !missing.is_empty() || dataset.validation.is_empty() || dataset.test.is_empty() {
-                let why = match protocol {
-                    Protocol::Fixed => "the data set's own split lacks them".to_owned(),
-                    Protocol::Folds(_) => format!("too few recordings for {folds} folds"),
-                };
-                return Err(format!(
-                    "{} {name}: {} test and {} validation windows, no training windows of {missing:?}: {why}",
-                    protocol.name(),
-                    dataset.test.len(),
-                    dataset.validation.len(),
-                )
-                .into());
-            }
-            let (train_windows, validation_windows, test_windows) =
-                (dataset.train.len(), dataset.validation.len(), dataset.test.len());
-            let test_recordings = distinct(&dataset.test.groups);
-            println!(
-                "\n{} {name}: {train_windows} training, {validation_windows} validation, \
-                 {test_windows} test windows ({test_recordings} recordings)",
-                protocol.name(),
-            );
-            let model_file = args
-                .out
-                .join(protocol.name())
-                .join(format!("{name}.{}", args.spec.file_extension()));
-            let train_args = TrainArgs {
-                spec: args.spec.clone(),
-                data: format!("{} {name} ({})", info.name, protocol.name()),
-                out: model_file.clone(),
-                checkpoint_dir: None,
-                resume: false,
-                command_line: args.command_line.clone(),
-            };
-            let matrix = fit_and_test(&train_args, &data)?;
-            pooled.add(&matrix);
-            per_fold.push(FoldResult {
-                fold: k,
-                train_windows,
-                validation_windows,
-                test_windows,
-                test_recordings,
-                model_file,
-                test: ClassificationReport::new(&info.class_names, &matrix),
-            });
+            Err(e) => return Err(e),
         }
-        let accuracies: Vec<f64> = per_fold.iter().filter_map(|f| f.test.accuracy).collect();
-        let mean = accuracies.iter().sum::<f64>() / accuracies.len().max(1) as f64;
-        let variance =
-            accuracies.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / accuracies.len().max(1) as f64;
-        let (protocol_folds, protocol_folds_run) = match protocol {
-            Protocol::Fixed => (1, 1),
-            Protocol::Folds(_) => (folds, folds_run),
-        };
-        protocols.push(ProtocolResult {
-            protocol: protocol.name(),
-            folds: protocol_folds,
-            folds_run: protocol_folds_run,
-            pooled: ClassificationReport::new(&info.class_names, &pooled),
-            fold_accuracy_mean: mean,
-            fold_accuracy_std: variance.sqrt(),
-            per_fold,
-        });
     }
     let report = CvReport {
         command: &args.command_line,
@@ -377,6 +309,7 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
         protocols,
         published: data.published,
         published_note: data.note,
+        failed,
     };
     let markdown = report_markdown(&report, &args.spec);
     std::fs::create_dir_all(&args.out)?;
@@ -386,7 +319,138 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
     )?;
     write_atomically(&args.out.join("report.md"), &markdown)?;
     println!("\n{markdown}\nwrote {}", args.out.join("report.md").display());
-    Ok(())
+    match report.failed.as_slice() {
+        [] => Ok(()),
+        failed => Err(format!(
+            "{} could not run (the report holds the other protocol's results): {}",
+            failed.iter().map(|f| f.protocol).collect::<Vec<_>>().join(", "),
+            failed
+                .iter()
+                .map(|f| f.reason.as_str())
+                .collect::<Vec<_>>()
+                .join("; ")
+        )
+        .into()),
+    }
+}
+
+/// One protocol: every fold cut and checked first (a fold without a class's training windows
+/// refuses the protocol before any training), then each fold trained and tested.
+fn run_protocol(
+    args: &CvArgs,
+    data: &PublishedData,
+    protocol: Protocol,
+    folds: usize,
+    folds_run: usize,
+) -> Result<ProtocolResult, Box<dyn Error>> {
+    let pool = &data.pool;
+    let info = &pool.info;
+    let fold_of_window = match protocol {
+        Protocol::Fixed => None,
+        Protocol::Folds(unit) => Some(pool.assign_folds(unit, folds, args.fold_seed)?),
+    };
+    let runs = if fold_of_window.is_some() { folds_run } else { 1 };
+    // Each fold's data set is cut when its turn comes (and once before, to check it): holding
+    // every fold at once would keep as many copies of the pool.
+    let fold_data = |k: usize| -> Result<(String, LoadedDataset), Box<dyn Error>> {
+        let (name, mut data) = match &fold_of_window {
+            None => (
+                "fixed".to_owned(),
+                data.fixed
+                    .clone()
+                    .expect("the fixed split is PUTany's, read with it"),
+            ),
+            Some(fold_of_window) => (
+                format!("fold-{k}"),
+                LoadedDataset::from_dataset(pool.fold(fold_of_window, k, folds)),
+            ),
+        };
+        let dataset = &mut data.dataset;
+        if args.train_every > 1 {
+            let thin = |n: usize| (0..n).step_by(args.train_every).collect::<Vec<_>>();
+            dataset.train = dataset.train.select(&thin(dataset.train.len()));
+            dataset.validation = dataset.validation.select(&thin(dataset.validation.len()));
+        }
+        let missing: Vec<&str> = dataset
+            .train
+            .class_counts(info.class_count())
+            .iter()
+            .zip(&info.class_names)
+            .filter(|(n, _)| **n == 0)
+            .map(|(_, c)| c.as_str())
+            .collect();
+        if !missing.is_empty() || dataset.validation.is_empty() || dataset.test.is_empty() {
+            let why = match protocol {
+                Protocol::Fixed => "the data set's own split lacks them".to_owned(),
+                Protocol::Folds(_) => format!("too few recordings for {folds} folds"),
+            };
+            return Err(format!(
+                "{} {name}: {} test and {} validation windows, no training windows of {missing:?}: {why}",
+                protocol.name(),
+                dataset.test.len(),
+                dataset.validation.len(),
+            )
+            .into());
+        }
+        Ok((name, data))
+    };
+    for k in 0..runs {
+        fold_data(k)?;
+    }
+    let mut pooled = ConfusionMatrix::new(info.class_count());
+    let mut per_fold = Vec::new();
+    for k in 0..runs {
+        let (name, data) = fold_data(k)?;
+        let dataset = &data.dataset;
+        let (train_windows, validation_windows, test_windows) =
+            (dataset.train.len(), dataset.validation.len(), dataset.test.len());
+        let test_recordings = distinct(&dataset.test.groups);
+        println!(
+            "\n{} {name}: {train_windows} training, {validation_windows} validation, \
+             {test_windows} test windows ({test_recordings} recordings)",
+            protocol.name(),
+        );
+        let model_file = args
+            .out
+            .join(protocol.name())
+            .join(format!("{name}.{}", args.spec.file_extension()));
+        let train_args = TrainArgs {
+            spec: args.spec.clone(),
+            data: format!("{} {name} ({})", info.name, protocol.name()),
+            out: model_file.clone(),
+            checkpoint_dir: None,
+            resume: false,
+            command_line: args.command_line.clone(),
+        };
+        let matrix = fit_and_test(&train_args, &data)?;
+        pooled.add(&matrix);
+        per_fold.push(FoldResult {
+            fold: k,
+            train_windows,
+            validation_windows,
+            test_windows,
+            test_recordings,
+            model_file,
+            test: ClassificationReport::new(&info.class_names, &matrix),
+        });
+    }
+    let accuracies: Vec<f64> = per_fold.iter().filter_map(|f| f.test.accuracy).collect();
+    let mean = accuracies.iter().sum::<f64>() / accuracies.len().max(1) as f64;
+    let variance =
+        accuracies.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / accuracies.len().max(1) as f64;
+    let (protocol_folds, protocol_folds_run) = match protocol {
+        Protocol::Fixed => (1, 1),
+        Protocol::Folds(_) => (folds, folds_run),
+    };
+    Ok(ProtocolResult {
+        protocol: protocol.name(),
+        folds: protocol_folds,
+        folds_run: protocol_folds_run,
+        pooled: ClassificationReport::new(&info.class_names, &pooled),
+        fold_accuracy_mean: mean,
+        fold_accuracy_std: variance.sqrt(),
+        per_fold,
+    })
 }
 
 /// How many distinct values `groups` holds.
@@ -477,6 +541,9 @@ fn report_markdown(report: &CvReport<'_>, spec: &ModelArgs) -> String {
         &rows,
     ));
     md.push_str(&format!("\n{}.\n", report.published_note));
+    for f in &report.failed {
+        md.push_str(&format!("\n**{} could not run**: {}.\n", f.protocol, f.reason));
+    }
     for p in &report.protocols {
         md.push_str(&format!("\n## {}, pooled over its folds\n\n", p.protocol));
         md.push_str(&p.pooled.to_markdown());

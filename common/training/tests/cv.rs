@@ -1,10 +1,87 @@
-//! `terrain cv` on the committed QCAT fixture: both protocols, fold files and reports.
+//! `terrain cv` on the committed QCAT and BorealTC fixtures: both protocols, fold files and
+//! reports, and a protocol that cannot run beside one that can.
 
 use std::path::Path;
 
 use terrain_training::commands::{ModelArgs, ModelKind};
 use terrain_training::cv::{CvArgs, ProtocolChoice, PublishedDataset, cv};
 use terrain_training::haptr2::Variant;
+
+fn minirocket() -> ModelArgs {
+    ModelArgs {
+        kind: ModelKind::Minirocket,
+        variant: Variant::Light,
+        no_mal: false,
+        k: 3,
+        band: None,
+        kernels: 0,
+        features: 168,
+        epochs: 1,
+        seed: 0,
+        batch_size: 64,
+        learning_rate: 1e-3,
+        patience: 1,
+    }
+}
+
+#[test]
+fn a_protocol_that_cannot_run_keeps_the_other_ones_report_and_says_why() {
+    // The BorealTC fixture with SNOW renamed GRAVEL (so not the published set) and holding two
+    // runs: with 3 recording-disjoint folds, some fold's test and validation take both.
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/borealtc");
+    let root = std::env::temp_dir().join(format!("terrain-cv-failing-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (data, out) = (root.join("data"), root.join("out"));
+    for class in ["ASPHALT", "FLOORING", "ICE", "SANDY_LOAM", "SNOW"] {
+        let to = data.join(if class == "SNOW" { "GRAVEL" } else { class });
+        std::fs::create_dir_all(&to).unwrap();
+        for entry in std::fs::read_dir(fixture.join(class)).unwrap() {
+            let name = entry.unwrap().file_name();
+            if class == "SNOW" && name.to_string_lossy().contains("_08") {
+                continue;
+            }
+            std::fs::copy(fixture.join(class).join(&name), to.join(&name)).unwrap();
+        }
+    }
+    let args = CvArgs {
+        dataset: PublishedDataset::Borealtc,
+        path: data,
+        spec: minirocket(),
+        folds: Some(3),
+        protocol: ProtocolChoice::Both,
+        fold_seed: 0,
+        run_folds: None,
+        train_every: 1,
+        out: out.clone(),
+        command_line: "terrain cv (test)".into(),
+    };
+    let error = cv(&args).unwrap_err().to_string();
+    assert!(
+        error.contains("recording-disjoint could not run")
+            && error.contains("no training windows of [\"gravel\"]"),
+        "{error}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let protocols = report["protocols"].as_array().unwrap();
+    assert_eq!(protocols.len(), 1);
+    assert_eq!(protocols[0]["protocol"], "published");
+    assert_eq!(protocols[0]["per_fold"].as_array().unwrap().len(), 3);
+    assert_eq!(report["failed"][0]["protocol"], "recording-disjoint");
+    assert_eq!(
+        report["published"].as_array().unwrap().len(),
+        0,
+        "not the published set"
+    );
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        markdown.contains("**recording-disjoint could not run**"),
+        "{markdown}"
+    );
+    assert!(markdown.contains("no published figures"), "{markdown}");
+    assert!(!markdown.contains("published: CNN on spectrograms"), "{markdown}");
+    std::fs::remove_dir_all(&root).unwrap();
+}
 
 #[test]
 fn both_protocols_write_fold_models_and_a_pooled_report() {
@@ -13,20 +90,7 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
     let args = CvArgs {
         dataset: PublishedDataset::Qcat,
         path: Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/qcat"),
-        spec: ModelArgs {
-            kind: ModelKind::Minirocket,
-            variant: Variant::Light,
-            no_mal: false,
-            k: 3,
-            band: None,
-            kernels: 0,
-            features: 168,
-            epochs: 1,
-            seed: 0,
-            batch_size: 64,
-            learning_rate: 1e-3,
-            patience: 1,
-        },
+        spec: minirocket(),
         folds: None,
         protocol: ProtocolChoice::Both,
         fold_seed: 0,

@@ -184,7 +184,9 @@ impl BorealTc {
                     "a class folder with no runs (no imu_XX.csv)",
                 ));
             }
-            numbers.sort();
+            // In numeric order, whether runs count from 0 or 1 and with or without leading
+            // zeros (`imu_2` before `imu_10`); names that are not numbers after them.
+            numbers.sort_by_key(|n| (n.parse::<u64>().map_or(u64::MAX, |v| v), n.clone()));
             for number in numbers {
                 let (run, run_rate) = read_run(class_dir, &number, class as u16, &class_name)?;
                 let imu_path = class_dir.join(format!("imu_{number}.csv"));
@@ -461,6 +463,28 @@ mod tests {
                 && message.contains("ICE/imu_00.csv has 50.00 Hz"),
             "{message}"
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn runs_are_in_numeric_order_whether_they_count_from_0_or_1() {
+        let dir = scratch("numbers");
+        write_runs(&dir, 30);
+        for number in ["2", "10", "1"] {
+            for kind in ["imu", "pro"] {
+                std::fs::copy(
+                    dir.join(format!("ICE/{kind}_00.csv")),
+                    dir.join(format!("ICE/{kind}_{number}.csv")),
+                )
+                .unwrap();
+            }
+        }
+        for kind in ["imu", "pro"] {
+            std::fs::remove_file(dir.join(format!("ICE/{kind}_00.csv"))).unwrap();
+        }
+        let data = BorealTc::read(&dir).unwrap();
+        let names: Vec<&str> = data.runs.iter().map(|r| r.name.as_str()).collect();
+        assert_eq!(names, ["ICE/1", "ICE/2", "ICE/10", "SNOW/00"]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

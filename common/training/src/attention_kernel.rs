@@ -80,10 +80,12 @@ pub fn forward(
             |tile, index| {
                 tile.load(shape, index, k, v);
                 Isa::detect().run(ForwardTile {
-                    shape,
-                    dropout,
-                    index,
-                    q,
+                    pair: Pair {
+                        shape,
+                        dropout,
+                        index,
+                        q,
+                    },
                     tile,
                 })
             },
@@ -125,10 +127,12 @@ pub fn backward(
             |tile, index| {
                 tile.load(shape, index, k, v);
                 Isa::detect().run(BackwardTile {
-                    shape,
-                    dropout,
-                    index,
-                    q,
+                    pair: Pair {
+                        shape,
+                        dropout,
+                        index,
+                        q,
+                    },
                     out,
                     lse,
                     dout,
@@ -259,11 +263,31 @@ fn scores<S: Simd>(s: S, query: &[f32], keys: &[f32], length: usize, row: &mut [
     row[length..].fill(PADDED_SCORE);
 }
 
-struct ForwardTile<'a> {
+/// What the forward and the backward pass of one (window, head) pair both read.
+#[derive(Clone, Copy)]
+struct Pair<'a> {
     shape: AttentionShape,
     dropout: DropoutMask,
+    /// `window x heads + head`
     index: usize,
     q: &'a [f32],
+}
+
+impl Pair<'_> {
+    /// Query `i` of the pair scaled into `query`, its scores over every key into the tile's row
+    /// and its dropout factors into the tile's factors (the same in both passes).
+    #[inline(always)]
+    fn prepare_row<S: Simd>(&self, s: S, i: usize, stream_seed: u32, query: &mut [f32], tile: &mut Tile) {
+        let length = self.shape.length;
+        scaled_query(self.shape, self.index, self.q, i, query);
+        scores(s, query, &tile.keys, length, &mut tile.row);
+        self.dropout
+            .fill_row(stream_seed, i * length, length, &mut tile.factors);
+    }
+}
+
+struct ForwardTile<'a> {
+    pair: Pair<'a>,
     tile: &'a mut Tile,
 }
 
@@ -272,24 +296,17 @@ impl WithSimd for ForwardTile<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, s: S) -> TileResult {
-        let Self {
-            shape,
-            dropout,
-            index,
-            q,
-            tile,
-        } = self;
+        let Self { pair, tile } = self;
+        let (shape, index) = (pair.shape, pair.index);
         let (length, d, padded) = (shape.length, shape.head_width, shape.padded());
-        let tile_seed = dropout.stream_seed(index);
+        let tile_seed = pair.dropout.stream_seed(index);
         let mut result = TileResult {
             rows: vec![0.0; length * d],
             lse: vec![0.0; length],
         };
         let mut query = vec![0.0; d];
         for i in 0..length {
-            scaled_query(shape, index, q, i, &mut query);
-            scores(s, &query, &tile.keys, length, &mut tile.row);
-            dropout.fill_row(tile_seed, i * length, length, &mut tile.factors);
+            pair.prepare_row(s, i, tile_seed, &mut query, tile);
             let (row, _) = S::as_mut_simd_f32s(&mut tile.row);
             let mut max = s.splat_f32s(f32::MIN);
             for &score in row.iter() {
@@ -323,10 +340,7 @@ impl WithSimd for ForwardTile<'_> {
 }
 
 struct BackwardTile<'a> {
-    shape: AttentionShape,
-    dropout: DropoutMask,
-    index: usize,
-    q: &'a [f32],
+    pair: Pair<'a>,
     out: &'a [f32],
     lse: &'a [f32],
     dout: &'a [f32],
@@ -339,19 +353,17 @@ impl WithSimd for BackwardTile<'_> {
     #[inline(always)]
     fn with_simd<S: Simd>(self, s: S) -> BackwardResult {
         let Self {
-            shape,
-            dropout,
-            index,
-            q,
+            pair,
             out,
             lse,
             dout,
             tile,
         } = self;
+        let (shape, index) = (pair.shape, pair.index);
         let (length, d, padded) = (shape.length, shape.head_width, shape.padded());
         let (b, h) = (index / shape.heads, index % shape.heads);
         let scale = 1.0 / (d as f32).sqrt();
-        let tile_seed = dropout.stream_seed(index);
+        let tile_seed = pair.dropout.stream_seed(index);
         let mut result = BackwardResult {
             dq: vec![0.0; length * d],
             dk: vec![0.0; d * padded],
@@ -361,9 +373,7 @@ impl WithSimd for BackwardTile<'_> {
         let mut dout_row = vec![0.0; d];
         let vectors = padded / lanes::<S>();
         for i in 0..length {
-            scaled_query(shape, index, q, i, &mut query);
-            scores(s, &query, &tile.keys, length, &mut tile.row);
-            dropout.fill_row(tile_seed, i * length, length, &mut tile.factors);
+            pair.prepare_row(s, i, tile_seed, &mut query, tile);
             let at = (b * length + i) * shape.width() + h * d;
             dout_row.copy_from_slice(&dout[at..at + d]);
             // delta = sum_j p_j dP_j, which is dout . out for the row.

@@ -25,6 +25,22 @@ impl ConfusionMatrix {
         self.classes
     }
 
+    /// The matrix [`rows`](Self::rows) gave (a report read back); refused unless square.
+    pub fn from_rows(rows: &[Vec<u64>]) -> Result<Self, InvalidParameter> {
+        let classes = rows.len();
+        if let Some(row) = rows.iter().find(|r| r.len() != classes) {
+            return Err(InvalidParameter::new(
+                "confusion matrix row",
+                row.len(),
+                format!("{classes} counts, one per class"),
+            ));
+        }
+        Ok(Self {
+            classes,
+            counts: rows.concat(),
+        })
+    }
+
     /// Counts one decision. An index outside the classes is an error, never a silent skip.
     pub fn record(&mut self, truth: usize, predicted: usize) -> Result<(), InvalidParameter> {
         for (name, index) in [("true class", truth), ("predicted class", predicted)] {
@@ -246,6 +262,20 @@ mod tests {
         pooled.add(&m);
         assert_eq!(pooled.rows(), vec![vec![8, 2, 0], vec![4, 4, 0], vec![0, 2, 6]]);
         assert_eq!(pooled.accuracy(), m.accuracy());
+    }
+
+    #[test]
+    fn a_matrix_read_back_from_its_rows_is_the_same_and_must_be_square() {
+        let mut m = ConfusionMatrix::new(3);
+        for (t, p) in [(0, 0), (0, 1), (2, 2), (1, 0)] {
+            m.record(t, p).unwrap();
+        }
+        assert_eq!(ConfusionMatrix::from_rows(&m.rows()).unwrap(), m);
+        let err = ConfusionMatrix::from_rows(&[vec![1, 2], vec![3]]).unwrap_err();
+        assert_eq!(
+            err.to_string(),
+            "invalid confusion matrix row = 1: expected 2 counts, one per class"
+        );
     }
 
     #[test]

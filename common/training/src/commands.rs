@@ -225,10 +225,18 @@ pub fn train(args: &TrainArgs) -> CommandResult {
     fit_and_test(args, &data).map(|_| ())
 }
 
+/// What [`fit_and_test`] gives: the test split's confusion matrix, and for a network its
+/// per-epoch history (empty for a classical model, which has no epochs).
+#[derive(Debug)]
+pub struct Fitted {
+    pub test: ConfusionMatrix,
+    pub history: Vec<EpochRecord>,
+}
+
 /// Trains or fits `args.spec` on `data` (chosen on its validation split), writes the model file,
 /// its record and card to `args.out`, and returns the test split's confusion matrix, evaluated
 /// once through the written file.
-pub fn fit_and_test(args: &TrainArgs, data: &LoadedDataset) -> Result<ConfusionMatrix, Box<dyn Error>> {
+pub fn fit_and_test(args: &TrainArgs, data: &LoadedDataset) -> Result<Fitted, Box<dyn Error>> {
     match (args.spec.architecture(), args.spec.classical_spec()) {
         (Some(architecture), _) => train_network_model(args, data, architecture),
         (None, Some(spec)) => fit_classical_model(args, data, spec),
@@ -250,7 +258,7 @@ fn fit_classical_model(
     args: &TrainArgs,
     data: &LoadedDataset,
     spec: ClassicalSpec,
-) -> Result<ConfusionMatrix, Box<dyn Error>> {
+) -> Result<Fitted, Box<dyn Error>> {
     let info = &data.dataset.info;
     let (model, fit) = fit_classical(spec, data, true)?;
     let metadata = classical_metadata(&model, spec, info, data);
@@ -300,7 +308,10 @@ fn fit_classical_model(
     card.push_str("## Test split (evaluated once, through the classifier's runtime)\n\n");
     card.push_str(&test.to_markdown());
     write_record_and_card(&args.out, &record, &card)?;
-    Ok(matrix)
+    Ok(Fitted {
+        test: matrix,
+        history: Vec::new(),
+    })
 }
 
 /// Writes the record (`.json`) and the model card (`.md`) beside the model file.
@@ -329,7 +340,7 @@ fn train_network_model(
     args: &TrainArgs,
     data: &LoadedDataset,
     architecture: Architecture,
-) -> Result<ConfusionMatrix, Box<dyn Error>> {
+) -> Result<Fitted, Box<dyn Error>> {
     let info = &data.dataset.info;
     let spec = &args.spec;
     let config = NetworkConfig::for_data(architecture, spec.variant, !spec.no_mal, info);
@@ -383,7 +394,10 @@ fn train_network_model(
         test: &test,
     };
     write_record_and_card(&args.out, &record, &model_card(&record, &args.out))?;
-    Ok(matrix)
+    Ok(Fitted {
+        test: matrix,
+        history: outcome.history,
+    })
 }
 
 fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {

@@ -2,9 +2,16 @@
 //! fold's validation set) and tested once, then aggregated as the published tables do (the
 //! folds' predictions pooled into one confusion matrix: Acc, lowest per-class recall), with
 //! the per-fold spread beside it and the published numbers beside ours.
+//!
+//! A long run resumes after a stop (`--resume`): each finished fold leaves its result beside its
+//! model (`fold-K.result.json`), read back instead of trained again; a network fold stopped
+//! mid-training continues from its checkpoint (saved every epoch, with the per-epoch history).
+//! Each network fold also draws its learning curve (`fold-K.curve.png`), and every finished
+//! fold prints the time left.
 
 use std::error::Error;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use common::dataset_files::LoadedDataset;
 use common::folds::{FoldUnit, PooledWindows};
@@ -12,9 +19,11 @@ use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
 use common::published::borealtc::{BorealTc, BorealTcProtocol};
 use common::published::putany::{self, read_putany};
 use common::published::qcat::read_qcat;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::commands::{ModelArgs, TrainArgs, fit_and_test};
+use crate::plots::{LineChart, Series, line_charts};
+use crate::train::EpochRecord;
 
 /// The published data sets `terrain cv` reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -125,6 +134,10 @@ pub struct CvArgs {
     /// Where fold models, report.json and report.md go.
     #[arg(long)]
     pub out: PathBuf,
+    /// Continue a run into the same --out that stopped: finished folds are read back, a fold
+    /// in progress continues from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
     /// The command line, for the report (set by the binary, not an option).
     #[arg(skip)]
     pub command_line: String,
@@ -162,7 +175,7 @@ const fn published(
     }
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct FoldResult {
     fold: usize,
     train_windows: usize,
@@ -399,6 +412,7 @@ fn run_protocol(
     }
     let mut pooled = ConfusionMatrix::new(info.class_count());
     let mut per_fold = Vec::new();
+    let mut trained_seconds = Vec::new();
     for k in 0..runs {
         let (name, data) = fold_data(k)?;
         let dataset = &data.dataset;
@@ -414,25 +428,64 @@ fn run_protocol(
             .out
             .join(protocol.name())
             .join(format!("{name}.{}", args.spec.file_extension()));
+        let result_file = model_file.with_extension("result.json");
+        let spec = format!("{:?}, train every {}", args.spec, args.train_every);
+        let counts = [train_windows, validation_windows, test_windows];
+        if args.resume
+            && let Some(done) = finished_fold(&result_file, &spec, counts)?
+        {
+            println!(
+                "{} {name}: finished in an earlier run, read back from {}",
+                protocol.name(),
+                result_file.display()
+            );
+            pooled.add(&ConfusionMatrix::from_rows(&done.result.test.confusion)?);
+            per_fold.push(done.result);
+            continue;
+        }
+        let checkpoint_dir = model_file.with_extension("checkpoint");
         let train_args = TrainArgs {
             spec: args.spec.clone(),
             data: format!("{} {name} ({})", info.name, protocol.name()),
             out: model_file.clone(),
-            checkpoint_dir: None,
-            resume: false,
+            resume: args.resume && checkpoint_dir.join("state.json").is_file(),
+            checkpoint_dir: Some(checkpoint_dir),
             command_line: args.command_line.clone(),
         };
-        let matrix = fit_and_test(&train_args, &data)?;
-        pooled.add(&matrix);
-        per_fold.push(FoldResult {
+        let started = Instant::now();
+        let fitted = fit_and_test(&train_args, &data)?;
+        pooled.add(&fitted.test);
+        if !fitted.history.is_empty() {
+            learning_curve(
+                &model_file.with_extension("curve.png"),
+                &format!("{} {name}", protocol.name()),
+                &fitted.history,
+            )?;
+        }
+        let result = FoldResult {
             fold: k,
             train_windows,
             validation_windows,
             test_windows,
             test_recordings,
             model_file,
-            test: ClassificationReport::new(&info.class_names, &matrix),
-        });
+            test: ClassificationReport::new(&info.class_names, &fitted.test),
+        };
+        let record = FinishedFold {
+            spec,
+            result: result.clone(),
+        };
+        write_atomically(&result_file, &serde_json::to_string_pretty(&record)?)?;
+        per_fold.push(result);
+        trained_seconds.push(started.elapsed().as_secs_f64());
+        let left = runs - k - 1;
+        let per_trained = trained_seconds.iter().sum::<f64>() / trained_seconds.len() as f64;
+        println!(
+            "{} {name}: done in {:.0} s; {left} fold(s) of this protocol left, about {:.0} s",
+            protocol.name(),
+            trained_seconds.last().copied().unwrap_or(0.0),
+            per_trained * left as f64
+        );
     }
     let accuracies: Vec<f64> = per_fold.iter().filter_map(|f| f.test.accuracy).collect();
     let mean = accuracies.iter().sum::<f64>() / accuracies.len().max(1) as f64;
@@ -451,6 +504,84 @@ fn run_protocol(
         fold_accuracy_std: variance.sqrt(),
         per_fold,
     })
+}
+
+/// A finished fold's result as written beside its model, with what it was trained with.
+#[derive(Debug, Serialize, Deserialize)]
+struct FinishedFold {
+    /// The model arguments and thinning, to refuse a result of another run.
+    spec: String,
+    result: FoldResult,
+}
+
+/// The result a previous run left at `path`, if any; refused when it was trained with other
+/// arguments or on other windows than `counts` (train, validation, test), or when its model
+/// file is gone.
+fn finished_fold(
+    path: &Path,
+    spec: &str,
+    counts: [usize; 3],
+) -> Result<Option<FinishedFold>, Box<dyn Error>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(format!("{}: {e}", path.display()).into()),
+    };
+    let done: FinishedFold = serde_json::from_str(&text)
+        .map_err(|e| format!("{}: {e} (expected the result of a finished fold)", path.display()))?;
+    let r = &done.result;
+    let stored = [r.train_windows, r.validation_windows, r.test_windows];
+    if done.spec != spec || stored != counts {
+        return Err(format!(
+            "{}: written by another run ({}; windows {stored:?}), this one is {spec}; windows {counts:?}: \
+             remove it, or run into another --out",
+            path.display(),
+            done.spec
+        )
+        .into());
+    }
+    if !r.model_file.is_file() {
+        return Ok(None);
+    }
+    Ok(Some(done))
+}
+
+/// A network fold's learning curve: training loss and validation accuracy per epoch.
+fn learning_curve(path: &Path, title: &str, history: &[EpochRecord]) -> Result<(), Box<dyn Error>> {
+    let epochs = |value: fn(&EpochRecord) -> f64| -> Vec<(f64, f64)> {
+        history.iter().map(|e| (e.epoch as f64, value(e))).collect()
+    };
+    let highest_loss = history.iter().map(|e| e.train_loss).fold(0.0, f64::max);
+    let charts = [
+        LineChart {
+            title: "training loss".into(),
+            x_label: "epoch".into(),
+            y_label: "cross-entropy".into(),
+            y_range: 0.0..(highest_loss * 1.1).max(1e-3),
+            series: vec![Series {
+                name: "train".into(),
+                points: epochs(|e| e.train_loss),
+            }],
+        },
+        LineChart {
+            title: "validation".into(),
+            x_label: "epoch".into(),
+            y_label: "%".into(),
+            y_range: 0.0..100.0,
+            series: vec![
+                Series {
+                    name: "Acc".into(),
+                    points: epochs(|e| 100.0 * e.validation_accuracy),
+                },
+                Series {
+                    name: "Acc_min".into(),
+                    points: epochs(|e| 100.0 * e.validation_acc_min),
+                },
+            ],
+        },
+    ];
+    line_charts(path, title, &charts)?;
+    Ok(())
 }
 
 /// How many distinct values `groups` holds.
@@ -577,4 +708,28 @@ fn report_markdown(report: &CvReport<'_>, spec: &ModelArgs) -> String {
         ));
     }
     md
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_learning_curve_is_drawn_as_a_png() {
+        let history: Vec<EpochRecord> = (0..4)
+            .map(|epoch| EpochRecord {
+                epoch,
+                train_loss: 2.0 / (epoch + 1) as f64,
+                validation_accuracy: 0.2 * epoch as f64,
+                validation_acc_min: 0.1 * epoch as f64,
+                learning_rate: 1e-3,
+                seconds: 1.0,
+            })
+            .collect();
+        let path = std::env::temp_dir().join(format!("terrain-curve-{}.png", std::process::id()));
+        learning_curve(&path, "fold-0", &history).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        std::fs::remove_file(&path).unwrap();
+    }
 }

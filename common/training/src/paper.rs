@@ -603,7 +603,7 @@ fn obtain(
         command_line: format!("terrain paper (method {})", m.name),
     };
     let started = Instant::now();
-    let confusion = bar.suspend(|| fit_and_test(&train_args, data))?;
+    let confusion = bar.suspend(|| fit_and_test(&train_args, data))?.test;
     let seconds = started.elapsed().as_secs_f64();
     let name = TerrainModel::load(&out, 1)?.metadata().display_name();
     if name != m.name {

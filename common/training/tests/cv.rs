@@ -53,6 +53,7 @@ fn a_protocol_that_cannot_run_keeps_the_other_ones_report_and_says_why() {
         run_folds: None,
         train_every: 1,
         out: out.clone(),
+        resume: false,
         command_line: "terrain cv (test)".into(),
     };
     let error = cv(&args).unwrap_err().to_string();
@@ -97,6 +98,7 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
         run_folds: Some(2),
         train_every: 1,
         out: out.clone(),
+        resume: false,
         command_line: "terrain cv (test)".into(),
     };
     cv(&args).unwrap();
@@ -131,6 +133,35 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
     assert!(
         markdown.contains("# Cross-validation: minirocket on qcat"),
         "{markdown}"
+    );
+
+    // A stopped run resumed: fold 0 is read back (its model file untouched), fold 1, whose
+    // result is gone, is fitted again; the report is the same.
+    let fold = |p: &str, k: usize| out.join(p).join(format!("fold-{k}.safetensors"));
+    let written = |path: &Path| std::fs::metadata(path).unwrap().modified().unwrap();
+    let before = written(&fold("published", 0));
+    std::fs::remove_file(fold("published", 1).with_extension("result.json")).unwrap();
+    let first = report["protocols"].clone();
+    cv(&CvArgs {
+        resume: true,
+        ..args.clone()
+    })
+    .unwrap();
+    let resumed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(resumed["protocols"], first);
+    assert_eq!(written(&fold("published", 0)), before, "fold 0 was fitted again");
+    assert!(fold("published", 1).with_extension("result.json").is_file());
+    // Resuming with other model arguments is refused, naming the result file.
+    let mut other = CvArgs {
+        resume: true,
+        ..args.clone()
+    };
+    other.spec.features = 336;
+    let error = cv(&other).unwrap_err().to_string();
+    assert!(
+        error.contains("fold-0.result.json: written by another run"),
+        "{error}"
     );
     assert!(
         markdown.contains("ours, recording-disjoint (first 2 of 10 folds)"),

@@ -7,15 +7,17 @@
 use std::ops::Range;
 
 use burn::module::Param;
+use burn::nn::activation::Activation;
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig};
 use burn::nn::{
     BatchNorm, BatchNormConfig, Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig,
 };
 use burn::prelude::*;
-use burn::tensor::activation::{gelu, softmax};
+use burn::tensor::activation::softmax;
 
 use crate::dropout::dropout;
 use crate::fused_attention::fused_attention;
+use crate::fused_gelu::gelu;
 
 /// Width of the signal encoder and transformer in every variant.
 pub const MODEL_WIDTH: usize = 16;
@@ -354,8 +356,8 @@ impl Haptr2 {
 /// burn's post-norm `TransformerEncoder::forward`, layer for layer on its own weights, with
 /// the self-attention core (scores, softmax, dropout on the weights, values) as one fused
 /// operation and the other dropouts drawn by hash ([`crate::dropout`]): those were most of a
-/// training step (profiled: the weights' dropout mask alone a third); the weights, checkpoints
-/// and ONNX export stay burn's.
+/// training step (profiled: the weights' dropout mask alone a third), and the GELU in vectors
+/// ([`crate::fused_gelu`]); the weights, checkpoints and ONNX export stay burn's.
 fn encode(encoder: &TransformerEncoder, mut x: Tensor<3>) -> Tensor<3> {
     for layer in &encoder.layers {
         debug_assert!(!layer.norm_first, "HAPTR's encoder is post-norm");
@@ -370,7 +372,11 @@ fn encode(encoder: &TransformerEncoder, mut x: Tensor<3>) -> Tensor<3> {
         let attended = mha.output.forward(context);
         x = layer.norm_1.forward(x + dropout(attended, &layer.dropout));
         let pwff = &layer.pwff;
-        let inner = pwff.activation.forward(pwff.linear_inner.forward(x.clone()));
+        debug_assert!(
+            matches!(pwff.activation, Activation::Gelu(_)),
+            "HAPTR's feed-forward is GELU"
+        );
+        let inner = gelu(pwff.linear_inner.forward(x.clone()));
         let fed = pwff.linear_outer.forward(dropout(inner, &pwff.dropout));
         x = layer.norm_2.forward(x + dropout(fed, &layer.dropout));
     }

@@ -11,6 +11,7 @@ pub mod commands;
 pub mod cv;
 pub mod dropout;
 pub mod fused_attention;
+pub mod fused_gelu;
 pub mod haptr2;
 pub mod network;
 pub mod onnx_export;

@@ -160,7 +160,16 @@ const ERF_A: [f32; 5] = [0.254_829_6, -0.284_496_74, 1.421_413_8, -1.453_152, 1.
 /// Vectorised exact-form GELU, `x / 2 (1 + erf(x / sqrt 2))`, as the exported graphs spell it.
 #[inline(always)]
 pub fn gelu<S: Simd>(s: S, x: S::f32s) -> S::f32s {
-    let u = s.mul_f32s(x, s.splat_f32s(std::f32::consts::FRAC_1_SQRT_2));
+    let erf = erf(s, s.mul_f32s(x, s.splat_f32s(std::f32::consts::FRAC_1_SQRT_2)));
+    s.mul_f32s(
+        s.mul_f32s(x, s.splat_f32s(0.5)),
+        s.add_f32s(s.splat_f32s(1.0), erf),
+    )
+}
+
+/// Vectorised erf (Abramowitz and Stegun 7.1.26, absolute error at most 1.5e-7).
+#[inline(always)]
+pub fn erf<S: Simd>(s: S, u: S::f32s) -> S::f32s {
     let a = s.abs_f32s(u);
     let one = s.splat_f32s(1.0);
     let t = s.div_f32s(one, s.mul_add_e_f32s(a, s.splat_f32s(ERF_P), one));
@@ -171,12 +180,11 @@ pub fn gelu<S: Simd>(s: S, x: S::f32s) -> S::f32s {
     p = s.mul_f32s(p, t);
     let tail = s.mul_f32s(p, exp(s, s.neg_f32s(s.mul_f32s(a, a))));
     let erf_abs = s.sub_f32s(one, tail);
-    let erf = s.select_f32s(
+    s.select_f32s(
         s.less_than_f32s(u, s.splat_f32s(0.0)),
         s.neg_f32s(erf_abs),
         erf_abs,
-    );
-    s.mul_f32s(s.mul_f32s(x, s.splat_f32s(0.5)), s.add_f32s(one, erf))
+    )
 }
 
 /// GELU over a buffer in place.

@@ -23,8 +23,9 @@ mod tcn;
 mod weights;
 
 pub use cnn_rnn::CnnRnnWeights;
-// The vector exp is shared with the training tool's fused attention (`terrain-training`).
-pub use kernels::{Isa, exp, lanes};
+// The vector exp, erf and GELU are shared with the training tool's fused operations
+// (`terrain-training`).
+pub use kernels::{Isa, erf, exp, gelu, lanes};
 pub use tcn::TcnWeights;
 pub use weights::HaptrWeights;
 

@@ -218,7 +218,8 @@ fn attention_shape(q: &FlexTensor, heads: usize) -> AttentionShape {
     }
 }
 
-fn contiguous(tensor: &FlexTensor) -> FlexTensor {
+/// `tensor` itself when its values are one contiguous f32 run, else a contiguous copy.
+pub(crate) fn contiguous(tensor: &FlexTensor) -> FlexTensor {
     if tensor.as_slice::<f32>().is_some() {
         tensor.clone()
     } else {
@@ -226,7 +227,8 @@ fn contiguous(tensor: &FlexTensor) -> FlexTensor {
     }
 }
 
-fn values(tensor: &FlexTensor) -> &[f32] {
+/// The values of a tensor made contiguous by [`contiguous`].
+pub(crate) fn values(tensor: &FlexTensor) -> &[f32] {
     tensor
         .as_slice::<f32>()
         .expect("a contiguous f32 tensor (made so by `contiguous`)")

@@ -17,6 +17,8 @@ use burn::tensor::{DType, TensorData};
 use pulp::{Simd, WithSimd};
 use terrain_inference::native::{Isa, erf, exp, gelu as gelu_vector};
 
+use crate::fused_attention::{contiguous, values};
+
 /// `x / 2 (1 + erf(x / sqrt 2))` elementwise (burn's `gelu`, on the flex backend).
 pub fn gelu<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(Dispatch::fused_gelu(x.into_dispatch()))
@@ -73,21 +75,12 @@ enum Pass {
 /// One pass over `x` (and `grad` for the backward pass), into a new tensor of `x`'s shape.
 fn map(x: &FlexTensor, grad: Option<&FlexTensor>, pass: Pass) -> FlexTensor {
     assert_eq!(x.dtype(), DType::F32, "fused GELU: f32 tensors only");
-    let contiguous = |t: &FlexTensor| {
-        if t.as_slice::<f32>().is_some() {
-            t.clone()
-        } else {
-            t.to_contiguous()
-        }
-    };
     let x = contiguous(x);
     let grad = grad.map(contiguous);
-    let values = x.as_slice::<f32>().expect("contiguous");
-    let mut out = vec![0.0; values.len()];
-    let grad_values = grad.as_ref().map(|g| g.as_slice::<f32>().expect("contiguous"));
+    let mut out = vec![0.0; values(&x).len()];
     Isa::detect().run(Elementwise {
-        x: values,
-        grad: grad_values,
+        x: values(&x),
+        grad: grad.as_ref().map(values),
         out: &mut out,
         pass,
     });

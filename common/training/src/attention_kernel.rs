@@ -73,13 +73,14 @@ pub fn forward(
     assert_eq!(v.len(), shape.elements(), "attention: v holds {} values", v.len());
     assert_eq!(out.len(), shape.elements());
     assert_eq!(lse.len(), shape.rows());
+    let isa = Isa::detect();
     let tiles: Vec<TileResult> = (0..shape.batch * shape.heads)
         .into_par_iter()
         .map_init(
             || Tile::new(shape),
             |tile, index| {
                 tile.load(shape, index, k, v);
-                Isa::detect().run(ForwardTile {
+                isa.run(ForwardTile {
                     pair: Pair {
                         shape,
                         dropout,
@@ -120,13 +121,14 @@ pub fn backward(
         );
     }
     assert_eq!(lse.len(), shape.rows());
+    let isa = Isa::detect();
     let tiles: Vec<BackwardResult> = (0..shape.batch * shape.heads)
         .into_par_iter()
         .map_init(
             || Tile::new(shape),
             |tile, index| {
                 tile.load(shape, index, k, v);
-                Isa::detect().run(BackwardTile {
+                isa.run(BackwardTile {
                     pair: Pair {
                         shape,
                         dropout,
@@ -371,6 +373,8 @@ impl WithSimd for BackwardTile<'_> {
         };
         let mut query = vec![0.0; d];
         let mut dout_row = vec![0.0; d];
+        // One accumulator per channel of the head's queries.
+        let mut dq = vec![s.splat_f32s(0.0); d];
         let vectors = padded / lanes::<S>();
         for i in 0..length {
             pair.prepare_row(s, i, tile_seed, &mut query, tile);
@@ -380,8 +384,8 @@ impl WithSimd for BackwardTile<'_> {
             let delta: f32 = (0..d).map(|c| dout_row[c] * out[at + c]).sum();
             let row_lse = s.splat_f32s(lse[index * length + i]);
             let delta = s.splat_f32s(delta);
-            let mut dq = [s.splat_f32s(0.0); 16];
-            let (row, _) = S::as_mut_simd_f32s(&mut tile.row);
+            dq.fill(s.splat_f32s(0.0));
+            let (row, _) = S::as_simd_f32s(&tile.row);
             let (factors, _) = S::as_simd_f32s(&tile.factors);
             for chunk in 0..vectors {
                 let p = exp(s, s.sub_f32s(row[chunk], row_lse));
@@ -397,13 +401,13 @@ impl WithSimd for BackwardTile<'_> {
                 let ds = s.mul_f32s(p, s.sub_f32s(s.mul_f32s(dp, factors[chunk]), delta));
                 for c in 0..d {
                     let key = S::as_simd_f32s(&tile.keys[c * padded..(c + 1) * padded]).0[chunk];
-                    dq[c % 16] = s.mul_add_e_f32s(ds, key, dq[c % 16]);
+                    dq[c] = s.mul_add_e_f32s(ds, key, dq[c]);
                     let dk = &mut S::as_mut_simd_f32s(&mut result.dk[c * padded..(c + 1) * padded]).0[chunk];
                     *dk = s.mul_add_e_f32s(ds, s.splat_f32s(query[c]), *dk);
                 }
             }
             for c in 0..d {
-                result.dq[i * d + c] = scale * s.reduce_sum_f32s(dq[c % 16]);
+                result.dq[i * d + c] = scale * s.reduce_sum_f32s(dq[c]);
             }
         }
         result
@@ -488,18 +492,31 @@ mod tests {
 
     #[test]
     fn backward_equals_finite_differences_of_the_forward_pass() {
+        // The shape of the other tests, and one head wider than the widest vector (20 > 16).
+        let wide = AttentionShape {
+            batch: 1,
+            length: 9,
+            heads: 1,
+            head_width: 20,
+        };
+        for shape in [SHAPE, wide] {
+            check_backward(shape);
+        }
+    }
+
+    fn check_backward(shape: AttentionShape) {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let n = SHAPE.elements();
+        let n = shape.elements();
         let (q, k, v) = (random(n, &mut rng), random(n, &mut rng), random(n, &mut rng));
         let weights = random(n, &mut rng);
         let dropout = DropoutMask { keep: 0.8, seed: 3 };
         let mut out = vec![0.0; n];
-        let mut lse = vec![0.0; SHAPE.rows()];
-        forward(SHAPE, dropout, &q, &k, &v, &mut out, &mut lse);
-        let gradients = backward(SHAPE, dropout, &q, &k, &v, &out, &lse, &weights);
+        let mut lse = vec![0.0; shape.rows()];
+        forward(shape, dropout, &q, &k, &v, &mut out, &mut lse);
+        let gradients = backward(shape, dropout, &q, &k, &v, &out, &lse, &weights);
         // loss = sum(out * weights), in f64 through the reference.
         let loss = |q: &[f32], k: &[f32], v: &[f32]| -> f64 {
-            reference(SHAPE, dropout, q, k, v)
+            reference(shape, dropout, q, k, v)
                 .iter()
                 .zip(&weights)
                 .map(|(o, w)| o * f64::from(*w))
@@ -521,7 +538,7 @@ mod tests {
                 let a = f64::from(analytic[e]);
                 assert!(
                     (a - numeric).abs() < 2e-3 * (1.0 + numeric.abs()),
-                    "d loss / d {name}[{e}]: {a} against {numeric}"
+                    "{shape:?}: d loss / d {name}[{e}]: {a} against {numeric}"
                 );
             }
         }

@@ -14,6 +14,7 @@ use terrain_inference::{EngineChoice, TerrainModel};
 use rayon::prelude::*;
 use terrain_classical::Band;
 
+use crate::augment::Augmentation;
 use crate::classical::{ClassicalFit, ClassicalSpec, classical_metadata, fit_classical};
 use crate::haptr2::{Haptr2Config, Variant};
 use crate::network::{Architecture, NetworkConfig};
@@ -131,6 +132,9 @@ pub struct ModelArgs {
     /// Stop after this many epochs without a better validation accuracy.
     #[arg(long, default_value_t = 10)]
     pub patience: usize,
+    /// How the networks' training batches are perturbed.
+    #[command(flatten)]
+    pub augmentation: Augmentation,
 }
 
 impl Default for ModelArgs {
@@ -237,8 +241,15 @@ pub struct Fitted {
 /// its record and card to `args.out`, and returns the test split's confusion matrix, evaluated
 /// once through the written file.
 pub fn fit_and_test(args: &TrainArgs, data: &LoadedDataset) -> Result<Fitted, Box<dyn Error>> {
+    args.spec.augmentation.validate()?;
     match (args.spec.architecture(), args.spec.classical_spec()) {
         (Some(architecture), _) => train_network_model(args, data, architecture),
+        (None, Some(_)) if args.spec.augmentation.is_active() => Err(format!(
+            "--aug-* options perturb a network's training batches; {:?} is fitted once on the \
+             training windows as they are",
+            args.spec.kind
+        )
+        .into()),
         (None, Some(spec)) => fit_classical_model(args, data, spec),
         (None, None) => unreachable!("every model kind is a network or a classical model"),
     }
@@ -350,6 +361,7 @@ fn train_network_model(
         learning_rate: spec.learning_rate,
         patience: spec.patience,
         seed: spec.seed,
+        augmentation: spec.augmentation.clone(),
         ..TrainConfig::default()
     };
     let checkpoints = args
@@ -419,7 +431,8 @@ fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {
     card.push_str(&format!(
         "## How it was made\n\n```sh\n{}\n```\n\n{} epochs run ({} optimiser steps at batch {}), \
          the model of epoch {} chosen on the validation split; {:.0} s of training on one thread \
-         (AdamW, lr {} with cosine annealing, weight decay {}, class-weighted cross-entropy, seed {}).\n\n",
+         (AdamW, lr {} with cosine annealing, weight decay {}, class-weighted cross-entropy, seed {}; \
+         training batches perturbed: {}).\n\n",
         record.command,
         record.epochs_run,
         record.steps,
@@ -428,7 +441,8 @@ fn model_card(record: &TrainingRecord<'_>, onnx: &Path) -> String {
         record.training_seconds,
         record.train.learning_rate,
         record.train.weight_decay,
-        record.train.seed
+        record.train.seed,
+        record.train.augmentation.describe()
     ));
     card.push_str("## Test split (evaluated once, through tract)\n\n");
     card.push_str(&record.test.to_markdown());

@@ -4,6 +4,7 @@
 //! burn.
 
 pub mod attention_kernel;
+pub mod augment;
 pub mod bench;
 pub mod classical;
 pub mod cnn_rnn;

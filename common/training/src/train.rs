@@ -20,6 +20,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
+use crate::augment::Augmentation;
 use crate::network::{Network, NetworkConfig};
 use common::dataset_files::LoadedDataset;
 
@@ -33,6 +34,9 @@ pub struct TrainConfig {
     /// Stop after this many epochs without a better validation accuracy.
     pub patience: usize,
     pub seed: u64,
+    /// The perturbations of the training batches (none for checkpoints written before it).
+    #[serde(default)]
+    pub augmentation: Augmentation,
 }
 
 impl Default for TrainConfig {
@@ -44,6 +48,7 @@ impl Default for TrainConfig {
             weight_decay: 1e-2,
             patience: 10,
             seed: 0,
+            augmentation: Augmentation::default(),
         }
     }
 }
@@ -102,6 +107,18 @@ struct Prepared {
     values: Vec<f32>,
     labels: Vec<u16>,
     per_window: usize,
+    channels: usize,
+    /// Training mean over training standard deviation, per channel (for [`Augmentation`]).
+    z_mean: Vec<f32>,
+}
+
+/// How the training batches are perturbed: the recipe, the data set's modalities and the run's
+/// seed; the optimiser step picks the draws.
+struct Perturb<'a> {
+    recipe: &'a Augmentation,
+    modalities: &'a [common::dataset::Modality],
+    seed: u64,
+    step: usize,
 }
 
 impl Prepared {
@@ -113,13 +130,28 @@ impl Prepared {
             values: set.windows.iter().copied().collect(),
             labels: set.labels,
             per_window,
+            channels: stats.mean.len(),
+            z_mean: stats.mean.iter().zip(&stats.std).map(|(m, s)| m / s).collect(),
         }
     }
 
-    fn batch(&self, indices: &[usize], shape: [usize; 2], device: &Device) -> (Tensor<3>, Tensor<1, Int>) {
+    fn batch(
+        &self,
+        indices: &[usize],
+        shape: [usize; 2],
+        device: &Device,
+        perturb: Option<&Perturb<'_>>,
+    ) -> (Tensor<3>, Tensor<1, Int>) {
         let mut values = Vec::with_capacity(indices.len() * self.per_window);
-        for &i in indices {
+        for (k, &i) in indices.iter().enumerate() {
             values.extend_from_slice(&self.values[i * self.per_window..(i + 1) * self.per_window]);
+            if let Some(p) = perturb {
+                let start = values.len() - self.per_window;
+                // Draws keyed by (seed, step) and the place in the batch: every window its own.
+                let seed = p.seed.wrapping_add((p.step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                p.recipe
+                    .apply(&mut values[start..], self.channels, p.modalities, &self.z_mean, seed, k as u64);
+            }
         }
         let labels: Vec<i64> = indices.iter().map(|&i| i64::from(self.labels[i])).collect();
         (
@@ -164,7 +196,7 @@ pub fn confusion(
     let mut matrix = ConfusionMatrix::new(classes);
     let indices: Vec<usize> = (0..set.len()).collect();
     for chunk in indices.chunks(256) {
-        let (x, _) = prepared.batch(chunk, shape, device);
+        let (x, _) = prepared.batch(chunk, shape, device, None);
         let predicted: Vec<i64> = model
             .forward(x)
             .logits
@@ -264,6 +296,12 @@ pub fn train_network(
         let mut lr = 0.0;
         for batch in order.chunks(train.batch_size) {
             lr = cosine_lr(train.learning_rate, state.steps, total_steps);
+            let perturb = Perturb {
+                recipe: &train.augmentation,
+                modalities: &d.info.modalities,
+                seed: train.seed,
+                step: state.steps,
+            };
             let loss;
             (model, loss) = train_step(
                 model,
@@ -274,6 +312,7 @@ pub fn train_network(
                 shape,
                 lr,
                 &device,
+                train.augmentation.is_active().then_some(&perturb),
             );
             loss_sum += loss * batch.len() as f64;
             state.steps += 1;
@@ -341,8 +380,9 @@ fn train_step(
     shape: [usize; 2],
     lr: f64,
     device: &Device,
+    perturb: Option<&Perturb<'_>>,
 ) -> (Network, f64) {
-    let (x, y) = set.batch(batch, shape, device);
+    let (x, y) = set.batch(batch, shape, device, perturb);
     let loss = loss_fn.forward(model.forward(x).logits, y);
     let value = f64::from(loss.clone().into_scalar::<f32>());
     let grads = GradientsParams::from_grads(loss.backward(), &model);
@@ -401,6 +441,7 @@ impl TimedSteps {
                     self.shape,
                     1e-3,
                     &self.device,
+                    None,
                 );
                 let elapsed = started.elapsed().as_nanos() as u64;
                 self.model = Some(model);

@@ -15,6 +15,7 @@ use rayon::prelude::*;
 use terrain_classical::Band;
 
 use crate::augment::Augmentation;
+use crate::data_digest::data_digest;
 use crate::classical::{ClassicalFit, ClassicalSpec, classical_metadata, fit_classical};
 use crate::haptr2::{Haptr2Config, Variant};
 use crate::network::{Architecture, NetworkConfig};
@@ -214,6 +215,8 @@ pub struct TrainArgs {
 struct TrainingRecord<'a> {
     command: &'a str,
     data: &'a str,
+    /// What `data` gave ([`data_digest`]).
+    data_digest: String,
     train: &'a TrainConfig,
     metadata: &'a ModelMetadata,
     best_epoch: usize,
@@ -260,6 +263,8 @@ pub fn fit_and_test(args: &TrainArgs, data: &LoadedDataset) -> Result<Fitted, Bo
 struct FitRecord<'a> {
     command: &'a str,
     data: &'a str,
+    /// What `data` gave ([`data_digest`]).
+    data_digest: String,
     fit: &'a ClassicalFit,
     metadata: &'a ModelMetadata,
     test: &'a ClassificationReport,
@@ -289,6 +294,7 @@ fn fit_classical_model(
     let record = FitRecord {
         command: &args.command_line,
         data: &args.data,
+        data_digest: data_digest(data),
         fit: &fit,
         metadata: &metadata,
         test: &test,
@@ -396,6 +402,7 @@ fn train_network_model(
     let record = TrainingRecord {
         command: &args.command_line,
         data: &args.data,
+        data_digest: data_digest(data),
         train: &train_config,
         metadata: &metadata,
         best_epoch: outcome.best_epoch,

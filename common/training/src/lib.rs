@@ -10,6 +10,7 @@ pub mod classical;
 pub mod cnn_rnn;
 pub mod commands;
 pub mod cv;
+pub mod data_digest;
 pub mod dropout;
 pub mod fused_attention;
 pub mod fused_gelu;

@@ -19,6 +19,8 @@ use recorder::report::{ModalityWeight, RunReport};
 use serde::Serialize;
 use terrain_inference::TerrainModel;
 
+use crate::augment::Augmentation;
+use crate::data_digest::data_digest;
 use crate::commands::{ModelArgs, ModelKind, TrainArgs, check_fit, evaluate, fit_and_test};
 use crate::haptr2::Variant;
 use crate::plots::{self, LabelledPoint, LineChart, Series};
@@ -38,11 +40,21 @@ pub struct PaperArgs {
     #[arg(long)]
     pub quick: bool,
     /// Directories of model files to use instead of training (repeatable): a file is used when
-    /// its record (`FILE.json`) says it was trained on the same --data. OUT/models is always
+    /// its record (`FILE.json`) says it was trained on the same --data and the same windows
+    /// (its data digest; a generator that changed since makes other windows). OUT/models is always
     /// looked at first, so a run that was stopped keeps the models it finished (a model stopped
     /// half-way is trained again from its start).
     #[arg(long)]
     pub reuse: Vec<PathBuf>,
+    /// Only these rows of Table 1, by name (comma-separated), for example
+    /// `haptr2-light,haptr2-light-nomal` to rerun the sweeps alone; both HAPTR2 Light variants
+    /// must be among them, since the sweeps compare them.
+    #[arg(long, value_delimiter = ',')]
+    pub only: Vec<String>,
+    /// The networks' training recipe (the classical methods are fitted to the windows as they
+    /// are); a reused network must have been trained with the same one.
+    #[command(flatten)]
+    pub augmentation: Augmentation,
     /// The pipeline launcher of the live runs (default: `pipeline` beside this executable).
     #[arg(long)]
     pub pipeline: Option<PathBuf>,
@@ -116,6 +128,24 @@ fn methods(quick: bool) -> Vec<Method> {
         method("rocket-per-channel", Rocket, Light, |_| {}),
         method("minirocket-multivariate", Minirocket, Light, |_| {}),
     ]
+}
+
+/// The rows `--only` names (all of them without it); an unknown name, or a choice without both
+/// HAPTR2 Light variants, is refused.
+fn chosen_methods(all: Vec<Method>, only: &[String]) -> Result<Vec<Method>, String> {
+    if only.is_empty() {
+        return Ok(all);
+    }
+    let known: Vec<&str> = all.iter().map(|m| m.name).collect();
+    if let Some(unknown) = only.iter().find(|n| !known.contains(&n.as_str())) {
+        return Err(format!("--only {unknown}: not a method of this run; the methods are {}", known.join(", ")));
+    }
+    for needed in [WITH_MAL, WITHOUT_MAL] {
+        if !only.iter().any(|n| n == needed) {
+            return Err(format!("--only must include {needed}: the sweeps compare {WITH_MAL} with {WITHOUT_MAL}"));
+        }
+    }
+    Ok(all.into_iter().filter(|m| only.iter().any(|n| n == m.name)).collect())
 }
 
 /// The publisher's perturbations the paper sweeps.
@@ -255,6 +285,8 @@ struct PaperReport {
     command: String,
     data: String,
     quick: bool,
+    /// The networks' training recipe, in words.
+    recipe: String,
     /// One training window in this many (and validation window), 1 for all.
     train_every: usize,
     test_windows: usize,
@@ -369,9 +401,6 @@ impl LiveRunner {
 }
 
 /// The training record beside a model file names the data it was trained on.
-fn trained_on(path: &Path) -> Option<String> {
-    record_field(path, "data")
-}
 
 /// A string field of the training record beside a model file.
 fn record_field(path: &Path, field: &str) -> Option<String> {
@@ -380,8 +409,23 @@ fn record_field(path: &Path, field: &str) -> Option<String> {
     record[field].as_str().map(str::to_owned)
 }
 
-/// Model files in `dirs` trained on `data`, by display name (the first directory wins).
-fn reusable_models(dirs: &[PathBuf], data: &str) -> Vec<(String, PathBuf)> {
+/// The training recipe a network's record names (`None` for a classical model's record).
+fn trained_with(path: &Path) -> Option<Augmentation> {
+    let text = std::fs::read_to_string(path.with_extension("json")).ok()?;
+    let record: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let train = record.get("train")?;
+    // Records written before recipes existed trained without one.
+    Some(
+        train
+            .get("augmentation")
+            .and_then(|a| serde_json::from_value(a.clone()).ok())
+            .unwrap_or_default(),
+    )
+}
+
+/// Model files in `dirs` trained on `data` whose windows had `digest`, by display name (the
+/// first directory wins).
+fn reusable_models(dirs: &[PathBuf], data: &str, digest: &str, recipe: &Augmentation) -> Vec<(String, PathBuf)> {
     let mut found: Vec<(String, PathBuf)> = Vec::new();
     for dir in dirs {
         let Ok(entries) = std::fs::read_dir(dir) else {
@@ -400,13 +444,24 @@ fn reusable_models(dirs: &[PathBuf], data: &str) -> Vec<(String, PathBuf)> {
                     continue;
                 }
             };
-            match trained_on(&path) {
-                Some(d) if d == data => {
-                    if !found.iter().any(|(n, _)| *n == name) {
-                        found.push((name, path));
-                    }
-                }
-                other => eprintln!(
+            match (record_field(&path, "data"), record_field(&path, "data_digest")) {
+                (Some(d), Some(g)) if d == data && g == digest => match trained_with(&path) {
+                    // A classical model has no recipe; a network must have this one.
+                    Some(used) if used != *recipe => eprintln!(
+                        "paper: not using {} ({name}): trained with the recipe {}, this run's is {}",
+                        path.display(),
+                        used.describe(),
+                        recipe.describe()
+                    ),
+                    _ if !found.iter().any(|(n, _)| *n == name) => found.push((name, path)),
+                    _ => {}
+                },
+                (Some(d), _) if d == data => eprintln!(
+                    "paper: not using {} ({name}): trained on {data}, but not on the windows it gives now \
+                     (its record's data_digest differs or is missing)",
+                    path.display()
+                ),
+                (other, _) => eprintln!(
                     "paper: not using {} ({name}): its record says it was trained on {}",
                     path.display(),
                     other.unwrap_or_else(|| "nothing readable".into())
@@ -467,9 +522,18 @@ pub fn paper(args: &PaperArgs) -> Result<(), Box<dyn Error>> {
     }
     let mut reuse_dirs = vec![models_dir.clone()];
     reuse_dirs.extend(args.reuse.iter().cloned());
-    let reusable = reusable_models(&reuse_dirs, &args.data);
+    args.augmentation.validate()?;
+    let reusable = reusable_models(&reuse_dirs, &args.data, &data_digest(&data), &args.augmentation);
 
-    let methods = methods(args.quick);
+    let methods: Vec<Method> = chosen_methods(methods(args.quick), &args.only)?
+        .into_iter()
+        .map(|mut m| {
+            if m.spec.classical_spec().is_none() {
+                m.spec.augmentation = args.augmentation.clone();
+            }
+            m
+        })
+        .collect();
     let sweeps = sweeps(args.quick);
     let perturbed_runs: usize = sweeps
         .iter()
@@ -550,6 +614,7 @@ pub fn paper(args: &PaperArgs) -> Result<(), Box<dyn Error>> {
         command: args.command_line.clone(),
         data: args.data.clone(),
         quick: args.quick,
+        recipe: args.augmentation.describe(),
         train_every,
         test_windows: data.dataset.test.len(),
         live_replay,
@@ -776,7 +841,8 @@ fn to_markdown(r: &PaperReport) -> String {
     let pct = |v: Option<f64>| v.map_or("-".into(), |v| format!("{:.1}", 100.0 * v));
     let ms = |us: f64| format!("{:.3}", us / 1e3);
     let mut out = format!(
-        "# The HAPTR2 paper's evaluation on `{}`\n\n`{}`: {:.0} s{}. Test split: {} windows, each \
+        "# The HAPTR2 paper's evaluation on `{}`\n\n`{}`: {:.0} s{}. The networks' training \
+         batches perturbed: {}. Test split: {} windows, each \
          model tested once through its file, chosen on validation only. Live runs: the real \
          pipeline (publisher, classifier, recorder on iceoryx2 shared memory) replaying {} as \
          fast as the classifier takes it.\n\n",
@@ -791,6 +857,7 @@ fn to_markdown(r: &PaperReport) -> String {
         } else {
             String::new()
         },
+        r.recipe,
         r.test_windows,
         r.live_replay,
     );
@@ -958,4 +1025,47 @@ fn to_markdown(r: &PaperReport) -> String {
         out.push_str(&format!("![{figure}]({figure})\n\n"));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(methods: &[Method]) -> Vec<&'static str> {
+        methods.iter().map(|m| m.name).collect()
+    }
+
+    #[test]
+    fn only_keeps_the_named_rows_in_table_order() {
+        let only = ["tcn-light", WITHOUT_MAL, WITH_MAL].map(String::from);
+        let chosen = chosen_methods(methods(false), &only).unwrap();
+        assert_eq!(names(&chosen), vec![WITH_MAL, WITHOUT_MAL, "tcn-light"]);
+        assert_eq!(chosen_methods(methods(false), &[]).unwrap().len(), 14);
+    }
+
+    #[test]
+    fn a_record_names_its_recipe_and_older_records_trained_without_one() {
+        let dir = std::env::temp_dir().join(format!("terrain-paper-recipe-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |name: &str, record: serde_json::Value| {
+            std::fs::write(dir.join(format!("{name}.json")), record.to_string()).unwrap();
+            dir.join(format!("{name}.onnx"))
+        };
+        let recipe = Augmentation { bias: 1.0, ..Augmentation::default() };
+        let with = write("with", serde_json::json!({"train": {"epochs": 3, "augmentation": recipe}}));
+        let older = write("older", serde_json::json!({"train": {"epochs": 3}}));
+        let classical = write("classical", serde_json::json!({"fit": {}}));
+        assert_eq!(trained_with(&with), Some(recipe));
+        assert_eq!(trained_with(&older), Some(Augmentation::default()));
+        assert_eq!(trained_with(&classical), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn only_refuses_unknown_names_and_a_choice_without_both_light_variants() {
+        let unknown = chosen_methods(methods(false), &[WITH_MAL.into(), "haptr9".into()]).unwrap_err();
+        assert!(unknown.contains("haptr9") && unknown.contains("minirocket-multivariate"), "{unknown}");
+        let one = chosen_methods(methods(false), &[WITH_MAL.into()]).unwrap_err();
+        assert!(one.contains(WITHOUT_MAL), "{one}");
+    }
 }

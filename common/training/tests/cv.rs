@@ -21,6 +21,7 @@ fn minirocket() -> ModelArgs {
         batch_size: 64,
         learning_rate: 1e-3,
         patience: 1,
+        augmentation: Default::default(),
     }
 }
 

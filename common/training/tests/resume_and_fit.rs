@@ -23,8 +23,16 @@ fn a_resumed_run_continues_the_interrupted_one() {
     let config = NetworkConfig::for_data(Architecture::Haptr2, Variant::Light, true, &data.dataset.info);
     let dir = std::env::temp_dir().join(format!("terrain-resume-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
+    // Every perturbation on: a resumed run must draw exactly what the uninterrupted one drew.
     let train = TrainConfig {
         epochs: 2,
+        augmentation: terrain_training::augment::Augmentation {
+            shift: 2,
+            scale: 0.1,
+            noise: 0.1,
+            bias: 1.0,
+            modality_dropout: 0.2,
+        },
         ..TrainConfig::default()
     };
     // Two epochs in one go...

@@ -61,7 +61,7 @@ fn the_quick_paper_run_writes_every_table_and_figure() {
     let report = read_report(&out);
     assert_eq!(report["quick"], true);
     let test_windows = report["test_windows"].as_u64().unwrap();
-    assert_eq!(test_windows, 1549, "the whole test split of seed 0");
+    assert_eq!(test_windows, 1554, "the whole test split of seed 0");
     let methods = &report["methods"];
     assert_eq!(
         names(methods),

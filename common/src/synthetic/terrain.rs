@@ -12,16 +12,41 @@
 //! | sand | 9.0 mm | 1.1 | 3.0 | 0.65 | 0.65 / 0.55 | 20 ms | 3 deg | 30 %, 2 mm | 5 % |
 //! | foam | 16 mm | 1.0 | 4.0 | 0.10 | 0.90 / 0.75 | 25 ms | 2 deg | - | 1 % |
 //! | rocks | 1.5 mm | 1.5 | 0.7 | 0.10 | 0.70 / 0.55 | 3 ms | 8 deg | 50 %, 3 mm | 7 % |
-//! | ceramic tiles | 0.8 mm | 1.5 | 1.2 | 0 | 0.45 / 0.30 | 2 ms | 0.6 deg | - | 0.5 % |
-//! | PVC | 1.1 mm | 1.5 | 1.0 | 0 | 0.52 / 0.36 | 3 ms | 0.6 deg | - | 1 % |
+//! | ceramic tiles | 0.8 mm | 1.5 | 0.8 | 0 | 0.50 / 0.36 | 2 ms | 0.6 deg | - | 0.5 % |
+//! | PVC | 1.4 mm | 1.35 | 2.0 | 0 | 0.65 / 0.52 | 6 ms | 0.6 deg | - | 1 % |
 //!
-//! Why these shapes: hard floors (tiles, PVC, rocks) are stiff and lightly damped, so touchdown
-//! rings at 60-70 Hz; soft ground (foam, sand, grass) sinks and is slow (10-20 Hz) and
+//! Why these shapes: hard floors (tiles, rocks; PVC less so, below) are stiff and lightly damped,
+//! so touchdown rings at 60-70 Hz; soft ground (foam, sand, grass) sinks and is slow (10-20 Hz) and
 //! overdamped; sand keeps most of its indentation (plastic), so it unloads fast and leaves the foot
 //! lower; tiles and PVC have low friction, so the shear force saturates and stick-slips when the
 //! demand exceeds it; rocks tilt the local normal and settle suddenly under load. Several pairs
 //! are deliberately close (tiles / PVC, carpet / grass / foam) so that the classes overlap, as
 //! they do on the real robot.
+//!
+//! Ceramic tiles against PVC flooring, the closest pair, from the materials rather than from any
+//! model's confusion matrix:
+//! - Stiffness. Glazed ceramic (Young's modulus tens of GPa) is rigid next to the foot's rubber,
+//!   so the foot alone deforms: the sinkage of the rubber terrain's ball on a rigid floor, and
+//!   Hertz's exponent 1.5. Plasticised PVC flooring has a modulus of about 1.5-15 MPa (flexible
+//!   PVC, against 1.5-3 GPa rigid; e.g. the PVC property tables of Titow, *PVC Technology*, 4th
+//!   ed., Elsevier 1984), the same order as the foot's rubber: the layer adds its own
+//!   compression, and a thin layer on a rigid screed stiffens less steeply than a half-space
+//!   (exponent 1.35).
+//! - Damping. Ceramic's loss factor is of order 1e-3, so touchdown rings with the foot's own
+//!   damping. Plasticised PVC has its glass transition near room temperature and a loss factor
+//!   of 0.1-0.3 there, the reason it is sold as a damping and acoustic floor: a PVC touchdown is
+//!   damped more than twice as strongly, and its shear follows the leg with the lag of a
+//!   compliant layer.
+//! - Friction. Rubber's friction is adhesion plus hysteresis in the deformed material (Persson,
+//!   J. Chem. Phys. 115, 3840, 2001); a smooth, hard glaze offers adhesion only, and in
+//!   comparative sliding tests of a rubber sole over floorings ceramic gave the lowest friction
+//!   (Ali et al., "Friction coefficient of rubber sliding against flooring materials", J. Egypt.
+//!   Soc. Tribology), with dry static coefficients of glazed tiles of about 0.4-0.7 by method
+//!   (Demarch et al., Int. J. Metrol. Qual. Eng. 10, 4, 2019). Tiles take the middle of that
+//!   range; PVC a step above it.
+//!
+//! Not modelled: PVC's creep under a sustained load (a slow extra sinkage within a stance that
+//! recovers after lift-off) and grout joints between tiles.
 
 /// One of the eight terrains of the PUTany data set, in its class order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -220,9 +245,9 @@ impl Terrain {
             Terrain::CeramicTiles => ContactParameters {
                 reference_sinkage_m: 0.0008,
                 exponent: 1.5,
-                damping_s_per_m: 1.2,
-                static_friction: 0.45,
-                kinetic_friction: 0.30,
+                damping_s_per_m: 0.8,
+                static_friction: 0.50,
+                kinetic_friction: 0.36,
                 friction_spread: 0.15,
                 shear_lag_s: 0.002,
                 texture: 0.005,
@@ -230,15 +255,15 @@ impl Terrain {
                 ..base
             },
             Terrain::Pvc => ContactParameters {
-                reference_sinkage_m: 0.0011,
-                exponent: 1.5,
-                damping_s_per_m: 1.0,
-                static_friction: 0.52,
-                kinetic_friction: 0.36,
-                friction_spread: 0.12,
-                shear_lag_s: 0.003,
+                reference_sinkage_m: 0.0014,
+                exponent: 1.35,
+                damping_s_per_m: 2.0,
+                static_friction: 0.65,
+                kinetic_friction: 0.52,
+                friction_spread: 0.10,
+                shear_lag_s: 0.006,
                 texture: 0.01,
-                stick_slip_hz: 35.0,
+                stick_slip_hz: 30.0,
                 ..base
             },
         }
@@ -280,5 +305,18 @@ mod tests {
         assert!(
             Terrain::CeramicTiles.contact().reference_sinkage_m < Terrain::Foam.contact().reference_sinkage_m
         );
+    }
+
+    #[test]
+    fn pvc_is_softer_more_damped_and_grippier_than_glazed_tiles() {
+        let (tiles, pvc) = (Terrain::CeramicTiles.contact(), Terrain::Pvc.contact());
+        // At the reference load and at a tenth of it: a softer floor at every load.
+        for load in [super::super::REFERENCE_LOAD_N, super::super::REFERENCE_LOAD_N / 10.0] {
+            let sinkage = |p: &ContactParameters| libm::pow(load / p.stiffness(), 1.0 / p.exponent);
+            assert!(sinkage(&pvc) > 1.3 * sinkage(&tiles), "load {load} N");
+        }
+        assert!(pvc.damping_s_per_m >= 2.0 * tiles.damping_s_per_m);
+        assert!(pvc.static_friction > tiles.static_friction && pvc.kinetic_friction > tiles.kinetic_friction);
+        assert!(pvc.shear_lag_s > tiles.shear_lag_s);
     }
 }

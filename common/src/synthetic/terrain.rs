@@ -311,7 +311,10 @@ mod tests {
     fn pvc_is_softer_more_damped_and_grippier_than_glazed_tiles() {
         let (tiles, pvc) = (Terrain::CeramicTiles.contact(), Terrain::Pvc.contact());
         // At the reference load and at a tenth of it: a softer floor at every load.
-        for load in [super::super::REFERENCE_LOAD_N, super::super::REFERENCE_LOAD_N / 10.0] {
+        for load in [
+            super::super::REFERENCE_LOAD_N,
+            super::super::REFERENCE_LOAD_N / 10.0,
+        ] {
             let sinkage = |p: &ContactParameters| libm::pow(load / p.stiffness(), 1.0 / p.exponent);
             assert!(sinkage(&pvc) > 1.3 * sinkage(&tiles), "load {load} N");
         }

@@ -64,7 +64,9 @@ impl Augmentation {
             ("--aug-dropout", self.modality_dropout, 1.0),
         ] {
             if !(value.is_finite() && (0.0..=max).contains(&value)) {
-                return Err(format!("{option} {value}: expected a finite number in [0, {max}]"));
+                return Err(format!(
+                    "{option} {value}: expected a finite number in [0, {max}]"
+                ));
             }
         }
         Ok(())
@@ -111,7 +113,10 @@ impl Augmentation {
                 }
             }
         }
-        if self.modality_dropout > 0.0 && !modalities.is_empty() && noise.chance(f64::from(self.modality_dropout)) {
+        if self.modality_dropout > 0.0
+            && !modalities.is_empty()
+            && noise.chance(f64::from(self.modality_dropout))
+        {
             let modality = &modalities[noise.index(modalities.len())];
             for row in window.chunks_exact_mut(channels) {
                 row[modality.channels.clone()].fill(0.0);
@@ -134,7 +139,11 @@ impl Augmentation {
             parts.push(format!("onset jitter +-{} samples", self.shift));
         }
         if self.scale > 0.0 {
-            parts.push(format!("amplitude x[{}, {}] per modality", 1.0 - self.scale, 1.0 + self.scale));
+            parts.push(format!(
+                "amplitude x[{}, {}] per modality",
+                1.0 - self.scale,
+                1.0 + self.scale
+            ));
         }
         if self.bias > 0.0 {
             parts.push(format!("offset +-{} std on one modality", self.bias));
@@ -174,7 +183,9 @@ mod tests {
 
     /// Four samples of three channels: channel c at time t holds 10 t + c.
     fn window() -> Vec<f32> {
-        (0..4).flat_map(|t| (0..3).map(move |c| (10 * t + c) as f32)).collect()
+        (0..4)
+            .flat_map(|t| (0..3).map(move |c| (10 * t + c) as f32))
+            .collect()
     }
 
     #[test]
@@ -198,7 +209,10 @@ mod tests {
 
     #[test]
     fn shifts_cover_the_whole_range_and_no_more() {
-        let recipe = Augmentation { shift: 2, ..Augmentation::default() };
+        let recipe = Augmentation {
+            shift: 2,
+            ..Augmentation::default()
+        };
         let mut seen = std::collections::BTreeSet::new();
         for stream in 0..200 {
             let mut w = window();
@@ -217,7 +231,10 @@ mod tests {
 
     #[test]
     fn scaling_is_in_sensor_units_and_per_modality() {
-        let recipe = Augmentation { scale: 0.5, ..Augmentation::default() };
+        let recipe = Augmentation {
+            scale: 0.5,
+            ..Augmentation::default()
+        };
         // Channel 0 has a training mean of 2 std: a raw zero sits at z = -2.
         let z_mean = [2.0, 0.0, 0.0];
         let mut w = vec![-2.0, 1.0, 1.0];
@@ -225,12 +242,18 @@ mod tests {
         assert_eq!(w[0], -2.0, "a raw zero stays zero under any factor");
         let force = w[1];
         assert!((0.5..=1.5).contains(&force) && force != 1.0, "{force}");
-        assert!((0.5..=1.5).contains(&w[2]) && w[2] != force, "torque has its own factor");
+        assert!(
+            (0.5..=1.5).contains(&w[2]) && w[2] != force,
+            "torque has its own factor"
+        );
     }
 
     #[test]
     fn a_bias_offsets_every_channel_of_one_modality_by_the_same_amount() {
-        let recipe = Augmentation { bias: 1.0, ..Augmentation::default() };
+        let recipe = Augmentation {
+            bias: 1.0,
+            ..Augmentation::default()
+        };
         let mut moved = [0usize; 2];
         for stream in 0..100 {
             let mut w = vec![0.0; 12];
@@ -244,12 +267,18 @@ mod tests {
             assert!(w.iter().all(|v| v.abs() <= 1.0));
             moved[usize::from(torque)] += 1;
         }
-        assert!(moved[0] > 25 && moved[1] > 25, "both modalities are chosen: {moved:?}");
+        assert!(
+            moved[0] > 25 && moved[1] > 25,
+            "both modalities are chosen: {moved:?}"
+        );
     }
 
     #[test]
     fn dropout_happens_at_its_rate() {
-        let recipe = Augmentation { modality_dropout: 0.25, ..Augmentation::default() };
+        let recipe = Augmentation {
+            modality_dropout: 0.25,
+            ..Augmentation::default()
+        };
         let dropped = (0..2000)
             .filter(|&stream| {
                 let mut w = vec![1.0; 6];
@@ -262,7 +291,10 @@ mod tests {
 
     #[test]
     fn noise_has_its_standard_deviation_and_the_draws_repeat() {
-        let recipe = Augmentation { noise: 0.5, ..Augmentation::default() };
+        let recipe = Augmentation {
+            noise: 0.5,
+            ..Augmentation::default()
+        };
         let mut a = vec![0.0; 3000];
         recipe.apply(&mut a, 3, &modalities(), &[0.0; 3], 11, 6);
         let mut b = vec![0.0; 3000];
@@ -277,10 +309,23 @@ mod tests {
 
     #[test]
     fn out_of_range_amounts_are_refused_by_name() {
-        let bad = Augmentation { modality_dropout: 1.5, ..Augmentation::default() };
+        let bad = Augmentation {
+            modality_dropout: 1.5,
+            ..Augmentation::default()
+        };
         assert!(bad.validate().unwrap_err().contains("--aug-dropout"));
-        let bad = Augmentation { noise: f32::NAN, ..Augmentation::default() };
+        let bad = Augmentation {
+            noise: f32::NAN,
+            ..Augmentation::default()
+        };
         assert!(bad.validate().unwrap_err().contains("--aug-noise"));
-        assert!(Augmentation { scale: 0.2, ..Augmentation::default() }.validate().is_ok());
+        assert!(
+            Augmentation {
+                scale: 0.2,
+                ..Augmentation::default()
+            }
+            .validate()
+            .is_ok()
+        );
     }
 }

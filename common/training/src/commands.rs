@@ -15,8 +15,8 @@ use rayon::prelude::*;
 use terrain_classical::Band;
 
 use crate::augment::Augmentation;
-use crate::data_digest::data_digest;
 use crate::classical::{ClassicalFit, ClassicalSpec, classical_metadata, fit_classical};
+use crate::data_digest::data_digest;
 use crate::haptr2::{Haptr2Config, Variant};
 use crate::network::{Architecture, NetworkConfig};
 use crate::onnx_export::{export_network, network_metadata};

@@ -20,8 +20,8 @@ use serde::Serialize;
 use terrain_inference::TerrainModel;
 
 use crate::augment::Augmentation;
-use crate::data_digest::data_digest;
 use crate::commands::{ModelArgs, ModelKind, TrainArgs, check_fit, evaluate, fit_and_test};
+use crate::data_digest::data_digest;
 use crate::haptr2::Variant;
 use crate::plots::{self, LabelledPoint, LineChart, Series};
 
@@ -138,14 +138,22 @@ fn chosen_methods(all: Vec<Method>, only: &[String]) -> Result<Vec<Method>, Stri
     }
     let known: Vec<&str> = all.iter().map(|m| m.name).collect();
     if let Some(unknown) = only.iter().find(|n| !known.contains(&n.as_str())) {
-        return Err(format!("--only {unknown}: not a method of this run; the methods are {}", known.join(", ")));
+        return Err(format!(
+            "--only {unknown}: not a method of this run; the methods are {}",
+            known.join(", ")
+        ));
     }
     for needed in [WITH_MAL, WITHOUT_MAL] {
         if !only.iter().any(|n| n == needed) {
-            return Err(format!("--only must include {needed}: the sweeps compare {WITH_MAL} with {WITHOUT_MAL}"));
+            return Err(format!(
+                "--only must include {needed}: the sweeps compare {WITH_MAL} with {WITHOUT_MAL}"
+            ));
         }
     }
-    Ok(all.into_iter().filter(|m| only.iter().any(|n| n == m.name)).collect())
+    Ok(all
+        .into_iter()
+        .filter(|m| only.iter().any(|n| n == m.name))
+        .collect())
 }
 
 /// The publisher's perturbations the paper sweeps.
@@ -425,7 +433,12 @@ fn trained_with(path: &Path) -> Option<Augmentation> {
 
 /// Model files in `dirs` trained on `data` whose windows had `digest`, by display name (the
 /// first directory wins).
-fn reusable_models(dirs: &[PathBuf], data: &str, digest: &str, recipe: &Augmentation) -> Vec<(String, PathBuf)> {
+fn reusable_models(
+    dirs: &[PathBuf],
+    data: &str,
+    digest: &str,
+    recipe: &Augmentation,
+) -> Vec<(String, PathBuf)> {
     let mut found: Vec<(String, PathBuf)> = Vec::new();
     for dir in dirs {
         let Ok(entries) = std::fs::read_dir(dir) else {
@@ -1051,8 +1064,14 @@ mod tests {
             std::fs::write(dir.join(format!("{name}.json")), record.to_string()).unwrap();
             dir.join(format!("{name}.onnx"))
         };
-        let recipe = Augmentation { bias: 1.0, ..Augmentation::default() };
-        let with = write("with", serde_json::json!({"train": {"epochs": 3, "augmentation": recipe}}));
+        let recipe = Augmentation {
+            bias: 1.0,
+            ..Augmentation::default()
+        };
+        let with = write(
+            "with",
+            serde_json::json!({"train": {"epochs": 3, "augmentation": recipe}}),
+        );
         let older = write("older", serde_json::json!({"train": {"epochs": 3}}));
         let classical = write("classical", serde_json::json!({"fit": {}}));
         assert_eq!(trained_with(&with), Some(recipe));
@@ -1064,7 +1083,10 @@ mod tests {
     #[test]
     fn only_refuses_unknown_names_and_a_choice_without_both_light_variants() {
         let unknown = chosen_methods(methods(false), &[WITH_MAL.into(), "haptr9".into()]).unwrap_err();
-        assert!(unknown.contains("haptr9") && unknown.contains("minirocket-multivariate"), "{unknown}");
+        assert!(
+            unknown.contains("haptr9") && unknown.contains("minirocket-multivariate"),
+            "{unknown}"
+        );
         let one = chosen_methods(methods(false), &[WITH_MAL.into()]).unwrap_err();
         assert!(one.contains(WITHOUT_MAL), "{one}");
     }

@@ -148,9 +148,17 @@ impl Prepared {
             if let Some(p) = perturb {
                 let start = values.len() - self.per_window;
                 // Draws keyed by (seed, step) and the place in the batch: every window its own.
-                let seed = p.seed.wrapping_add((p.step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-                p.recipe
-                    .apply(&mut values[start..], self.channels, p.modalities, &self.z_mean, seed, k as u64);
+                let seed = p
+                    .seed
+                    .wrapping_add((p.step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                p.recipe.apply(
+                    &mut values[start..],
+                    self.channels,
+                    p.modalities,
+                    &self.z_mean,
+                    seed,
+                    k as u64,
+                );
             }
         }
         let labels: Vec<i64> = indices.iter().map(|&i| i64::from(self.labels[i])).collect();

@@ -408,8 +408,6 @@ impl LiveRunner {
     }
 }
 
-/// The training record beside a model file names the data it was trained on.
-
 /// A string field of the training record beside a model file.
 fn record_field(path: &Path, field: &str) -> Option<String> {
     let text = std::fs::read_to_string(path.with_extension("json")).ok()?;

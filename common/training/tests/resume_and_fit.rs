@@ -23,7 +23,8 @@ fn a_resumed_run_continues_the_interrupted_one() {
     let config = NetworkConfig::for_data(Architecture::Haptr2, Variant::Light, true, &data.dataset.info);
     let dir = std::env::temp_dir().join(format!("terrain-resume-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    // Every perturbation on: a resumed run must draw exactly what the uninterrupted one drew.
+    // Every perturbation on: a run with a recipe resumes on the same schedule (the draws are
+    // keyed by step, so they need no state of their own in the checkpoint).
     let train = TrainConfig {
         epochs: 2,
         augmentation: terrain_training::augment::Augmentation {

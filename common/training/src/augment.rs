@@ -165,11 +165,18 @@ fn shift_in_time(window: &mut [f32], channels: usize, shift: isize) {
     if shift == 0 || length == 0 {
         return;
     }
-    let source = window.to_vec();
-    for t in 0..length {
-        let from = (t as isize - shift).clamp(0, length as isize - 1) as usize;
-        window[t * channels..(t + 1) * channels]
-            .copy_from_slice(&source[from * channels..(from + 1) * channels]);
+    // In place, no copy of the window: move the kept samples, then repeat the edge one.
+    let moved = shift.unsigned_abs().min(length - 1);
+    let kept = (length - moved) * channels;
+    let (edge, gap) = if shift > 0 {
+        window.copy_within(..kept, moved * channels);
+        (moved, 0..moved)
+    } else {
+        window.copy_within(moved * channels.., 0);
+        (length - moved - 1, length - moved..length)
+    };
+    for t in gap {
+        window.copy_within(edge * channels..(edge + 1) * channels, t * channels);
     }
 }
 
@@ -205,6 +212,16 @@ mod tests {
         shift_in_time(&mut w, 3, -2);
         assert_eq!(&w[..3], &[20.0, 21.0, 22.0]);
         assert_eq!(&w[6..], &[30.0, 31.0, 32.0, 30.0, 31.0, 32.0]);
+    }
+
+    #[test]
+    fn a_shift_longer_than_the_window_repeats_one_edge_sample() {
+        let mut w = window();
+        shift_in_time(&mut w, 3, 9);
+        assert!(w.chunks(3).all(|r| r == [0.0, 1.0, 2.0]), "{w:?}");
+        let mut w = window();
+        shift_in_time(&mut w, 3, -9);
+        assert!(w.chunks(3).all(|r| r == [30.0, 31.0, 32.0]), "{w:?}");
     }
 
     #[test]

@@ -408,17 +408,20 @@ impl LiveRunner {
     }
 }
 
+/// The training record beside a model file (`FILE.json`), if it can be read.
+fn training_record(path: &Path) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(path.with_extension("json")).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
 /// A string field of the training record beside a model file.
 fn record_field(path: &Path, field: &str) -> Option<String> {
-    let text = std::fs::read_to_string(path.with_extension("json")).ok()?;
-    let record: serde_json::Value = serde_json::from_str(&text).ok()?;
-    record[field].as_str().map(str::to_owned)
+    training_record(path)?[field].as_str().map(str::to_owned)
 }
 
 /// The training recipe a network's record names (`None` for a classical model's record).
 fn trained_with(path: &Path) -> Option<Augmentation> {
-    let text = std::fs::read_to_string(path.with_extension("json")).ok()?;
-    let record: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let record = training_record(path)?;
     let train = record.get("train")?;
     // Records written before recipes existed trained without one.
     Some(

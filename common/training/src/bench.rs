@@ -16,7 +16,7 @@ use serde::Serialize;
 use terrain_inference::native::Isa;
 use terrain_inference::{Engine, EngineChoice, TerrainModel};
 
-use crate::commands::{benchmark_windows, check_fit};
+use crate::evaluation::{benchmark_windows, check_fit};
 use crate::network::NetworkConfig;
 use crate::python_child::PythonChild;
 use crate::training_bench::{TrainingStepFigures, training_steps};

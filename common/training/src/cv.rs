@@ -7,12 +7,16 @@
 //! model (`fold-K.result.json`), read back instead of trained again; a network fold stopped
 //! mid-training continues from its checkpoint (saved every epoch, with the per-epoch history).
 //! Each network fold also draws its learning curve (`fold-K.curve.png`), and every finished
-//! fold prints the time left.
+//! fold prints the time left. `--jobs N` trains N folds at once (of either protocol), each on
+//! its own thread; a fold's training depends on nothing the others do.
 
 use std::error::Error;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Mutex, PoisonError};
 use std::time::Instant;
 
+use common::dataset::DatasetInfo;
 use common::dataset_files::LoadedDataset;
 use common::folds::{FoldUnit, PooledWindows};
 use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
@@ -21,7 +25,8 @@ use common::published::putany::{self, read_putany};
 use common::published::qcat::read_qcat;
 use serde::{Deserialize, Serialize};
 
-use crate::commands::{ModelArgs, TrainArgs, fit_and_test};
+use crate::fit::{TrainArgs, fit_and_test};
+use crate::model_args::ModelArgs;
 use crate::plots::{LineChart, Series, line_charts};
 use crate::train::EpochRecord;
 
@@ -138,6 +143,12 @@ pub struct CvArgs {
     /// in progress continues from its checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Folds trained at once, each on its own thread with the cores shared out: a network's
+    /// training step gains little from a second thread, so two jobs on two cores finish about
+    /// twice as soon. Each job holds one fold's windows. A fold's result depends on the threads
+    /// it had, so a run repeats with the same --jobs on the same machine.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
     /// The command line, for the report (set by the binary, not an option).
     #[arg(skip)]
     pub command_line: String,
@@ -279,6 +290,9 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
     if args.train_every == 0 {
         return Err("--train-every 0: expected at least 1 (every window)".into());
     }
+    if args.jobs == 0 {
+        return Err("--jobs 0: expected at least 1 (one fold at a time)".into());
+    }
     let protocols_asked = args.protocol.protocols(args.dataset)?;
     let folds = args.folds.unwrap_or(args.dataset.default_folds());
     let data = read_published(args.dataset, &args.path)?;
@@ -295,20 +309,29 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
     );
     let folds_run = args.run_folds.unwrap_or(folds).min(folds);
     let several = protocols_asked.len() > 1;
-    let mut protocols = Vec::new();
+    let mut plans = Vec::new();
     let mut failed = Vec::new();
+    // With two protocols asked, one that cannot run does not cost the other's report.
+    let mut fail = |protocol: Protocol, e: String| {
+        eprintln!("\n{}: could not run: {e}", protocol.name());
+        failed.push(ProtocolFailure {
+            protocol: protocol.name(),
+            reason: e,
+        });
+    };
     for protocol in protocols_asked {
-        match run_protocol(args, &data, protocol, folds, folds_run) {
-            Ok(result) => protocols.push(result),
-            // With two protocols asked, one that cannot run does not cost the other's report.
-            Err(e) if several => {
-                eprintln!("\n{}: could not run: {e}", protocol.name());
-                failed.push(ProtocolFailure {
-                    protocol: protocol.name(),
-                    reason: e.to_string(),
-                });
-            }
+        match plan_protocol(args, &data, protocol, folds, folds_run) {
+            Ok(plan) => plans.push(plan),
+            Err(e) if several => fail(protocol, e.to_string()),
             Err(e) => return Err(e),
+        }
+    }
+    let mut protocols = Vec::new();
+    for (plan, outcome) in plans.iter().zip(run_folds(args, &data, &plans)?) {
+        match outcome.and_then(|folds| protocol_result(plan, info, folds).map_err(|e| e.to_string())) {
+            Ok(result) => protocols.push(result),
+            Err(e) if several => fail(plan.protocol, e),
+            Err(e) => return Err(e.into()),
         }
     }
     let report = CvReport {
@@ -347,158 +370,323 @@ pub fn cv(args: &CvArgs) -> Result<(), Box<dyn Error>> {
     }
 }
 
-/// One protocol: every fold cut and checked first (a fold without a class's training windows
-/// refuses the protocol before any training), then each fold trained and tested.
-fn run_protocol(
+/// A protocol's folds, cut and checked before any of them trains.
+struct ProtocolPlan {
+    protocol: Protocol,
+    /// The fold of every pooled window (none for PUTany's fixed split).
+    fold_of_window: Option<Vec<usize>>,
+    folds: usize,
+    folds_run: usize,
+}
+
+impl ProtocolPlan {
+    /// Training runs: the folds asked, or the one fixed split.
+    fn runs(&self) -> usize {
+        if self.fold_of_window.is_some() {
+            self.folds_run
+        } else {
+            1
+        }
+    }
+}
+
+/// Assigns the windows to folds and cuts every fold once: a fold without a class's training
+/// windows refuses the protocol before any training.
+fn plan_protocol(
     args: &CvArgs,
     data: &PublishedData,
     protocol: Protocol,
     folds: usize,
     folds_run: usize,
-) -> Result<ProtocolResult, Box<dyn Error>> {
-    let pool = &data.pool;
-    let info = &pool.info;
-    let fold_of_window = match protocol {
-        Protocol::Fixed => None,
-        Protocol::Folds(unit) => Some(pool.assign_folds(unit, folds, args.fold_seed)?),
+) -> Result<ProtocolPlan, Box<dyn Error>> {
+    let plan = ProtocolPlan {
+        protocol,
+        fold_of_window: match protocol {
+            Protocol::Fixed => None,
+            Protocol::Folds(unit) => Some(data.pool.assign_folds(unit, folds, args.fold_seed)?),
+        },
+        folds,
+        folds_run,
     };
-    let runs = if fold_of_window.is_some() { folds_run } else { 1 };
-    // Each fold's data set is cut when its turn comes (and once before, to check it): holding
-    // every fold at once would keep as many copies of the pool.
-    let fold_data = |k: usize| -> Result<(String, LoadedDataset), Box<dyn Error>> {
-        let (name, mut data) = match &fold_of_window {
-            None => (
-                "fixed".to_owned(),
-                data.fixed
-                    .clone()
-                    .expect("the fixed split is PUTany's, read with it"),
-            ),
-            Some(fold_of_window) => (
-                format!("fold-{k}"),
-                LoadedDataset::from_dataset(pool.fold(fold_of_window, k, folds)),
-            ),
-        };
-        let dataset = &mut data.dataset;
-        if args.train_every > 1 {
-            let thin = |n: usize| (0..n).step_by(args.train_every).collect::<Vec<_>>();
-            dataset.train = dataset.train.select(&thin(dataset.train.len()));
-            dataset.validation = dataset.validation.select(&thin(dataset.validation.len()));
-        }
-        let missing: Vec<&str> = dataset
-            .train
-            .class_counts(info.class_count())
-            .iter()
-            .zip(&info.class_names)
-            .filter(|(n, _)| **n == 0)
-            .map(|(_, c)| c.as_str())
-            .collect();
-        if !missing.is_empty() || dataset.validation.is_empty() || dataset.test.is_empty() {
-            let why = match protocol {
-                Protocol::Fixed => "the data set's own split lacks them".to_owned(),
-                Protocol::Folds(_) => format!("too few recordings for {folds} folds"),
-            };
-            return Err(format!(
-                "{} {name}: {} test and {} validation windows, no training windows of {missing:?}: {why}",
-                protocol.name(),
-                dataset.test.len(),
-                dataset.validation.len(),
-            )
-            .into());
-        }
-        Ok((name, data))
-    };
-    for k in 0..runs {
-        fold_data(k)?;
+    for k in 0..plan.runs() {
+        fold_data(args, data, &plan, k)?;
     }
+    Ok(plan)
+}
+
+/// Fold `k` of `plan`, thinned as asked, with its name (`fold-K`, or `fixed`). Cut when its
+/// turn comes: holding every fold at once would keep as many copies of the pool.
+fn fold_data(
+    args: &CvArgs,
+    data: &PublishedData,
+    plan: &ProtocolPlan,
+    k: usize,
+) -> Result<(String, LoadedDataset), Box<dyn Error>> {
+    let info = &data.pool.info;
+    let (name, mut fold) = match &plan.fold_of_window {
+        None => (
+            "fixed".to_owned(),
+            data.fixed
+                .clone()
+                .expect("the fixed split is PUTany's, read with it"),
+        ),
+        Some(fold_of_window) => (
+            format!("fold-{k}"),
+            LoadedDataset::from_dataset(data.pool.fold(fold_of_window, k, plan.folds)),
+        ),
+    };
+    let dataset = &mut fold.dataset;
+    if args.train_every > 1 {
+        let thin = |n: usize| (0..n).step_by(args.train_every).collect::<Vec<_>>();
+        dataset.train = dataset.train.select(&thin(dataset.train.len()));
+        dataset.validation = dataset.validation.select(&thin(dataset.validation.len()));
+    }
+    let missing: Vec<&str> = dataset
+        .train
+        .class_counts(info.class_count())
+        .iter()
+        .zip(&info.class_names)
+        .filter(|(n, _)| **n == 0)
+        .map(|(_, c)| c.as_str())
+        .collect();
+    if !missing.is_empty() || dataset.validation.is_empty() || dataset.test.is_empty() {
+        let why = match plan.protocol {
+            Protocol::Fixed => "the data set's own split lacks them".to_owned(),
+            Protocol::Folds(_) => format!("too few recordings for {} folds", plan.folds),
+        };
+        return Err(format!(
+            "{} {name}: {} test and {} validation windows, no training windows of {missing:?}: {why}",
+            plan.protocol.name(),
+            dataset.test.len(),
+            dataset.validation.len(),
+        )
+        .into());
+    }
+    Ok((name, fold))
+}
+
+/// Every fold of every plan, `args.jobs` at a time, each job on its own thread and rayon pool
+/// (the cores shared out between the jobs). Per plan, its folds' results in fold order, or the
+/// first error of one of its folds; a plan with a failed fold starts no more folds, and the
+/// folds already training finish and leave their results for `--resume`.
+fn run_folds(
+    args: &CvArgs,
+    data: &PublishedData,
+    plans: &[ProtocolPlan],
+) -> Result<Vec<Result<Vec<FoldResult>, String>>, Box<dyn Error>> {
+    let work: Vec<(usize, usize)> = plans
+        .iter()
+        .enumerate()
+        .flat_map(|(p, plan)| (0..plan.runs()).map(move |k| (p, k)))
+        .collect();
+    let jobs = args.jobs.clamp(1, work.len().max(1));
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let pools = (0..jobs)
+        .map(|_| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads((cores / jobs).max(1))
+                .build()
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let next = AtomicUsize::new(0);
+    let outcomes: Mutex<Vec<Vec<Option<Result<FoldResult, String>>>>> =
+        Mutex::new(plans.iter().map(|plan| vec![None; plan.runs()]).collect());
+    let clock = Mutex::new(FoldClock {
+        trained_seconds: Vec::new(),
+        left: work.len(),
+        jobs,
+    });
+    std::thread::scope(|s| {
+        for pool in &pools {
+            s.spawn(|| {
+                while let Some(&(p, k)) = work.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let plan = &plans[p];
+                    let failed_before = outcomes.lock().unwrap_or_else(PoisonError::into_inner)[p]
+                        .iter()
+                        .any(|o| matches!(o, Some(Err(_))));
+                    if failed_before {
+                        clock
+                            .lock()
+                            .unwrap_or_else(PoisonError::into_inner)
+                            .finished(FoldEnd::NotRun);
+                        continue;
+                    }
+                    let started = Instant::now();
+                    // On the pool's thread: every rayon operation of the fold stays in its pool.
+                    let outcome =
+                        pool.install(|| run_fold(args, data, plan, k, jobs > 1).map_err(|e| e.to_string()));
+                    let end = match &outcome {
+                        Ok((_, true)) => FoldEnd::Trained(started.elapsed().as_secs_f64()),
+                        Ok((_, false)) => FoldEnd::ReadBack,
+                        Err(e) => {
+                            eprintln!("\n{} fold {k}: {e}", plan.protocol.name());
+                            FoldEnd::Failed
+                        }
+                    };
+                    let line = clock.lock().unwrap_or_else(PoisonError::into_inner).finished(end);
+                    println!("{} fold {k}: {line}", plan.protocol.name());
+                    outcomes.lock().unwrap_or_else(PoisonError::into_inner)[p][k] =
+                        Some(outcome.map(|(result, _)| result));
+                }
+            });
+        }
+    });
+    Ok(outcomes
+        .into_inner()
+        .unwrap_or_else(PoisonError::into_inner)
+        .into_iter()
+        .map(|folds| {
+            folds
+                .into_iter()
+                .map(|o| o.unwrap_or_else(|| Err("not run".to_owned())))
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .collect())
+}
+
+/// How a fold's turn ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum FoldEnd {
+    /// Trained here, in this many seconds.
+    Trained(f64),
+    /// Finished by an earlier run and read back.
+    ReadBack,
+    Failed,
+    /// Not started: another fold of its protocol had failed.
+    NotRun,
+}
+
+/// The time left of a cross-validation, from the folds trained so far.
+struct FoldClock {
+    trained_seconds: Vec<f64>,
+    /// Folds whose turn has not come.
+    left: usize,
+    jobs: usize,
+}
+
+impl FoldClock {
+    /// One more fold's turn is over; the line that says how, and how long the rest should
+    /// take (only trained folds tell how long a fold takes).
+    fn finished(&mut self, end: FoldEnd) -> String {
+        self.left = self.left.saturating_sub(1);
+        let done = match end {
+            FoldEnd::Trained(s) => {
+                self.trained_seconds.push(s);
+                format!("done in {s:.0} s")
+            }
+            FoldEnd::ReadBack => "read back".to_owned(),
+            FoldEnd::Failed => "failed".to_owned(),
+            FoldEnd::NotRun => "not run".to_owned(),
+        };
+        if self.trained_seconds.is_empty() || self.left == 0 {
+            return format!("{done}; {} fold(s) left", self.left);
+        }
+        let mean = self.trained_seconds.iter().sum::<f64>() / self.trained_seconds.len() as f64;
+        // The folds left run `jobs` at a time.
+        let rounds = self.left.div_ceil(self.jobs);
+        format!(
+            "{done}; {} fold(s) left, about {:.0} min",
+            self.left,
+            mean * rounds as f64 / 60.0
+        )
+    }
+}
+
+/// Fold `k` of `plan`: read back when an earlier run finished it (with `--resume`), else
+/// trained (continuing from its checkpoint) and tested; its result, and whether it was trained.
+/// `labelled`: folds train side by side, so every line says which fold it is about.
+fn run_fold(
+    args: &CvArgs,
+    data: &PublishedData,
+    plan: &ProtocolPlan,
+    k: usize,
+    labelled: bool,
+) -> Result<(FoldResult, bool), Box<dyn Error>> {
+    let info = &data.pool.info;
+    let protocol = plan.protocol.name();
+    let (name, fold) = fold_data(args, data, plan, k)?;
+    let dataset = &fold.dataset;
+    let (train_windows, validation_windows, test_windows) =
+        (dataset.train.len(), dataset.validation.len(), dataset.test.len());
+    let test_recordings = distinct(&dataset.test.groups);
+    println!(
+        "\n{protocol} {name}: {train_windows} training, {validation_windows} validation, \
+         {test_windows} test windows ({test_recordings} recordings)",
+    );
+    let model_file = args
+        .out
+        .join(protocol)
+        .join(format!("{name}.{}", args.spec.file_extension()));
+    let result_file = model_file.with_extension("result.json");
+    let spec = format!("{:?}, train every {}", args.spec, args.train_every);
+    let counts = [train_windows, validation_windows, test_windows];
+    if args.resume
+        && let Some(done) = finished_fold(&result_file, &spec, counts)?
+    {
+        println!(
+            "{protocol} {name}: finished in an earlier run, read back from {}",
+            result_file.display()
+        );
+        return Ok((done.result, false));
+    }
+    let checkpoint_dir = model_file.with_extension("checkpoint");
+    let train_args = TrainArgs {
+        spec: args.spec.clone(),
+        data: format!("{} {name} ({protocol})", info.name),
+        out: model_file.clone(),
+        resume: args.resume && checkpoint_dir.join("state.json").is_file(),
+        checkpoint_dir: Some(checkpoint_dir),
+        command_line: args.command_line.clone(),
+        progress_label: labelled.then(|| format!("{protocol} {name}")),
+    };
+    let fitted = fit_and_test(&train_args, &fold)?;
+    if !fitted.history.is_empty() {
+        learning_curve(
+            &model_file.with_extension("curve.png"),
+            &format!("{protocol} {name}"),
+            &fitted.history,
+        )?;
+    }
+    let result = FoldResult {
+        fold: k,
+        train_windows,
+        validation_windows,
+        test_windows,
+        test_recordings,
+        model_file,
+        test: ClassificationReport::new(&info.class_names, &fitted.test),
+    };
+    let record = FinishedFold {
+        spec,
+        result: result.clone(),
+    };
+    write_atomically(&result_file, &serde_json::to_string_pretty(&record)?)?;
+    Ok((result, true))
+}
+
+/// A protocol's folds pooled: one confusion matrix of every fold's test predictions, and the
+/// folds' spread.
+fn protocol_result(
+    plan: &ProtocolPlan,
+    info: &DatasetInfo,
+    per_fold: Vec<FoldResult>,
+) -> Result<ProtocolResult, Box<dyn Error>> {
     let mut pooled = ConfusionMatrix::new(info.class_count());
-    let mut per_fold = Vec::new();
-    let mut trained_seconds = Vec::new();
-    for k in 0..runs {
-        let (name, data) = fold_data(k)?;
-        let dataset = &data.dataset;
-        let (train_windows, validation_windows, test_windows) =
-            (dataset.train.len(), dataset.validation.len(), dataset.test.len());
-        let test_recordings = distinct(&dataset.test.groups);
-        println!(
-            "\n{} {name}: {train_windows} training, {validation_windows} validation, \
-             {test_windows} test windows ({test_recordings} recordings)",
-            protocol.name(),
-        );
-        let model_file = args
-            .out
-            .join(protocol.name())
-            .join(format!("{name}.{}", args.spec.file_extension()));
-        let result_file = model_file.with_extension("result.json");
-        let spec = format!("{:?}, train every {}", args.spec, args.train_every);
-        let counts = [train_windows, validation_windows, test_windows];
-        if args.resume
-            && let Some(done) = finished_fold(&result_file, &spec, counts)?
-        {
-            println!(
-                "{} {name}: finished in an earlier run, read back from {}",
-                protocol.name(),
-                result_file.display()
-            );
-            pooled.add(&ConfusionMatrix::from_rows(&done.result.test.confusion)?);
-            per_fold.push(done.result);
-            continue;
-        }
-        let checkpoint_dir = model_file.with_extension("checkpoint");
-        let train_args = TrainArgs {
-            spec: args.spec.clone(),
-            data: format!("{} {name} ({})", info.name, protocol.name()),
-            out: model_file.clone(),
-            resume: args.resume && checkpoint_dir.join("state.json").is_file(),
-            checkpoint_dir: Some(checkpoint_dir),
-            command_line: args.command_line.clone(),
-        };
-        let started = Instant::now();
-        let fitted = fit_and_test(&train_args, &data)?;
-        pooled.add(&fitted.test);
-        if !fitted.history.is_empty() {
-            learning_curve(
-                &model_file.with_extension("curve.png"),
-                &format!("{} {name}", protocol.name()),
-                &fitted.history,
-            )?;
-        }
-        let result = FoldResult {
-            fold: k,
-            train_windows,
-            validation_windows,
-            test_windows,
-            test_recordings,
-            model_file,
-            test: ClassificationReport::new(&info.class_names, &fitted.test),
-        };
-        let record = FinishedFold {
-            spec,
-            result: result.clone(),
-        };
-        write_atomically(&result_file, &serde_json::to_string_pretty(&record)?)?;
-        per_fold.push(result);
-        trained_seconds.push(started.elapsed().as_secs_f64());
-        let left = runs - k - 1;
-        let per_trained = trained_seconds.iter().sum::<f64>() / trained_seconds.len() as f64;
-        println!(
-            "{} {name}: done in {:.0} s; {left} fold(s) of this protocol left, about {:.0} s",
-            protocol.name(),
-            trained_seconds.last().copied().unwrap_or(0.0),
-            per_trained * left as f64
-        );
+    for fold in &per_fold {
+        pooled.add(&ConfusionMatrix::from_rows(&fold.test.confusion)?);
     }
     let accuracies: Vec<f64> = per_fold.iter().filter_map(|f| f.test.accuracy).collect();
     let mean = accuracies.iter().sum::<f64>() / accuracies.len().max(1) as f64;
     let variance =
         accuracies.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / accuracies.len().max(1) as f64;
-    let (protocol_folds, protocol_folds_run) = match protocol {
+    let (folds, folds_run) = match plan.protocol {
         Protocol::Fixed => (1, 1),
-        Protocol::Folds(_) => (folds, folds_run),
+        Protocol::Folds(_) => (plan.folds, plan.folds_run),
     };
     Ok(ProtocolResult {
-        protocol: protocol.name(),
-        folds: protocol_folds,
-        folds_run: protocol_folds_run,
+        protocol: plan.protocol.name(),
+        folds,
+        folds_run,
         pooled: ClassificationReport::new(&info.class_names, &pooled),
         fold_accuracy_mean: mean,
         fold_accuracy_std: variance.sqrt(),
@@ -713,6 +901,32 @@ fn report_markdown(report: &CvReport<'_>, spec: &ModelArgs) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_time_left_counts_trained_folds_only_and_the_jobs_running_them() {
+        let mut clock = FoldClock {
+            trained_seconds: Vec::new(),
+            left: 5,
+            jobs: 2,
+        };
+        // A fold read back took no training time: nothing to estimate from yet.
+        assert_eq!(clock.finished(FoldEnd::ReadBack), "read back; 4 fold(s) left");
+        // 3 folds left, 2 at a time: two rounds of 10 minutes.
+        assert_eq!(
+            clock.finished(FoldEnd::Trained(600.0)),
+            "done in 600 s; 3 fold(s) left, about 20 min"
+        );
+        // A failed fold says so and does not count as a fold's duration.
+        assert_eq!(
+            clock.finished(FoldEnd::Failed),
+            "failed; 2 fold(s) left, about 10 min"
+        );
+        clock.finished(FoldEnd::NotRun);
+        assert_eq!(
+            clock.finished(FoldEnd::Trained(900.0)),
+            "done in 900 s; 0 fold(s) left"
+        );
+    }
 
     #[test]
     fn a_learning_curve_is_drawn_as_a_png() {

@@ -5,15 +5,22 @@
 //! weights' dropout, and still a quarter of it after the attention was fused. A hash (MurmurHash3's
 //! finaliser of the position, mixed with a per-call seed) is a handful of integer instructions the
 //! compiler vectorises, and it lets a fused backward pass regenerate the mask instead of storing
-//! it. The seed comes from the device's seeded generator, so a seeded run stays reproducible.
+//! it.
+//!
+//! The per-call seed does not come from burn's generator, which is one for the whole process:
+//! it is drawn from a stream on the training thread keyed by the run's seed and the optimiser
+//! step ([`seed_dropout_step`]). So a seeded run repeats, a resumed run draws the masks the
+//! uninterrupted one would have, and folds trained at once on separate threads stay
+//! independent of each other.
 //!
 //! Semantics are burn's and PyTorch's: an element is kept with probability `keep = 1 - p` and
 //! scaled by `1 / keep`; nothing happens outside training or when `p = 0`.
 
 use burn::nn::Dropout;
 use burn::prelude::*;
-use burn::tensor::{Distribution, TensorData};
+use burn::tensor::TensorData;
 use pulp::{Simd, WithSimd};
+use std::cell::Cell;
 use terrain_inference::native::Isa;
 
 /// A dropout mask: keep probability and seed.
@@ -27,14 +34,14 @@ impl DropoutMask {
     /// No dropout (evaluation, or a probability of 0).
     pub const NONE: DropoutMask = DropoutMask { keep: 1.0, seed: 0 };
 
-    /// The mask `layer` applies now: a fresh seed from the device's generator while training
+    /// The mask `layer` applies now: the next seed of this thread's stream while training
     /// (an autodiff device and the layer's training flag on, as burn's `Dropout` decides), else
     /// [`DropoutMask::NONE`].
     pub fn for_layer(layer: &Dropout, device: &Device) -> DropoutMask {
         if layer.training.is_enabled() && device.is_autodiff() && layer.prob > 0.0 {
             DropoutMask {
                 keep: 1.0 - layer.prob as f32,
-                seed: draw_seed(device),
+                seed: next_seed(),
             }
         } else {
             DropoutMask::NONE
@@ -109,14 +116,26 @@ impl WithSimd for FillMask<'_> {
     }
 }
 
-/// 48 random bits from the device's generator (two draws of 24 bits, which an f32 holds exactly).
-fn draw_seed(device: &Device) -> u64 {
-    let bits = Tensor::<1>::random([2], Distribution::Uniform(0.0, 16_777_216.0), device)
-        .into_data()
-        .try_to_vec::<f32>()
-        .expect("f32 values from a float tensor");
-    bits.iter()
-        .fold(0u64, |seed, &b| (seed << 24) | u64::from(b as u32 & 0xFF_FFFF))
+thread_local! {
+    /// This thread's mask-seed stream: its key and the draws taken since it was keyed.
+    static STREAM: Cell<(u64, u64)> = const { Cell::new((0, 0)) };
+}
+
+/// Keys this thread's mask seeds by a training run's `seed` and optimiser `step`: the masks of
+/// one step depend on those two numbers and on the order of the layers, nothing else. A
+/// training loop calls it before each step.
+pub fn seed_dropout_step(seed: u64, step: u64) {
+    let key = splitmix64(seed ^ splitmix64(step));
+    STREAM.with(|stream| stream.set((key, 0)));
+}
+
+/// The next seed of this thread's stream.
+fn next_seed() -> u64 {
+    STREAM.with(|stream| {
+        let (key, drawn) = stream.get();
+        stream.set((key, drawn + 1));
+        splitmix64(key.wrapping_add(drawn.wrapping_mul(0x9E37_79B9_7F4A_7C15)))
+    })
 }
 
 /// MurmurHash3's 32-bit finaliser, after a multiply that spreads consecutive positions: every
@@ -165,7 +184,7 @@ mod tests {
     #[test]
     fn dropout_scales_kept_elements_passes_gradients_through_the_mask_and_is_off_in_evaluation() {
         let device = Device::flex().autodiff();
-        device.seed(2);
+        seed_dropout_step(2, 0);
         let layer = DropoutConfig::new(0.25).init();
         let x = Tensor::<2>::ones([64, 100], &device).require_grad();
         let y = dropout(x.clone(), &layer);
@@ -183,5 +202,24 @@ mod tests {
         assert_eq!(gradient, values, "d sum(x * mask) / dx is the mask");
         let evaluated = dropout(Tensor::<2>::ones([4, 4], &Device::flex()), &layer);
         assert_eq!(evaluated.into_data().try_to_vec::<f32>().unwrap(), vec![1.0; 16]);
+    }
+
+    #[test]
+    fn a_step_s_masks_depend_on_the_seed_and_the_step_only_and_threads_do_not_share_a_stream() {
+        let layer = DropoutConfig::new(0.5).init();
+        let device = Device::flex().autodiff();
+        let masks = |seed: u64, step: u64| -> [DropoutMask; 2] {
+            seed_dropout_step(seed, step);
+            [(); 2].map(|_| DropoutMask::for_layer(&layer, &device))
+        };
+        let first = masks(1, 7);
+        assert_ne!(first[0], first[1], "two layers of a step share a mask");
+        // Draws on another thread in between change nothing on this one.
+        std::thread::scope(|s| {
+            s.spawn(|| masks(1, 7));
+        });
+        assert_eq!(masks(1, 7), first, "the same step drew other masks");
+        assert_ne!(masks(1, 8), first, "the next step repeats the masks");
+        assert_ne!(masks(2, 7), first, "another seed repeats the masks");
     }
 }

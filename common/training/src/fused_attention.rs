@@ -294,7 +294,7 @@ mod tests {
     }
 
     #[test]
-    fn dropout_only_while_training_and_reproducible_from_the_device_seed() {
+    fn dropout_only_while_training_and_reproducible_from_the_step_seed() {
         let device = Device::flex().autodiff();
         let shape = [2, 32, 16];
         device.seed(5);
@@ -305,7 +305,7 @@ mod tests {
         );
         let dropout = DropoutConfig::new(0.5).init();
         let run = |seed: u64| {
-            device.seed(seed);
+            crate::dropout::seed_dropout_step(seed, 0);
             fused_attention(q.clone(), k.clone(), v.clone(), 4, &dropout)
                 .into_data()
                 .try_to_vec::<f32>()
@@ -321,7 +321,7 @@ mod tests {
         .into_data()
         .try_to_vec::<f32>()
         .unwrap();
-        assert_eq!(run(9), run(9), "same device seed, same mask");
+        assert_eq!(run(9), run(9), "same step seed, same mask");
         assert_ne!(run(9), run(10), "another seed, another mask");
         assert_ne!(run(9), without, "dropout changes the output while training");
         // Evaluation (no autodiff, as `model.valid()` runs): no dropout.

@@ -4,8 +4,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use terrain_training::commands::{self, ModelKind, TrainArgs};
+use terrain_training::fit::{self, TrainArgs};
 use terrain_training::haptr2::Variant;
+use terrain_training::model_args::ModelKind;
+use terrain_training::{evaluation, params, synth};
 
 #[derive(Parser)]
 #[command(
@@ -37,8 +39,8 @@ enum Command {
         #[arg(long)]
         no_mal: bool,
         /// Data shape: PUTany (160 x 6, 8 classes) or QCAT (662 x 22, 6 classes).
-        #[arg(long, value_enum, default_value_t = commands::Shape::Putany)]
-        shape: commands::Shape,
+        #[arg(long, value_enum, default_value_t = params::Shape::Putany)]
+        shape: params::Shape,
     },
     /// Train a model, choose it on validation, export it to ONNX with a model card beside it.
     Train(TrainArgs),
@@ -95,16 +97,16 @@ fn command_line() -> String {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Synth { seed, out } => commands::synth(seed, &out),
+        Command::Synth { seed, out } => synth::synth(seed, &out),
         Command::Params {
             model,
             variant,
             no_mal,
             shape,
-        } => commands::params(model, variant, !no_mal, shape),
+        } => params::params(model, variant, !no_mal, shape),
         Command::Train(mut args) => {
             args.command_line = command_line();
-            commands::train(&args)
+            fit::train(&args)
         }
         Command::Cv(mut args) => {
             args.command_line = command_line();
@@ -125,7 +127,7 @@ fn main() -> ExitCode {
             engine,
             data,
             json,
-        } => commands::eval(&model, engine, &data, json.as_deref()),
+        } => evaluation::eval(&model, engine, &data, json.as_deref()),
         Command::Bench(args) => terrain_training::bench::bench(&args),
     };
     match result {

@@ -127,8 +127,11 @@ mod tests {
                 );
                 assert_eq!(got.head.feature_mean, want.head.feature_mean);
                 assert_eq!(got.head.feature_std, want.head.feature_std);
+                // The two sum the same f32 features in another order (faer's blocked
+                // products): equal to far below f32 precision, not to the last f64 bit; 1e-9
+                // failed here once at 3e-9.
                 for (a, b) in got.loo_errors.iter().zip(&want.loo_errors) {
-                    assert!((a.1 - b.1).abs() <= 1e-9 * b.1.max(1.0), "{a:?} vs {b:?}");
+                    assert!((a.1 - b.1).abs() <= 1e-7 * b.1.max(1.0), "{a:?} vs {b:?}");
                 }
                 for (a, b) in got.head.weights.iter().zip(&want.head.weights) {
                     assert!((a - b).abs() <= 1e-4 * b.abs().max(1.0), "{a} vs {b}");

@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use terrain_inference::TerrainModel;
 
-use crate::commands::{benchmark_windows, check_fit, evaluate, time_inference};
+use crate::evaluation::{benchmark_windows, check_fit, evaluate, time_inference};
 
 /// The paper's figures for one method and variant, where it gives them.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]

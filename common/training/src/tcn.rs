@@ -15,6 +15,8 @@ use burn::tensor::activation::relu;
 use burn::tensor::module::conv1d;
 use burn::tensor::ops::ConvOptions;
 
+use crate::dropout::dropout;
+
 /// Kernel width of every convolution.
 pub const KERNEL: usize = 2;
 pub const DROPOUT: f64 = 0.2;
@@ -128,8 +130,8 @@ pub struct TemporalBlock {
 
 impl TemporalBlock {
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let y = self.dropout.forward(relu(self.first.forward(x.clone())));
-        let y = self.dropout.forward(relu(self.second.forward(y)));
+        let y = dropout(relu(self.first.forward(x.clone())), &self.dropout);
+        let y = dropout(relu(self.second.forward(y)), &self.dropout);
         let skip = match &self.downsample {
             Some(linear) => linear.forward(x.swap_dims(1, 2)).swap_dims(1, 2),
             None => x,
@@ -182,7 +184,7 @@ impl Tcn {
         let [batch, channels, length] = y.dims();
         let flat = y.reshape([batch, channels * length]);
         self.classifier
-            .forward(self.dropout.forward(relu(self.hidden.forward(flat))))
+            .forward(dropout(relu(self.hidden.forward(flat)), &self.dropout))
     }
 }
 

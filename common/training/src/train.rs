@@ -1,11 +1,15 @@
 //! Training: AdamW with a cosine learning-rate schedule, class-weighted cross-entropy, model
 //! selection and early stopping on the validation split only, resumable checkpoints.
 //!
-//! Reproducible: the burn device is seeded (initialisation, dropout) and the batch order comes
-//! from a seeded ChaCha stream; everything runs on one thread.
+//! Reproducible for a given thread count: the initial weights come from burn's generator seeded
+//! with the run's seed, the dropout masks and the perturbations from that seed and the optimiser
+//! step, the batch order from a seeded ChaCha stream. Nothing depends on what other threads
+//! train at the same time, and a resumed run draws the batches, perturbations and masks the
+//! uninterrupted one would have.
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, PoisonError};
 use std::time::Instant;
 
 use burn::module::Module;
@@ -21,6 +25,7 @@ use rand_chacha::rand_core::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::augment::Augmentation;
+use crate::dropout::seed_dropout_step;
 use crate::network::{Network, NetworkConfig};
 use common::dataset_files::LoadedDataset;
 
@@ -222,6 +227,18 @@ pub fn confusion(
     matrix
 }
 
+/// How a training run shows its progress.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress<'a> {
+    /// Nothing (tests, benchmarks).
+    Hidden,
+    /// A progress bar on a terminal, else a line per epoch.
+    Bar,
+    /// A line per epoch starting with this label, and no bar: runs side by side share the
+    /// terminal.
+    Lines(&'a str),
+}
+
 /// Trains `config` on `data`; writes a checkpoint after every epoch into `checkpoint_dir` and,
 /// with `resume`, continues from the checkpoint found there.
 pub fn train_network(
@@ -230,7 +247,7 @@ pub fn train_network(
     train: &TrainConfig,
     checkpoint_dir: Option<&Path>,
     resume: bool,
-    progress: bool,
+    progress: Progress<'_>,
 ) -> Result<TrainOutcome, TrainError> {
     let d = &data.dataset;
     let (window_length, channels, classes) = config.shape();
@@ -251,8 +268,7 @@ pub fn train_network(
         return Err(TrainError::NoData);
     }
     let device = Device::flex().autodiff();
-    device.seed(train.seed);
-    let mut model = config.init(&device);
+    let mut model = seeded_init(config, &device, train.seed);
     let mut optimizer = AdamWConfig::new().with_weight_decay(train.weight_decay).init();
     let loss_fn = CrossEntropyLossConfig::new()
         .with_weights(Some(class_weights(&d.train.labels, classes)))
@@ -277,7 +293,7 @@ pub fn train_network(
         (model, optimizer, best, state) = load_checkpoint(dir, model, optimizer, config, train, &device)?;
     }
 
-    let bar = if progress {
+    let bar = if progress == Progress::Bar {
         ProgressBar::new(total_steps as u64)
     } else {
         ProgressBar::hidden()
@@ -310,6 +326,7 @@ pub fn train_network(
                 seed: train.seed,
                 step: state.steps,
             };
+            seed_dropout_step(train.seed, state.steps as u64);
             let loss;
             (model, loss) = train_step(
                 model,
@@ -348,17 +365,25 @@ pub fn train_network(
             state.best_epoch = epoch;
             best = eval_model;
         }
+        // Early stopping ends the run by epoch best + patience at the latest.
+        let last = (train.epochs - 1).min(state.best_epoch + train.patience);
+        let mean_seconds = (state.history.iter().map(|e| e.seconds).sum::<f64>() + record.seconds)
+            / (state.history.len() + 1) as f64;
         let status = format!(
-            "epoch {epoch}: loss {:.3}, val acc {:.1} % (best {:.1} % at {}), {:.0} s",
+            "epoch {epoch}: loss {:.3}, val acc {:.1} % (best {:.1} % at {}), {:.0} s; at most {} more ({:.0} min)",
             record.train_loss,
             100.0 * accuracy,
             100.0 * state.best_accuracy,
             state.best_epoch,
-            record.seconds
+            record.seconds,
+            last.saturating_sub(epoch),
+            mean_seconds * last.saturating_sub(epoch) as f64 / 60.0
         );
-        // Without a terminal the bar draws nothing; a line per epoch keeps logs informative.
-        if progress && !std::io::stderr().is_terminal() {
-            eprintln!("{status}");
+        match progress {
+            // Without a terminal the bar draws nothing; a line per epoch keeps logs informative.
+            Progress::Bar if !std::io::stderr().is_terminal() => eprintln!("{status}"),
+            Progress::Lines(label) => eprintln!("{label} {status}"),
+            _ => {}
         }
         bar.set_message(status);
         state.history.push(record);
@@ -375,6 +400,28 @@ pub fn train_network(
         steps: state.steps,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// `config`'s initial weights for `seed`. burn's generator is one for the whole process, so
+/// seeding it and drawing the weights hold a lock: networks set up at once on several threads
+/// (folds trained in parallel) each get their own seed's weights. burn draws a parameter when
+/// it is first read, so every one is read under the lock.
+fn seeded_init(config: &NetworkConfig, device: &Device, seed: u64) -> Network {
+    static GENERATOR: Mutex<()> = Mutex::new(());
+    let _held = GENERATOR.lock().unwrap_or_else(PoisonError::into_inner);
+    device.seed(seed);
+    let model = config.init(device);
+    model.visit(&mut DrawWeights);
+    model
+}
+
+/// Reads every float parameter, which draws the ones still lazy.
+struct DrawWeights;
+
+impl burn::module::ModuleVisitor for DrawWeights {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        let _ = param.val();
+    }
 }
 
 /// One optimiser step on the windows `batch` of `set`; returns the updated model and the loss.
@@ -415,10 +462,9 @@ pub struct TimedSteps {
 impl TimedSteps {
     pub fn new(config: &NetworkConfig, data: &LoadedDataset, batch_size: usize) -> Self {
         let device = Device::flex().autodiff();
-        device.seed(0);
         let (window_length, channels, _) = config.shape();
         Self {
-            model: Some(config.init(&device)),
+            model: Some(seeded_init(config, &device, 0)),
             optimizer: AdamWConfig::new().init(),
             loss_fn: CrossEntropyLossConfig::new().init(&device),
             set: Prepared::new(&data.dataset.train, &data.normalisation),
@@ -437,6 +483,7 @@ impl TimedSteps {
                 let batch: Vec<usize> = (0..self.batch_size)
                     .map(|i| (self.step * self.batch_size + i) % self.windows)
                     .collect();
+                seed_dropout_step(0, self.step as u64);
                 self.step += 1;
                 let model = self.model.take().expect("a model between steps");
                 let started = Instant::now();

@@ -3,9 +3,9 @@
 
 use std::path::Path;
 
-use terrain_training::commands::{ModelArgs, ModelKind};
 use terrain_training::cv::{CvArgs, ProtocolChoice, PublishedDataset, cv};
 use terrain_training::haptr2::Variant;
+use terrain_training::model_args::{ModelArgs, ModelKind};
 
 fn minirocket() -> ModelArgs {
     ModelArgs {
@@ -55,6 +55,7 @@ fn a_protocol_that_cannot_run_keeps_the_other_ones_report_and_says_why() {
         train_every: 1,
         out: out.clone(),
         resume: false,
+        jobs: 1,
         command_line: "terrain cv (test)".into(),
     };
     let error = cv(&args).unwrap_err().to_string();
@@ -100,6 +101,7 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
         train_every: 1,
         out: out.clone(),
         resume: false,
+        jobs: 1,
         command_line: "terrain cv (test)".into(),
     };
     cv(&args).unwrap();
@@ -136,8 +138,9 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
         "{markdown}"
     );
 
-    // A stopped run resumed: fold 0 is read back (its model file untouched), fold 1, whose
-    // result is gone, is fitted again; the report is the same.
+    // A stopped run resumed two folds at a time: fold 0 is read back (its model file
+    // untouched), fold 1, whose result is gone, is fitted again beside the folds read back;
+    // the report is the same.
     let fold = |p: &str, k: usize| out.join(p).join(format!("fold-{k}.safetensors"));
     let written = |path: &Path| std::fs::metadata(path).unwrap().modified().unwrap();
     let before = written(&fold("published", 0));
@@ -145,6 +148,7 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
     let first = report["protocols"].clone();
     cv(&CvArgs {
         resume: true,
+        jobs: 2,
         ..args.clone()
     })
     .unwrap();

@@ -11,7 +11,7 @@ use terrain_inference::{Engine, EngineChoice, ModelError, TerrainModel};
 use terrain_training::haptr2::Variant;
 use terrain_training::network::{Architecture, Network, NetworkConfig};
 use terrain_training::onnx_export::{export_network, network_metadata};
-use terrain_training::train::{TrainConfig, train_network};
+use terrain_training::train::{Progress, TrainConfig, train_network};
 
 fn small_data() -> LoadedDataset {
     let mut config = SyntheticConfig::with_seed(21);
@@ -38,7 +38,7 @@ fn check_parity(architecture: Architecture, mal: bool, parameters: usize) {
         epochs: 1,
         ..TrainConfig::default()
     };
-    let model = train_network(&config, &data, &train, None, false, false)
+    let model = train_network(&config, &data, &train, None, false, Progress::Hidden)
         .unwrap()
         .model;
     let path = scratch(&format!("{}-{mal}", architecture.model_name()));

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use common::dataset_files::load_dataset;
 use common::model::Windowing;
 use terrain_inference::TerrainModel;
-use terrain_training::commands::evaluate;
+use terrain_training::evaluation::evaluate;
 
 fn models_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../models")

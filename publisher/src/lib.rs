@@ -3,12 +3,16 @@
 //! for the readers.
 //!
 //! - [`cli`]: the command line (`publisher --help`);
-//! - [`source`]: the synthetic four-foot stream, or a data set's windows stitched into streams;
+//! - [`options`]: what to replay and how, declared once for the publisher, the launcher and a
+//!   run's TOML file;
+//! - [`source`]: what is replayed: the synthetic four-foot stream, a data set's windows stitched
+//!   into streams, or BorealTC runs, one file each;
 //! - [`perturbation`]: bias and noise for the robustness experiments;
 //! - [`replay`]: the handshake, pacing (real time, faster, or as fast as the readers take it),
 //!   and the end-of-stream messages.
 
 pub mod cli;
+pub mod options;
 pub mod perturbation;
 pub mod replay;
 pub mod source;

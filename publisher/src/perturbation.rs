@@ -14,11 +14,26 @@ use std::ops::Range;
 use common::dataset::{ChannelStats, Modality};
 use common::synthetic::random::Noise;
 
-/// `MODALITY=VALUE`, as given on the command line.
-#[derive(Debug, Clone, PartialEq)]
+/// `MODALITY=VALUE`, as given on the command line (and as a string in a TOML file).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub struct PerturbationSpec {
     pub modality: String,
     pub value: f64,
+}
+
+impl TryFrom<String> for PerturbationSpec {
+    type Error = String;
+
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        s.parse()
+    }
+}
+
+impl From<PerturbationSpec> for String {
+    fn from(spec: PerturbationSpec) -> String {
+        format!("{}={}", spec.modality, spec.value)
+    }
 }
 
 impl std::str::FromStr for PerturbationSpec {

@@ -48,7 +48,10 @@ fn bad_numbers_are_refused_before_anything_starts() {
     let (ok, stderr) = publisher(&["--noise", "force=-0.1"]);
     assert!(!ok && stderr.contains(">= 0"), "{stderr}");
     let (ok, stderr) = publisher(&["--split", "holdout"]);
-    assert!(!ok && stderr.contains("train, validation or test"), "{stderr}");
+    assert!(
+        !ok && stderr.contains("possible values: train, validation, test, all"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -127,7 +127,7 @@ pub fn bench(model: &Path, engine: EngineChoice, seconds: f64, out: &Path) -> Re
     realtime.out = out.join("realtime");
     realtime.classifier.model = model.to_owned();
     realtime.classifier.engine = engine;
-    realtime.publisher.duration = Some(seconds);
+    realtime.publisher.replay.duration = Some(seconds);
     let realtime = run(&realtime)?;
 
     eprintln!("pipeline bench: 2/4 bare iceoryx2 publish + notify, 1600 readings/s for 10 s");
@@ -138,7 +138,7 @@ pub fn bench(model: &Path, engine: EngineChoice, seconds: f64, out: &Path) -> Re
     max.out = out.join("max");
     max.classifier.model = model.to_owned();
     max.classifier.engine = engine;
-    max.publisher.max = true;
+    max.publisher.replay.max = true;
     let max = run(&max)?;
 
     eprintln!("pipeline bench: 4/4 standalone single-window inference, 2000 windows");

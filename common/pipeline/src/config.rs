@@ -1,65 +1,35 @@
-//! A run's settings: a TOML file, command-line overrides on top, and the argument lists of the
-//! three processes they turn into.
+//! A run's settings: a TOML file, command-line overrides on top ([`RunArgs`]), and the
+//! argument lists of the three processes they turn into.
 
 use std::path::{Path, PathBuf};
 
+use clap::ArgMatches;
+
+use publisher::options::ReplayOptions;
 use serde::{Deserialize, Serialize};
 
-/// The `[publisher]` table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+/// The `[publisher]` table: the publisher's replay options (declared once, in
+/// [`ReplayOptions`]) and any other publisher arguments.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct PublisherConfig {
-    /// A data set directory written by `terrain synth`; the synthetic stream when absent.
-    pub data: Option<PathBuf>,
-    /// A BorealTC directory, replayed run by run (with `runs` or `fold`).
-    pub borealtc: Option<PathBuf>,
-    /// BorealTC runs by name (`SNOW/03`).
-    pub runs: Vec<String>,
-    /// BorealTC: the test runs of this fold of `terrain cv`'s recording-disjoint folds.
-    pub fold: Option<usize>,
-    /// BorealTC: how many folds that protocol has (the publisher's default 5 when absent).
-    pub folds: Option<usize>,
-    pub seed: u64,
-    /// train, validation or test.
-    pub split: Option<String>,
-    /// Seconds of stream time to replay.
-    pub duration: Option<f64>,
-    /// Synthetic: at most this many walks per terrain.
-    pub walks_per_terrain: Option<usize>,
-    /// Synthetic: each walk cut to at most this many seconds.
-    pub walk_seconds: Option<f64>,
-    pub speed: f64,
-    pub max: bool,
-    /// `MODALITY=VALUE` biases, in training standard deviations.
-    pub bias: Vec<String>,
-    /// `MODALITY=VALUE` loads while the foot is in stance, in training standard deviations.
-    pub load: Vec<String>,
-    /// `MODALITY=RANGE` uniform noise, in training standard deviations.
-    pub noise: Vec<String>,
+    #[serde(flatten)]
+    pub replay: ReplayOptions,
     /// More arguments, passed as they are.
     pub args: Vec<String>,
 }
 
-impl Default for PublisherConfig {
-    fn default() -> Self {
-        Self {
-            data: None,
-            borealtc: None,
-            runs: Vec::new(),
-            fold: None,
-            folds: None,
-            seed: 0,
-            split: Some("test".into()),
-            duration: None,
-            walks_per_terrain: None,
-            walk_seconds: None,
-            speed: 1.0,
-            max: false,
-            bias: Vec::new(),
-            load: Vec::new(),
-            noise: Vec::new(),
-            args: Vec::new(),
-        }
+// By hand: serde's `flatten` would pass an unknown key (a typo) silently; here `args` is taken
+// out and the rest must be replay options, each known.
+impl<'de> Deserialize<'de> for PublisherConfig {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let mut table = toml::Table::deserialize(deserializer)?;
+        let args = match table.remove("args") {
+            Some(value) => Vec::<String>::deserialize(value).map_err(D::Error::custom)?,
+            None => Vec::new(),
+        };
+        let replay = ReplayOptions::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)?;
+        Ok(Self { replay, args })
     }
 }
 
@@ -133,58 +103,15 @@ impl PipelineConfig {
             out: PathBuf::from("runs/demo"),
             ..Self::default()
         };
-        config.publisher.walks_per_terrain = Some(1);
-        config.publisher.walk_seconds = Some(2.5);
+        config.publisher.replay.walks_per_terrain = Some(1);
+        config.publisher.replay.walk_seconds = Some(2.5);
         config
     }
 
     /// The argument lists of publisher, classifier and recorder.
     pub fn commands(&self) -> ProcessArgs {
-        let p = &self.publisher;
-        let mut publisher = vec!["--seed".to_owned(), p.seed.to_string()];
-        if let Some(data) = &p.data {
-            publisher.extend(["--data".to_owned(), data.display().to_string()]);
-        }
-        if let Some(dir) = &p.borealtc {
-            publisher.extend(["--borealtc".to_owned(), dir.display().to_string()]);
-        }
-        if !p.runs.is_empty() {
-            publisher.extend(["--runs".to_owned(), p.runs.join(",")]);
-        }
-        if let Some(fold) = p.fold {
-            publisher.extend(["--fold".to_owned(), fold.to_string()]);
-        }
-        if let Some(folds) = p.folds {
-            publisher.extend(["--folds".to_owned(), folds.to_string()]);
-        }
-        // A split names synthetic walks or data set windows; BorealTC runs are chosen by name or fold.
-        if let Some(split) = p.split.as_ref().filter(|_| p.borealtc.is_none()) {
-            publisher.extend(["--split".to_owned(), split.clone()]);
-        }
-        if let Some(duration) = p.duration {
-            publisher.extend(["--duration".to_owned(), duration.to_string()]);
-        }
-        if let Some(n) = p.walks_per_terrain {
-            publisher.extend(["--walks-per-terrain".to_owned(), n.to_string()]);
-        }
-        if let Some(s) = p.walk_seconds {
-            publisher.extend(["--walk-seconds".to_owned(), s.to_string()]);
-        }
-        if p.max {
-            publisher.push("--max".to_owned());
-        } else {
-            publisher.extend(["--speed".to_owned(), p.speed.to_string()]);
-        }
-        for bias in &p.bias {
-            publisher.extend(["--bias".to_owned(), bias.clone()]);
-        }
-        for load in &p.load {
-            publisher.extend(["--load".to_owned(), load.clone()]);
-        }
-        for noise in &p.noise {
-            publisher.extend(["--noise".to_owned(), noise.clone()]);
-        }
-        publisher.extend(p.args.iter().cloned());
+        let mut publisher = self.publisher.replay.to_args();
+        publisher.extend(self.publisher.args.iter().cloned());
 
         let model = self.classifier.model.display().to_string();
         let mut classifier = vec!["--model".to_owned(), model.clone()];
@@ -211,6 +138,60 @@ impl PipelineConfig {
     }
 }
 
+/// Overrides on top of the TOML file (or the defaults).
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// A TOML file with `out`, `prefix`, and `[publisher]`, `[classifier]`, `[recorder]` tables.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// The classifier's engine: auto, native or tract.
+    #[arg(long)]
+    pub engine: Option<terrain_inference::EngineChoice>,
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// The classifier polls instead of sleeping.
+    #[arg(long)]
+    pub spin: bool,
+    /// The publisher's options; each one given here replaces the file's.
+    #[command(flatten)]
+    pub replay: ReplayOptions,
+}
+
+impl RunArgs {
+    /// The run: `base` or the `--config` file, with what `matches` (this subcommand's) says
+    /// was given on the command line on top.
+    pub fn into_config(self, base: PipelineConfig, matches: &ArgMatches) -> Result<PipelineConfig, String> {
+        let mut config = match &self.config {
+            Some(path) => PipelineConfig::from_file(path)?,
+            None => base,
+        };
+        if let Some(model) = self.model {
+            config.classifier.model = model;
+        }
+        if let Some(engine) = self.engine {
+            config.classifier.engine = engine;
+        }
+        if let Some(out) = self.out {
+            config.out = out;
+        }
+        config.prefix = self.prefix.or(config.prefix);
+        config.classifier.spin |= self.spin;
+        config.publisher.replay = config.publisher.replay.overridden_by(&self.replay, matches)?;
+        config.publisher.replay.validate()?;
+        if !config.classifier.model.is_file() {
+            return Err(format!(
+                "model {}: no such file (run from the repository root, or give --model)",
+                config.classifier.model.display()
+            ));
+        }
+        Ok(config)
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProcessArgs {
     pub publisher: Vec<String>,
@@ -229,12 +210,9 @@ mod tests {
         )
         .unwrap();
         assert_eq!(config.out, PathBuf::from("runs/x"));
-        assert_eq!(config.publisher.split.as_deref(), Some("test"));
         let args = config.commands();
-        assert_eq!(
-            args.publisher,
-            ["--seed", "0", "--split", "test", "--max", "--bias", "force=0.5"]
-        );
+        // Only what differs from the publisher's defaults (the test split among them).
+        assert_eq!(args.publisher, ["--bias=force=0.5", "--max"]);
         assert_eq!(args.classifier, ["--model", "m.onnx", "--engine", "tract"]);
         assert_eq!(args.recorder, ["--model", "m.onnx", "--out", "runs/x"]);
         let err = toml::from_str::<PipelineConfig>("[publisher]\nsped = 2.0\n").unwrap_err();
@@ -242,10 +220,48 @@ mod tests {
     }
 
     #[test]
+    fn a_command_line_option_replaces_the_file_s_and_the_rest_of_the_file_stays() {
+        use clap::{Args, FromArgMatches};
+        let dir = std::env::temp_dir().join(format!("pipeline-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("run.toml");
+        std::fs::write(
+            &file,
+            "out = \"runs/file\"\n[publisher]\nseed = 4\nspeed = 2.0\nnoise = [\"torque=0.1\"]\n\
+             [classifier]\nmodel = \"models/haptr2-light.onnx\"\n",
+        )
+        .unwrap();
+        let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/haptr2-light.onnx");
+        let command = RunArgs::augment_args(clap::Command::new("run"));
+        let matches = command.get_matches_from([
+            "run",
+            "--config",
+            file.to_str().unwrap(),
+            "--model",
+            model.to_str().unwrap(),
+            "--speed",
+            "8",
+            "--noise",
+            "force=0.2",
+        ]);
+        let args = RunArgs::from_arg_matches(&matches).unwrap();
+        let config = args.into_config(PipelineConfig::default(), &matches).unwrap();
+        assert_eq!(config.out, PathBuf::from("runs/file"));
+        assert_eq!(config.classifier.model, model);
+        let replay = &config.publisher.replay;
+        assert_eq!((replay.seed, replay.speed), (4, 8.0));
+        assert_eq!(replay.noise, vec!["force=0.2".parse().unwrap()]);
+        // What the publisher process is given.
+        let publisher = config.commands().publisher;
+        assert_eq!(publisher, ["--noise=force=0.2", "--seed=4", "--speed=8.0"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn the_example_file_parses() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("example.toml");
         let config = PipelineConfig::from_file(&path).unwrap();
-        assert_eq!(config.publisher.duration, Some(30.0));
+        assert_eq!(config.publisher.replay.duration, Some(30.0));
         assert_eq!(config.out, PathBuf::from("runs/example"));
     }
 }

@@ -5,9 +5,9 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use clap::{Args, Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use common::transport;
-use pipeline::config::PipelineConfig;
+use pipeline::config::{PipelineConfig, RunArgs};
 use pipeline::supervisor::{RunOutcome, run_pipeline};
 use pipeline::{bench, probe};
 
@@ -58,112 +58,6 @@ enum Commands {
     },
 }
 
-/// Overrides on top of the TOML file (or the defaults).
-#[derive(Debug, Args)]
-struct RunArgs {
-    /// A TOML file with `out`, `prefix`, and `[publisher]`, `[classifier]`, `[recorder]` tables.
-    #[arg(long)]
-    config: Option<PathBuf>,
-    #[arg(long)]
-    model: Option<PathBuf>,
-    /// The classifier's engine: auto, native or tract.
-    #[arg(long)]
-    engine: Option<terrain_inference::EngineChoice>,
-    #[arg(long)]
-    out: Option<PathBuf>,
-    #[arg(long)]
-    prefix: Option<String>,
-    #[arg(long)]
-    data: Option<PathBuf>,
-    /// A BorealTC directory, replayed run by run (with --runs or --fold).
-    #[arg(long)]
-    borealtc: Option<PathBuf>,
-    /// BorealTC runs by name (SNOW/03,ICE/10).
-    #[arg(long, value_delimiter = ',')]
-    runs: Vec<String>,
-    /// BorealTC: the test runs of this fold of `terrain cv`'s recording-disjoint protocol.
-    #[arg(long)]
-    fold: Option<usize>,
-    /// BorealTC: the folds of that protocol (default 5).
-    #[arg(long)]
-    folds: Option<usize>,
-    #[arg(long)]
-    seed: Option<u64>,
-    /// train, validation, test, or all.
-    #[arg(long)]
-    split: Option<String>,
-    /// Seconds of stream time.
-    #[arg(long)]
-    duration: Option<f64>,
-    /// Synthetic: at most this many walks per terrain.
-    #[arg(long)]
-    walks_per_terrain: Option<usize>,
-    /// Synthetic: each walk cut to at most this many seconds.
-    #[arg(long)]
-    walk_seconds: Option<f64>,
-    #[arg(long)]
-    speed: Option<f64>,
-    #[arg(long)]
-    max: bool,
-    #[arg(long, value_name = "MODALITY=VALUE")]
-    bias: Vec<String>,
-    #[arg(long, value_name = "MODALITY=VALUE")]
-    load: Vec<String>,
-    #[arg(long, value_name = "MODALITY=RANGE")]
-    noise: Vec<String>,
-    #[arg(long)]
-    spin: bool,
-}
-
-impl RunArgs {
-    fn into_config(self, base: PipelineConfig) -> Result<PipelineConfig, String> {
-        let mut config = match &self.config {
-            Some(path) => PipelineConfig::from_file(path)?,
-            None => base,
-        };
-        let p = &mut config.publisher;
-        if let Some(model) = self.model {
-            config.classifier.model = model;
-        }
-        if let Some(engine) = self.engine {
-            config.classifier.engine = engine;
-        }
-        if let Some(out) = self.out {
-            config.out = out;
-        }
-        config.prefix = self.prefix.or(config.prefix);
-        p.data = self.data.or(p.data.take());
-        p.borealtc = self.borealtc.or(p.borealtc.take());
-        if !self.runs.is_empty() {
-            p.runs = self.runs;
-        }
-        p.fold = self.fold.or(p.fold);
-        p.folds = self.folds.or(p.folds);
-        p.seed = self.seed.unwrap_or(p.seed);
-        match self.split.as_deref() {
-            Some("all") => p.split = None,
-            Some(split) => p.split = Some(split.to_owned()),
-            None => {}
-        }
-        p.duration = self.duration.or(p.duration);
-        p.walks_per_terrain = self.walks_per_terrain.or(p.walks_per_terrain);
-        p.walk_seconds = self.walk_seconds.or(p.walk_seconds);
-        p.speed = self.speed.unwrap_or(p.speed);
-        p.max |= self.max;
-        p.bias.extend(self.bias);
-        p.load.extend(self.load);
-        p.noise.extend(self.noise);
-        config.classifier.spin |= self.spin;
-        if !config.classifier.model.is_file() {
-            return Err(format!(
-                "model {}: no such file (run from the repository root, or give --model)",
-                config.classifier.model.display()
-            ));
-        }
-        Ok(config)
-    }
-}
-
 fn print_outcome(outcome: &RunOutcome) {
     let markdown = std::fs::read_to_string(outcome.out.join("report.md")).unwrap_or_default();
     println!("{markdown}");
@@ -202,9 +96,20 @@ fn main() -> ExitCode {
         _ => {}
     }
     transport::quiet_iceoryx2_log();
-    let result = match Cli::parse().command {
-        Commands::Run(args) => args.into_config(PipelineConfig::default()).and_then(launch),
-        Commands::Demo(args) => args.into_config(PipelineConfig::demo()).and_then(launch),
+    let matches = Cli::command().get_matches();
+    let command = match Cli::from_arg_matches(&matches) {
+        Ok(cli) => cli.command,
+        Err(e) => e.exit(),
+    };
+    // The subcommand's matches tell which options were given on the command line.
+    let given = |name| matches.subcommand_matches(name).cloned().unwrap_or_default();
+    let result = match command {
+        Commands::Run(args) => args
+            .into_config(PipelineConfig::default(), &given("run"))
+            .and_then(launch),
+        Commands::Demo(args) => args
+            .into_config(PipelineConfig::demo(), &given("demo"))
+            .and_then(launch),
         Commands::Bench {
             model,
             engine,

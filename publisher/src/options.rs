@@ -1,0 +1,302 @@
+//! What the publisher replays and how: its options declared once, for its own command line,
+//! the launcher's (`pipeline run` flattens them), and the `[publisher]` table of a run's TOML
+//! file (the same names, snake_case).
+//!
+//! The defaults are clap's: [`ReplayOptions::default`] is an empty command line parsed. A run
+//! merges a file and a command line with [`ReplayOptions::overridden_by`] (an option given on
+//! the command line replaces the file's value, a list included), and the launcher hands the
+//! result to the publisher process as arguments ([`ReplayOptions::to_args`]).
+//!
+//! ```
+//! use clap::{Args, FromArgMatches};
+//! use publisher::options::ReplayOptions;
+//!
+//! let file: ReplayOptions = toml::from_str("speed = 4.0\nbias = [\"force=0.5\"]").unwrap();
+//! let command = ReplayOptions::augment_args(clap::Command::new("run"));
+//! let matches = command.get_matches_from(["run", "--max", "--seed", "3"]);
+//! let given = ReplayOptions::from_arg_matches(&matches).unwrap();
+//! let merged = file.overridden_by(&given, &matches).unwrap();
+//! // The command line's --seed and --max, the file's bias (and speed, unused with --max).
+//! assert_eq!((merged.seed, merged.max, merged.bias.len()), (3, true, 1));
+//! ```
+
+use std::path::PathBuf;
+
+use clap::parser::ValueSource;
+use clap::{ArgMatches, Args, CommandFactory, Parser};
+use common::dataset::Split;
+use serde::{Deserialize, Serialize};
+
+use crate::perturbation::PerturbationSpec;
+
+/// Which walks (synthetic) or windows (data set) to replay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SplitChoice {
+    Train,
+    Validation,
+    /// Walks and windows no model was trained or chosen on.
+    Test,
+    /// Every walk of the synthetic stream (a data set directory replays one split).
+    All,
+}
+
+impl SplitChoice {
+    /// The one split asked for; `None` for every walk.
+    pub fn split(self) -> Option<Split> {
+        match self {
+            SplitChoice::Train => Some(Split::Train),
+            SplitChoice::Validation => Some(Split::Validation),
+            SplitChoice::Test => Some(Split::Test),
+            SplitChoice::All => None,
+        }
+    }
+}
+
+/// The source, what of it to replay, its pacing and its perturbations.
+#[derive(Debug, Clone, PartialEq, Args, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayOptions {
+    /// A data set directory written by `terrain synth` (its windows are stitched into streams
+    /// with swing gaps); the built-in synthetic stream when absent.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// A BorealTC directory: its runs replayed as IMU + wheel streams, one per run.
+    #[arg(long)]
+    pub borealtc: Option<PathBuf>,
+    /// BorealTC: the runs to replay, by name (SNOW/03,ICE/10).
+    #[arg(long, value_delimiter = ',')]
+    pub runs: Vec<String>,
+    /// BorealTC: replay the test runs of this fold of `terrain cv`'s recording-disjoint protocol.
+    #[arg(long)]
+    pub fold: Option<usize>,
+    /// BorealTC: the folds of that protocol.
+    #[arg(long, default_value_t = 5)]
+    pub folds: usize,
+    /// Seed of the synthetic stream.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// The walks (synthetic) or windows (data set) to replay; BorealTC runs are chosen by
+    /// --runs or --fold instead.
+    #[arg(long, value_enum, default_value_t = SplitChoice::Test)]
+    pub split: SplitChoice,
+    /// Stop after this many seconds of stream time.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Synthetic: at most this many walks per terrain.
+    #[arg(long)]
+    pub walks_per_terrain: Option<usize>,
+    /// Synthetic: cut each walk to at most this many seconds (a quick tour of the terrains).
+    #[arg(long)]
+    pub walk_seconds: Option<f64>,
+    /// Replay speed relative to real time.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// As fast as the readers take it, without losing a reading (--speed is then unused).
+    #[arg(long)]
+    pub max: bool,
+    /// Add a constant bias to a modality, in training standard deviations (repeatable).
+    #[arg(long, value_name = "MODALITY=VALUE")]
+    pub bias: Vec<PerturbationSpec>,
+    /// Add a load to a modality while the foot is truly in stance, in training standard
+    /// deviations (repeatable): the paper's payload, which a sensor offset (`--bias`) is not.
+    #[arg(long, value_name = "MODALITY=VALUE")]
+    pub load: Vec<PerturbationSpec>,
+    /// Add uniform noise in [-RANGE, RANGE] training standard deviations (repeatable).
+    #[arg(long, value_name = "MODALITY=RANGE")]
+    pub noise: Vec<PerturbationSpec>,
+    /// Streams a data set's windows are dealt to.
+    #[arg(long, default_value_t = 4)]
+    pub streams: usize,
+    /// Swing gap between stitched windows, in samples.
+    #[arg(long, default_value_t = 80)]
+    pub gap: usize,
+}
+
+/// An empty command line, parsed: the defaults.
+#[derive(Parser)]
+struct Defaults {
+    #[command(flatten)]
+    options: ReplayOptions,
+}
+
+impl Default for ReplayOptions {
+    fn default() -> Self {
+        Defaults::try_parse_from(["publisher"])
+            .expect("every option has a default or is optional")
+            .options
+    }
+}
+
+impl ReplayOptions {
+    /// Refuses options that contradict each other or are out of range, naming them. Checked
+    /// here rather than by clap, because a run's options come from a file and a command line.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.data.is_some() && self.borealtc.is_some() {
+            return Err("--data and --borealtc: expected one source, not both".into());
+        }
+        if self.borealtc.is_none() && (self.fold.is_some() || !self.runs.is_empty()) {
+            return Err("--runs and --fold choose BorealTC runs: expected --borealtc DIR".into());
+        }
+        if self.fold.is_some() && !self.runs.is_empty() {
+            return Err("--runs and --fold: expected one way to choose the runs, not both".into());
+        }
+        if self.borealtc.is_some() && self.fold.is_none() && self.runs.is_empty() {
+            return Err("--borealtc needs --runs NAMES or --fold K: which runs to replay".into());
+        }
+        if self.data.is_some() && self.split == SplitChoice::All {
+            return Err(
+                "--split all with --data: a data set directory replays one split (train, validation or test)"
+                    .into(),
+            );
+        }
+        if !(self.speed.is_finite() && self.speed > 0.0) {
+            return Err(format!("--speed {}: expected a positive factor", self.speed));
+        }
+        if self.streams == 0 {
+            return Err("--streams 0: expected at least one stream".into());
+        }
+        for (name, value) in [("duration", self.duration), ("walk-seconds", self.walk_seconds)] {
+            if let Some(v) = value
+                && !(v.is_finite() && v > 0.0)
+            {
+                return Err(format!("--{name} {v}: expected a positive number of seconds"));
+            }
+        }
+        Ok(())
+    }
+
+    /// These options (a file's, or the defaults) with every one that `matches` says was given
+    /// on the command line replaced by its value in `given` (parsed from those matches).
+    pub fn overridden_by(&self, given: &ReplayOptions, matches: &ArgMatches) -> Result<Self, String> {
+        let (mut merged, given) = (self.table(), given.table());
+        for arg in Defaults::command().get_arguments() {
+            let id = arg.get_id().as_str();
+            if matches.value_source(id) == Some(ValueSource::CommandLine)
+                && let Some(value) = given.get(id)
+            {
+                merged.insert(id.to_owned(), value.clone());
+            }
+        }
+        serde_json::from_value(serde_json::Value::Object(merged)).map_err(|e| e.to_string())
+    }
+
+    /// The publisher arguments that give these options: every option that differs from its
+    /// default, as `--name=value` (so that a value starting with '-' stays a value).
+    pub fn to_args(&self) -> Vec<String> {
+        let defaults = Self::default().table();
+        let mut args = Vec::new();
+        for (name, value) in self.table() {
+            if defaults.get(&name) == Some(&value) {
+                continue;
+            }
+            let flag = format!("--{}", name.replace('_', "-"));
+            match value {
+                serde_json::Value::Bool(true) => args.push(flag),
+                serde_json::Value::Array(items) => {
+                    args.extend(items.iter().map(|item| format!("{flag}={}", plain(item))))
+                }
+                serde_json::Value::Null | serde_json::Value::Bool(false) => {}
+                other => args.push(format!("{flag}={}", plain(&other))),
+            }
+        }
+        args
+    }
+
+    /// The options by name, as the TOML table and clap's argument ids name them.
+    fn table(&self) -> serde_json::Map<String, serde_json::Value> {
+        match serde_json::to_value(self) {
+            Ok(serde_json::Value::Object(map)) => map,
+            // Plain fields of numbers, strings, paths and lists always serialise.
+            _ => unreachable!("ReplayOptions serialises as a table"),
+        }
+    }
+}
+
+/// A JSON scalar as the command line writes it (strings without quotes).
+fn plain(value: &serde_json::Value) -> String {
+    match value {
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::FromArgMatches;
+
+    fn parse(args: &[&str]) -> (ReplayOptions, ArgMatches) {
+        let matches = Defaults::command()
+            .try_get_matches_from(std::iter::once("publisher").chain(args.iter().copied()))
+            .unwrap();
+        (Defaults::from_arg_matches(&matches).unwrap().options, matches)
+    }
+
+    #[test]
+    fn the_command_line_replaces_what_it_gives_and_keeps_the_rest_of_the_file() {
+        let file: ReplayOptions = toml::from_str(
+            "seed = 7\nsplit = \"validation\"\nspeed = 4.0\nbias = [\"force=0.5\"]\nnoise = [\"torque=0.1\"]",
+        )
+        .unwrap();
+        let (given, matches) = parse(&["--seed", "0", "--bias", "torque=1", "--walk-seconds", "2.5"]);
+        let merged = file.overridden_by(&given, &matches).unwrap();
+        // Given on the command line, even at its default value: the command line's.
+        assert_eq!(merged.seed, 0);
+        assert_eq!(merged.bias, vec!["torque=1".parse().unwrap()]);
+        assert_eq!(merged.walk_seconds, Some(2.5));
+        // Not given: the file's, not clap's default.
+        assert_eq!(merged.split, SplitChoice::Validation);
+        assert_eq!(merged.speed, 4.0);
+        assert_eq!(merged.noise, vec!["torque=0.1".parse().unwrap()]);
+        // Nothing given: the file as it is.
+        let (none, matches) = parse(&[]);
+        assert_eq!(file.overridden_by(&none, &matches).unwrap(), file);
+    }
+
+    #[test]
+    fn the_arguments_parse_back_to_the_same_options() {
+        let options: ReplayOptions = toml::from_str(
+            "borealtc = \"data/b\"\nruns = [\"SNOW/03\", \"ICE/10\"]\nsplit = \"all\"\nduration = 0.5\nmax = true\nload = [\"force=2\"]\ngap = 10",
+        )
+        .unwrap();
+        let args = options.to_args();
+        assert!(args.contains(&"--split=all".to_owned()), "{args:?}");
+        let strs: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert_eq!(parse(&strs).0, options);
+        assert!(ReplayOptions::default().to_args().is_empty());
+    }
+
+    #[test]
+    fn contradictions_are_refused_by_name() {
+        let options = |toml: &str| toml::from_str::<ReplayOptions>(toml).unwrap().validate();
+        assert_eq!(options(""), Ok(()));
+        for (toml, named) in [
+            ("data = \"a\"\nborealtc = \"b\"", "--data and --borealtc"),
+            ("runs = [\"SNOW/03\"]", "expected --borealtc"),
+            ("borealtc = \"b\"\nfold = 1\nruns = [\"SNOW/03\"]", "not both"),
+            ("borealtc = \"b\"", "--borealtc needs --runs NAMES or --fold K"),
+            ("data = \"a\"\nsplit = \"all\"", "--split all"),
+            ("speed = -1.0", "--speed -1"),
+            ("streams = 0", "--streams 0"),
+            ("duration = 0.0", "--duration 0"),
+        ] {
+            let err = options(toml).unwrap_err();
+            assert!(err.contains(named), "{toml}: {err}");
+        }
+    }
+
+    #[test]
+    fn defaults_are_clap_s_and_a_file_s_unknown_key_is_refused() {
+        let defaults = ReplayOptions::default();
+        assert_eq!(
+            (defaults.split, defaults.speed, defaults.folds),
+            (SplitChoice::Test, 1.0, 5)
+        );
+        assert_eq!(toml::from_str::<ReplayOptions>("").unwrap(), defaults);
+        let err = toml::from_str::<ReplayOptions>("sped = 2.0").unwrap_err();
+        assert!(err.to_string().contains("sped"), "{err}");
+        let err = toml::from_str::<ReplayOptions>("bias = [\"force\"]").unwrap_err();
+        assert!(err.to_string().contains("MODALITY=VALUE"), "{err}");
+    }
+}

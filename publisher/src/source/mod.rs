@@ -1,0 +1,66 @@
+//! What the publisher replays: a source of ticks, one reading per stream (foot) per tick.
+
+//!
+//! - [`synthetic`]: the built-in synthetic four-foot stream, or a selection of its walks;
+//! - [`stitched`]: a data set directory's windows stitched into streams with swing gaps;
+//! - [`borealtc`]: BorealTC runs at their recorded rate, one stream per run.
+
+mod borealtc;
+mod stitched;
+mod synthetic;
+
+pub use borealtc::{BorealTcRuns, RunSelection};
+pub use stitched::StitchedWindows;
+pub use synthetic::{SyntheticSelection, SyntheticSource};
+
+use common::dataset::{ChannelStats, Modality};
+use common::dataset_files::DataError;
+use common::messages::{GroundTruth, MAX_CHANNELS};
+
+/// One stream's reading at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// The first `channel_count` values are meaningful.
+    pub values: [f32; MAX_CHANNELS],
+    pub truth: GroundTruth,
+    /// `false` once the stream has ended (a recording shorter than the others): nothing is sent
+    /// for it from then on.
+    pub present: bool,
+}
+
+impl Default for Reading {
+    fn default() -> Self {
+        Self {
+            values: [0.0; MAX_CHANNELS],
+            truth: GroundTruth::UNKNOWN,
+            present: true,
+        }
+    }
+}
+
+/// Why a source cannot be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    #[error(transparent)]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Parameter(#[from] common::InvalidParameter),
+    #[error("{0}")]
+    Empty(String),
+}
+
+/// A replayable multi-stream source.
+pub trait SampleSource {
+    /// One line for the start-up message.
+    fn describe(&self) -> String;
+    fn stream_count(&self) -> usize;
+    fn channel_count(&self) -> usize;
+    fn sample_rate_hz(&self) -> f64;
+    fn modalities(&self) -> Vec<Modality>;
+    /// Ticks the replay will have, for the progress bar.
+    fn tick_count(&self) -> u64;
+    /// Per-channel statistics of the source's training data: the unit of the perturbations.
+    fn training_stats(&self) -> Result<ChannelStats, SourceError>;
+    /// Fills one reading per stream with the next tick; `false` once the source is exhausted.
+    fn next_tick(&mut self, readings: &mut [Reading]) -> bool;
+}

@@ -113,7 +113,7 @@ impl NativeNetwork {
     }
 
     /// Why `auto` runs tract rather than this network natively: where the native engine was
-    /// measured no more than 1.5x faster than tract (README, "Engines"). A TCN whose widths
+    /// measured no more than 1.5x faster than tract (docs/engines.md). A TCN whose widths
     /// no vector width divides runs its products in scalar code (TCN Large, 25 wide: 1.4x
     /// slower than tract); the CNN-RNN without AVX-512 was 1.0-1.2x tract's speed.
     pub fn slower_than_tract(&self) -> Option<String> {

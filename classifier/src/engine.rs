@@ -69,6 +69,10 @@ struct StreamState {
 }
 
 impl StreamState {
+    #[expect(
+        clippy::expect_used,
+        reason = "the configuration was validated when the model was loaded"
+    )]
     fn new(config: &WindowerConfig) -> Self {
         Self {
             windower: config.build().expect("the configuration was validated"),

@@ -7,6 +7,10 @@
 //! - [`engine`]: readings in, predictions out, no transport (tested without shared memory);
 //! - [`run`]: the process around the engine: iceoryx2 topics, WaitSet, status, summary.
 
+// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
+// message (clippy.toml allows them in tests).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
+
 pub mod cli;
 pub mod engine;
 pub mod run;

@@ -61,6 +61,7 @@ pub struct ClassifierSummary {
 }
 
 impl ClassifierSummary {
+    #[expect(clippy::expect_used, reason = "a summary of plain numbers always serialises")]
     pub fn to_json(&self) -> String {
         let t = &self.totals;
         let latency: serde_json::Map<String, serde_json::Value> = self

@@ -125,6 +125,10 @@ impl WindowSet {
     ///
     /// # Panics
     /// If `values` has another length: a programming error of the caller, not bad input.
+    #[expect(
+        clippy::expect_used,
+        reason = "a window of the set's own shape always makes a view and a row of its array"
+    )]
     pub fn push(&mut self, values: &[f32], label: u16, group: u32) {
         let shape = (self.window_length(), self.channel_count());
         let view = ArrayView2::from_shape(shape, values).expect("window of the set's shape");
@@ -220,6 +224,10 @@ impl ChannelStats {
     }
 
     /// Z-scores every window of `set` in place.
+    #[expect(
+        clippy::expect_used,
+        reason = "the set's arrays are built here in standard layout"
+    )]
     pub fn normalise(&self, set: &mut WindowSet) {
         for mut row in set.windows.lanes_mut(Axis(2)) {
             self.normalise_sample(row.as_slice_mut().expect("standard layout"));

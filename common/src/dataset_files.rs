@@ -93,6 +93,7 @@ pub fn load_dataset(spec: &str) -> Result<LoadedDataset, DataError> {
 }
 
 /// Writes a data set directory (see the module documentation).
+#[expect(clippy::expect_used, reason = "a manifest of plain fields always serialises")]
 pub fn write_dataset(data: &LoadedDataset, dir: &Path) -> Result<(), DataError> {
     std::fs::create_dir_all(dir).map_err(|e| file_error(dir, e))?;
     let entry = |split: Split| SplitEntry {

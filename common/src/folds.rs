@@ -123,6 +123,10 @@ fn stratified_folds(labels: &[u16], folds: usize, seed: u64) -> Vec<usize> {
 
 /// Whole recordings to folds, largest first, each to the fold with the fewest windows of its
 /// class so far (ties to the lower fold): folds as even per class as whole recordings allow.
+#[expect(
+    clippy::expect_used,
+    reason = "the fold count was checked to be at least 3 above"
+)]
 pub(crate) fn balanced_folds(labels: &[u16], sizes: &[usize], folds: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..labels.len()).collect();
     order.sort_by_key(|&u| (std::cmp::Reverse(sizes[u]), u));

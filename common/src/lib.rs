@@ -11,9 +11,14 @@
 //! - [`metrics`]: Acc, Acc_min, confusion matrices and latency summaries, as JSON and Markdown;
 //! - [`model`]: what a model file declares about itself (classes, channels, window);
 //! - [`nearest_centroid`]: the simplest classifier, a yardstick for how hard a data set is;
-//! - [`transport`]: the iceoryx2 services the processes talk over, opened the same way by all.
+//! - [`transport`]: the iceoryx2 services the processes talk over, opened the same way by all;
+//! - [`mod@panic`]: a panic ends the whole process, as a supervisor expects.
 //!
 //! Nothing here links a training framework: the robot-side binaries depend on this crate.
+
+// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
+// message (clippy.toml allows them in tests).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod clock;
 pub mod dataset;
@@ -25,6 +30,7 @@ pub mod messages;
 pub mod metrics;
 pub mod model;
 pub mod nearest_centroid;
+pub mod panic;
 pub mod published;
 pub mod segmentation;
 pub mod synthetic;

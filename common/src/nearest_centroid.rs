@@ -47,6 +47,10 @@ impl NearestCentroid {
     }
 
     /// The confusion matrix over a whole set.
+    #[expect(
+        clippy::expect_used,
+        reason = "the set's windows are contiguous and its labels are its classes"
+    )]
     pub fn evaluate(&self, set: &WindowSet) -> ConfusionMatrix {
         let mut matrix = ConfusionMatrix::new(self.centroids.len());
         for (i, &label) in set.labels.iter().enumerate() {

@@ -11,6 +11,10 @@
 //! - [`replay`]: the handshake, pacing (real time, faster, or as fast as the readers take it),
 //!   and the end-of-stream messages.
 
+// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
+// message (clippy.toml allows them in tests).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
+
 pub mod cli;
 pub mod options;
 pub mod perturbation;

@@ -121,6 +121,10 @@ struct Defaults {
 }
 
 impl Default for ReplayOptions {
+    #[expect(
+        clippy::expect_used,
+        reason = "every option has a default or is optional, which the tests parse"
+    )]
     fn default() -> Self {
         Defaults::try_parse_from(["publisher"])
             .expect("every option has a default or is optional")

@@ -54,6 +54,10 @@ pub enum ReplayError {
 
 /// Replays `source` to the end (or until SIGINT / SIGTERM), then sends an end-of-stream per
 /// stream; an interrupted replay still ends its streams, so the readers can report.
+#[expect(
+    clippy::expect_used,
+    reason = "a constant template, parsed by every replay's test"
+)]
 pub fn replay(
     source: &mut dyn SampleSource,
     mut perturbation: Option<Perturbation>,
@@ -141,7 +145,7 @@ pub fn replay(
         }
         writer.notify()?;
         sequence += 1;
-        if sequence % 256 == 0 {
+        if sequence.is_multiple_of(256) {
             bar.set_position(sequence);
         }
     }

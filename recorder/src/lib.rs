@@ -6,6 +6,10 @@
 //! - [`report`]: `report.json` and `report.md` (Acc, Acc_min, confusion, accounting, latency);
 //! - [`run`]: the process around them.
 
+// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
+// message (clippy.toml allows them in tests).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
+
 pub mod cli;
 pub mod log;
 pub mod report;

@@ -175,6 +175,10 @@ impl RunAccumulator {
         self.received
     }
 
+    #[expect(
+        clippy::expect_used,
+        reason = "both classes are checked against the class count above"
+    )]
     pub fn add(&mut self, p: &Prediction, receive_ns: u64) -> Result<(), ReportError> {
         if p.model != self.model {
             return Err(ReportError::WrongModel {

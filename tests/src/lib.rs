@@ -1,9 +1,8 @@
 //! Helpers of the end-to-end tests: the workspace's binaries, isolated prefixes, processes
 //! that are killed if a test fails half-way, and a look at what a run left in shared memory.
 //!
-//! The binaries are the ones cargo built for this test run (they sit two directories above
-//! the test executable); `cargo test` builds every package's binaries before running a test
-//! because each process crate has command-line tests of its own.
+//! The binaries are the workspace's, in the test executable's profile (they sit two
+//! directories above it), built by [`binary`] when this package's tests run alone.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -24,7 +23,9 @@ pub fn shipped_model() -> PathBuf {
     repository().join("models/haptr2-light.onnx")
 }
 
-/// A binary of the workspace, built for this test run.
+/// A binary of the workspace, built for this test run. `cargo test --workspace` has built
+/// them all (each process crate has command-line tests of its own); `cargo test -p e2e` has
+/// not, so the first call builds the workspace's binaries in the same profile.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("the test executable has a path");
     let dir = exe
@@ -32,12 +33,37 @@ pub fn binary(name: &str) -> PathBuf {
         .and_then(Path::parent)
         .expect("target/<profile>/deps/<test>");
     let path = dir.join(name);
+    if !path.is_file() {
+        build_binaries(dir);
+    }
     assert!(
         path.is_file(),
-        "{} is missing: run the tests with `cargo test --workspace`",
+        "{} is missing after building the workspace's binaries",
         path.display()
     );
     path
+}
+
+/// `cargo build --workspace --bins` in the profile whose output directory is `dir`, once per
+/// test process.
+fn build_binaries(dir: &Path) {
+    static BUILT: std::sync::Once = std::sync::Once::new();
+    BUILT.call_once(|| {
+        let profile = dir.file_name().and_then(|n| n.to_str()).unwrap_or("debug");
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let mut build = Command::new(cargo);
+        build
+            .args(["build", "--workspace", "--bins"])
+            .current_dir(repository());
+        if profile != "debug" {
+            build.args(["--profile", profile]);
+        }
+        let status = build.status().expect("cargo runs");
+        assert!(
+            status.success(),
+            "cargo build --workspace --bins --profile {profile}: {status}"
+        );
+    });
 }
 
 /// A prefix no other test (or run) uses.

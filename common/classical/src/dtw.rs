@@ -217,11 +217,7 @@ impl DtwKnn {
                 ),
             })
             .collect();
-        all.sort_by(|a, b| {
-            (a.distance, a.index)
-                .partial_cmp(&(b.distance, b.index))
-                .expect("finite")
-        });
+        all.sort_by(|a, b| a.distance.total_cmp(&b.distance).then(a.index.cmp(&b.index)));
         all.truncate(self.k);
         all
     }
@@ -259,11 +255,7 @@ impl DtwKnn {
             .par_iter()
             .flat_map_iter(|part| self.search(query, &query_envelope, part, &shared).0)
             .collect();
-        merged.sort_by(|a, b| {
-            (a.distance, a.index)
-                .partial_cmp(&(b.distance, b.index))
-                .expect("finite")
-        });
+        merged.sort_by(|a, b| a.distance.total_cmp(&b.distance).then(a.index.cmp(&b.index)));
         merged.truncate(self.k);
         merged
     }
@@ -284,7 +276,7 @@ impl DtwKnn {
                 (kim, i)
             })
             .collect();
-        order.sort_by(|a, b| a.partial_cmp(b).expect("finite bounds"));
+        order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         order
     }
 

@@ -72,12 +72,18 @@ enum Kind {
 /// Whether `bytes` look like a safetensors file (the header length, then a JSON object),
 /// which an ONNX protobuf never does.
 pub fn looks_like_safetensors(bytes: &[u8]) -> bool {
-    bytes.len() > 8
-        && bytes[8] == b'{'
-        && u64::from_le_bytes(bytes[..8].try_into().expect("8 bytes")) <= (bytes.len() - 8) as u64
+    bytes
+        .split_first_chunk::<8>()
+        .is_some_and(|(header_length, rest)| {
+            rest.first() == Some(&b'{') && u64::from_le_bytes(*header_length) <= rest.len() as u64
+        })
 }
 
 /// Encodes a model and its metadata.
+#[expect(
+    clippy::expect_used,
+    reason = "plain fields always serialise, and the views are built from arrays of their own shape"
+)]
 pub fn write_model(model: &ClassicalModel, metadata: &ModelMetadata) -> Vec<u8> {
     let mut arrays = Arrays::default();
     let kind = match model {
@@ -275,6 +281,10 @@ impl Arrays {
         self.0.push((name, Dtype::F32, shape, bytes));
     }
 
+    #[expect(
+        clippy::expect_used,
+        reason = "the model's sizes were checked to fit in u32 when it was built"
+    )]
     fn u32(&mut self, name: &'static str, values: &[usize]) {
         let bytes = values
             .iter()
@@ -318,8 +328,10 @@ impl Reader<'_> {
         let view = self.view(name, Dtype::F32)?;
         let values = view
             .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")))
+            .as_chunks::<4>()
+            .0
+            .iter()
+            .map(|b| f32::from_le_bytes(*b))
             .collect();
         Ok((values, view.shape().to_vec()))
     }
@@ -328,8 +340,10 @@ impl Reader<'_> {
         let view = self.view(name, Dtype::U32)?;
         Ok(view
             .data()
-            .chunks_exact(4)
-            .map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize)
+            .as_chunks::<4>()
+            .0
+            .iter()
+            .map(|b| u32::from_le_bytes(*b) as usize)
             .collect())
     }
 
@@ -337,8 +351,10 @@ impl Reader<'_> {
         let view = self.view(name, Dtype::U16)?;
         Ok(view
             .data()
-            .chunks_exact(2)
-            .map(|b| u16::from_le_bytes(b.try_into().expect("2 bytes")))
+            .as_chunks::<2>()
+            .0
+            .iter()
+            .map(|b| u16::from_le_bytes(*b))
             .collect())
     }
 

@@ -1,9 +1,13 @@
 //! The classical baselines of the HAPTR2 paper, as the robot runs them: DTW-KNN, ROCKET and
-//! MiniRocket (SPEC 4.5, 4.6), and the model file they are stored in ([`file`]).
+//! MiniRocket (SPEC 4.5, 4.6), and the model file they are stored in ([`mod@file`]).
 //!
 //! Fitting the ridge heads needs linear algebra and lives in the training tool; everything a
 //! fitted model needs to classify a window is here, with no dependency beyond `common`.
 //! Windows are z-scored (the model file's normalisation) and row-major `length x channels`.
+
+// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
+// message (clippy.toml allows them in tests).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod dtw;
 pub mod file;

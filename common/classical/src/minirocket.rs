@@ -51,6 +51,10 @@ pub struct MiniRocket {
 
 /// The reference `_fit_dilations`: up to `max_dilations` dilations spread exponentially up to
 /// the longest that fits, with the features of a kernel shared out between them.
+#[expect(
+    clippy::expect_used,
+    reason = "the match arm holds only when a count was pushed"
+)]
 pub fn fit_dilations(input_length: usize, features: usize, max_dilations: usize) -> (Vec<usize>, Vec<usize>) {
     let per_kernel = (features / KERNELS).max(1);
     let true_max = per_kernel.min(max_dilations).max(1);
@@ -277,7 +281,7 @@ impl MiniRocket {
     pub fn fit(windows: &[f32], shape: (usize, usize), features: usize, seed: u64) -> Result<Self, String> {
         let (length, channels) = shape;
         let per_window = length * channels;
-        if per_window == 0 || windows.is_empty() || windows.len() % per_window != 0 {
+        if per_window == 0 || windows.is_empty() || !windows.len().is_multiple_of(per_window) {
             return Err(format!(
                 "{} values are no whole number of {length} x {channels} windows",
                 windows.len()

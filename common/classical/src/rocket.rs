@@ -8,7 +8,7 @@
 //! stream, so the same seed gives the same kernels everywhere.
 //!
 //! Written by hand: no Rust crate implements ROCKET. The convolution is written with explicit
-//! vectors, run at the CPU's widest (see [`crate::simd`]).
+//! vectors, run at the CPU's widest (see the `simd` module).
 
 use crate::simd::Simd;
 use common::synthetic::random::Noise;

@@ -14,6 +14,10 @@
 //! windows gave tract's answers at load; otherwise `auto` falls back to tract and says why
 //! ([`TerrainModel::fallback`]).
 
+// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
+// message (clippy.toml allows them in tests).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
+
 pub mod engine;
 pub mod native;
 mod tract_network;
@@ -174,7 +178,7 @@ fn model_id(metadata: &ModelMetadata, bytes: &[u8]) -> ModelId {
     let digest = Sha256::digest(bytes);
     ModelId::new(
         &metadata.display_name(),
-        u64::from_le_bytes(digest[..8].try_into().expect("a SHA-256 has 32 bytes")),
+        u64::from_le_bytes(std::array::from_fn(|i| digest[i])),
     )
 }
 
@@ -223,6 +227,7 @@ impl TerrainModel {
     }
 
     /// Loads `path` for `batch` windows per call on the engine `choice` asks for.
+    #[expect(clippy::expect_used, reason = "`parse` refuses a model without a graph")]
     pub fn load_with(path: &Path, batch: usize, choice: EngineChoice) -> Result<Self, ModelError> {
         let bytes = read(path)?;
         if looks_like_safetensors(&bytes) {
@@ -522,6 +527,7 @@ impl TerrainModel {
 
 /// Refuses a network whose float initializers hold a NaN or an infinity: it could only give
 /// NaN probabilities.
+#[expect(clippy::expect_used, reason = "`parse` refuses a model without a graph")]
 fn check_weights_finite(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Result<(), ModelError> {
     use tract_onnx::pb::tensor_proto::DataType;
     let graph = proto.graph.as_ref().expect("parse checked the graph");
@@ -532,8 +538,10 @@ fn check_weights_finite(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Resu
     {
         let raw = tensor
             .raw_data
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")));
+            .as_chunks::<4>()
+            .0
+            .iter()
+            .map(|b| f32::from_le_bytes(*b));
         let values = raw.chain(tensor.float_data.iter().copied());
         if let Some((index, value)) = values.enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(ModelError::NonFiniteWeight {

@@ -123,8 +123,10 @@ pub fn bench(model: &Path, engine: EngineChoice, seconds: f64, out: &Path) -> Re
     std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
 
     eprintln!("pipeline bench: 1/4 real time, four feet at 400 Hz, {seconds} s");
-    let mut realtime = PipelineConfig::default();
-    realtime.out = out.join("realtime");
+    let mut realtime = PipelineConfig {
+        out: out.join("realtime"),
+        ..PipelineConfig::default()
+    };
     realtime.classifier.model = model.to_owned();
     realtime.classifier.engine = engine;
     realtime.publisher.replay.duration = Some(seconds);
@@ -134,8 +136,10 @@ pub fn bench(model: &Path, engine: EngineChoice, seconds: f64, out: &Path) -> Re
     let bare = bare_iceoryx2(1600.0, 16_000)?;
 
     eprintln!("pipeline bench: 3/4 --max replay of the test walks");
-    let mut max = PipelineConfig::default();
-    max.out = out.join("max");
+    let mut max = PipelineConfig {
+        out: out.join("max"),
+        ..PipelineConfig::default()
+    };
     max.classifier.model = model.to_owned();
     max.classifier.engine = engine;
     max.publisher.replay.max = true;

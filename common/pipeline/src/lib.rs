@@ -5,7 +5,11 @@
 //! - [`supervisor`]: start in order (readers first), wait for readiness, supervise, stop,
 //!   remove the run's files, read the report;
 //! - [`probe`]: a bare iceoryx2 hop between two processes, the yardstick of the overhead;
-//! - [`bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference.
+//! - [`mod@bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference.
+
+// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
+// message (clippy.toml allows them in tests).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod bench;
 pub mod config;

@@ -87,6 +87,7 @@ fn launch(config: PipelineConfig) -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
+    common::panic::abort_on_panic();
     let mut args = std::env::args_os();
     let role = args.nth(1);
     match role.as_ref().and_then(|r| r.to_str()) {

@@ -132,6 +132,7 @@ struct Run {
 }
 
 impl Run {
+    #[expect(clippy::expect_used, reason = "the command above pipes stdout")]
     fn start(
         &mut self,
         name: &'static str,

@@ -7,6 +7,7 @@ use super::markdown_table;
 
 /// A histogram of nanosecond latencies from 1 ns to 100 s at 3 significant digits: the range
 /// and precision every stage of the pipeline records with.
+#[expect(clippy::expect_used, reason = "constant bounds, valid for HdrHistogram")]
 pub fn latency_histogram() -> Histogram<u64> {
     // Bounds are constants that hdrhistogram accepts (low >= 1, high >= 2 * low, sigfig <= 5).
     Histogram::new_with_bounds(1, 100_000_000_000, 3).expect("valid constant histogram bounds")

@@ -39,6 +39,7 @@ pub fn info(path: &Path) -> DatasetInfo {
 
 /// Reads the pickle at `path` into its fixed train / validation / test split, normalised (by
 /// every consumer) with the pickle's own `signal_stats`.
+#[expect(clippy::expect_used, reason = "every split was read above")]
 pub fn read_putany(path: &Path) -> Result<LoadedDataset, DataError> {
     let bytes = std::fs::read(path).map_err(|e| file_error(path, e))?;
     let pickle =
@@ -81,6 +82,10 @@ pub fn read_putany(path: &Path) -> Result<LoadedDataset, DataError> {
 }
 
 /// Every split of `data` pooled for cross-validation, each window its own unit.
+#[expect(
+    clippy::expect_used,
+    reason = "windows of a standard-layout array are contiguous"
+)]
 pub fn pooled_windows(data: &LoadedDataset) -> PooledWindows {
     let mut windows = WindowSet::empty(WINDOW_LENGTH, synthetic::CHANNELS);
     for split in Split::ALL {

@@ -88,7 +88,7 @@ impl SlidingWindower {
         }
         self.run += 1;
         let length = window_length as u64;
-        if self.run < length || (self.run - length) % hop as u64 != 0 {
+        if self.run < length || !(self.run - length).is_multiple_of(hop as u64) {
             return None;
         }
         self.stats.windows += 1;

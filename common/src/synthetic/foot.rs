@@ -314,7 +314,7 @@ impl FootSimulator {
         let (stance_s, swing_s) = gait_timing(walk.speed_m_per_s);
         let weight_n = (self.robot_mass_kg + walk.payload_kg) * GRAVITY;
         let leg_mass = 0.1 * self.robot_mass_kg;
-        let lateral_side = if self.foot % 2 == 0 { 1.0 } else { -1.0 };
+        let lateral_side = if self.foot.is_multiple_of(2) { 1.0 } else { -1.0 };
         let settles = n.chance(contact.settle_probability);
         StepPlan {
             terrain: walk.terrain,

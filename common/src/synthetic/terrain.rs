@@ -212,7 +212,6 @@ impl Terrain {
                 settle_depth_m: 0.002,
                 texture: 0.05,
                 stick_slip_hz: 25.0,
-                ..base
             },
             Terrain::Foam => ContactParameters {
                 reference_sinkage_m: 0.016,
@@ -240,7 +239,6 @@ impl Terrain {
                 settle_depth_m: 0.003,
                 texture: 0.07,
                 stick_slip_hz: 55.0,
-                ..base
             },
             Terrain::CeramicTiles => ContactParameters {
                 reference_sinkage_m: 0.0008,

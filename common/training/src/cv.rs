@@ -465,6 +465,11 @@ fn fold_data(
     Ok((name, fold))
 }
 
+/// A fold's result, or the error that ended it.
+type FoldOutcome = Result<FoldResult, String>;
+/// A protocol's fold results, or the first error of one of its folds.
+type ProtocolOutcome = Result<Vec<FoldResult>, String>;
+
 /// Every fold of every plan, `args.jobs` at a time, each job on its own thread and rayon pool
 /// (the cores shared out between the jobs). Per plan, its folds' results in fold order, or the
 /// first error of one of its folds; a plan with a failed fold starts no more folds, and the
@@ -473,7 +478,7 @@ fn run_folds(
     args: &CvArgs,
     data: &PublishedData,
     plans: &[ProtocolPlan],
-) -> Result<Vec<Result<Vec<FoldResult>, String>>, Box<dyn Error>> {
+) -> Result<Vec<ProtocolOutcome>, Box<dyn Error>> {
     let work: Vec<(usize, usize)> = plans
         .iter()
         .enumerate()
@@ -489,7 +494,7 @@ fn run_folds(
         })
         .collect::<Result<Vec<_>, _>>()?;
     let next = AtomicUsize::new(0);
-    let outcomes: Mutex<Vec<Vec<Option<Result<FoldResult, String>>>>> =
+    let outcomes: Mutex<Vec<Vec<Option<FoldOutcome>>>> =
         Mutex::new(plans.iter().map(|plan| vec![None; plan.runs()]).collect());
     let clock = Mutex::new(FoldClock {
         trained_seconds: Vec::new(),

@@ -206,7 +206,7 @@ impl Backward<Flex, 3> for FusedAttentionBackward {
 fn attention_shape(q: &FlexTensor, heads: usize) -> AttentionShape {
     let dims = q.layout().shape().clone();
     assert!(
-        dims.num_dims() == 3 && heads > 0 && dims[2] % heads == 0,
+        dims.num_dims() == 3 && heads > 0 && dims[2].is_multiple_of(heads),
         "fused attention: expected [batch, length, heads x head width] with {heads} heads, got {dims:?}"
     );
     assert_eq!(q.dtype(), DType::F32, "fused attention: f32 tensors only");

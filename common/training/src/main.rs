@@ -95,6 +95,7 @@ fn command_line() -> String {
 }
 
 fn main() -> ExitCode {
+    common::panic::abort_on_panic();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Synth { seed, out } => synth::synth(seed, &out),

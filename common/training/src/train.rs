@@ -445,7 +445,7 @@ fn train_step(
 }
 
 /// A network training step by step on the training split of a data set, each step timed
-/// (benchmarks): the same step as [`train`] (AdamW at a fixed learning rate of 1e-3), batches
+/// (benchmarks): the same step as [`train_network`] (AdamW at a fixed learning rate of 1e-3), batches
 /// taken in order. The device is seeded, so the steps are the same from run to run.
 pub struct TimedSteps {
     model: Option<Network>,

@@ -1,9 +1,8 @@
 //! What the publisher replays: a source of ticks, one reading per stream (foot) per tick.
-
 //!
-//! - [`synthetic`]: the built-in synthetic four-foot stream, or a selection of its walks;
-//! - [`stitched`]: a data set directory's windows stitched into streams with swing gaps;
-//! - [`borealtc`]: BorealTC runs at their recorded rate, one stream per run.
+//! - [`SyntheticSource`]: the built-in synthetic four-foot stream, or a selection of its walks;
+//! - [`StitchedWindows`]: a data set directory's windows stitched into streams with swing gaps;
+//! - [`BorealTcRuns`]: BorealTC runs at their recorded rate, one stream per run.
 
 mod borealtc;
 mod stitched;

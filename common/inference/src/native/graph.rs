@@ -204,8 +204,10 @@ impl<'a> GraphReader<'a> {
         }
         Ok(tensor
             .raw_data
-            .chunks_exact(8)
-            .map(|b| i64::from_le_bytes(b.try_into().expect("8 bytes")))
+            .as_chunks::<8>()
+            .0
+            .iter()
+            .map(|b| i64::from_le_bytes(*b))
             .collect())
     }
 
@@ -604,8 +606,10 @@ fn floats(tensor: &TensorProto) -> Result<Vec<f32>, Misfit> {
     } else {
         tensor
             .raw_data
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes(b.try_into().expect("4 bytes")))
+            .as_chunks::<4>()
+            .0
+            .iter()
+            .map(|b| f32::from_le_bytes(*b))
             .collect()
     };
     if values.len() != count || (!tensor.raw_data.is_empty() && tensor.raw_data.len() != 4 * count) {

@@ -87,7 +87,7 @@ fn step<S: Simd>(s: S, x: &[f32], r: &[f32], state: &mut [f32]) {
     let h = state.len();
     let (xz, xr, xh) = (&x[..h], &x[h..2 * h], &x[2 * h..]);
     let (rz, rr, rh) = (&r[..h], &r[h..2 * h], &r[2 * h..]);
-    if h % lanes::<S>() != 0 {
+    if !h.is_multiple_of(lanes::<S>()) {
         // The same code on single lanes (the scalar "vectors" divide every width).
         return step(pulp::Scalar::new(), x, r, state);
     }

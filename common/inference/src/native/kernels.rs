@@ -46,7 +46,7 @@ impl Isa {
 
     /// The best instruction set whose vectors divide every one of `widths` (a network's
     /// product widths), or the best one when none does. A product whose width is not a
-    /// multiple of the lanes runs in scalar code ([`affine`]), so a network 8 channels wide
+    /// multiple of the lanes runs in scalar code (`affine`), so a network 8 channels wide
     /// runs faster with AVX2's 8 lanes than with AVX-512's 16 (measured on the TCN Light:
     /// 61 us against 144 us p50).
     pub fn detect_for(widths: &[usize]) -> Self {
@@ -121,7 +121,7 @@ const EXP_POLY: [f32; 6] = [
     8.333_452e-3,
     4.166_579_6e-2,
     1.666_666_5e-1,
-    5.000_000_1e-1,
+    5e-1,
 ];
 /// 1.5 x 2^23: adding it rounds a float of magnitude below 2^22 to an integer held in the
 /// low mantissa bits.

@@ -47,7 +47,11 @@ impl Decoder<'_> {
     }
 
     fn array<const N: usize>(&mut self) -> Result<[u8; N], String> {
-        Ok(self.take(N)?.try_into().expect("N bytes taken"))
+        let taken = self.take(N)?;
+        taken
+            .first_chunk()
+            .copied()
+            .ok_or_else(|| format!("expected {N} bytes, took {}", taken.len()))
     }
 
     fn u8(&mut self) -> Result<usize, String> {
@@ -122,7 +126,7 @@ impl Decoder<'_> {
 
     fn set_items(&mut self, target: Value, items: Vec<Value>) -> Result<(), String> {
         let at = self.at;
-        if items.len() % 2 != 0 {
+        if !items.len().is_multiple_of(2) {
             return Err(format!("an odd number of dict items at offset {at}"));
         }
         match self.node_mut(target)? {
@@ -152,6 +156,7 @@ impl Decoder<'_> {
         Ok(())
     }
 
+    #[expect(clippy::expect_used, reason = "the dictionary was pushed on the line above")]
     fn run(mut self) -> Result<Pickle, String> {
         loop {
             let offset = self.at;

@@ -118,7 +118,10 @@ fn build(
             ((u64::from_le_bytes(bytes) << shift) as i64) >> shift
         };
         Ok(match (kind, size) {
-            ("f", 4) => f64::from(f32::from_le_bytes(bytes[..4].try_into().expect("4 bytes"))),
+            ("f", 4) => {
+                let [a, b, c, d, ..] = bytes;
+                f64::from(f32::from_le_bytes([a, b, c, d]))
+            }
             ("f", 8) => f64::from_le_bytes(bytes),
             ("i", 1 | 2 | 4 | 8) => sign_extend(8 * size as u32) as f64,
             ("u" | "b", 1 | 2 | 4 | 8) => u64::from_le_bytes(bytes) as f64,

@@ -6,13 +6,12 @@
 //! with and without its Modality Attention Layer is compared (Table 3) and swept through the
 //! paper's perturbations, applied by the publisher so that they cross shared memory like real
 //! readings. Writes `report.json`, `report.md` and the PNG figures into the output directory.
-
 //!
-//! - [`plan`]: the methods and the sweeps;
-//! - [`reuse`]: model files trained before on the same windows with the same recipe;
-//! - [`live`]: the pipeline runs and what they measured;
-//! - [`report`]: report.json and report.md;
-//! - [`figures`]: the PNG figures.
+//! - `plan`: the methods and the sweeps;
+//! - `reuse`: model files trained before on the same windows with the same recipe;
+//! - `live`: the pipeline runs and what they measured;
+//! - `report`: report.json and report.md;
+//! - `figures`: the PNG figures.
 
 mod figures;
 mod live;

@@ -170,7 +170,7 @@ pub(super) fn to_markdown(r: &PaperReport) -> String {
         r.sweeps
             .iter()
             .find(|s| s.sweep.key == key)
-            .and_then(|s| s.points.iter().filter(|p| p.model == name).next_back())
+            .and_then(|s| s.points.iter().rfind(|p| p.model == name))
             .map_or("-".into(), |p| pct(p.live.accuracy))
     };
     let rows: Vec<Vec<String>> = r

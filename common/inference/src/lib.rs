@@ -13,6 +13,27 @@
 //! call. The native engine is only used after the graph was recognised node by node and a few
 //! windows gave tract's answers at load; otherwise `auto` falls back to tract and says why
 //! ([`TerrainModel::fallback`]).
+//!
+//! ```
+//! use std::path::Path;
+//! use terrain_inference::TerrainModel;
+//!
+//! let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/haptr2-light.onnx");
+//! // One window per call.
+//! let model = TerrainModel::load(&shipped, 1)?;
+//! let metadata = model.metadata();
+//! assert_eq!((metadata.window_length, metadata.channel_count()), (160, 6));
+//! // A raw window, row-major `length x channels` (the model file carries its normalisation).
+//! let window: Vec<f32> = (0..model.input_len()).map(|i| (i % 7) as f32).collect();
+//! let inference = model.infer(&window)?;
+//! assert_eq!(inference.probabilities.len(), metadata.class_count());
+//! println!("{}", metadata.class_names[inference.classes[0]]);
+//! // The Modality Attention Layer's weight of force and torque at each reading.
+//! assert_eq!(inference.modality_weights.map(|w| w.len()), Some(160 * 2));
+//! // A window of the wrong size is refused, naming the file and the shape expected.
+//! assert!(model.infer(&window[1..]).is_err());
+//! # Ok::<(), terrain_inference::ModelError>(())
+//! ```
 
 // Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
 // message (clippy.toml allows them in tests).

@@ -4,6 +4,25 @@
 //! - [`SlidingWindower`]: fixed windows every hop (robots without foot contacts, such as the
 //!   wheeled BorealTC robot);
 //! - [`ContactMatcher`]: how the found contacts compare with the ground truth.
+//!
+//! ```
+//! use common::segmentation::{ContactSegmenter, ContactSegmenterConfig};
+//!
+//! let config = ContactSegmenterConfig::synthetic_ft();
+//! let mut segmenter = ContactSegmenter::new(config)?;
+//! let mut reading = [0.0f32; 6];
+//! let mut windows = Vec::new();
+//! // Swing, a stance of 400 readings at 200 N on the normal force, swing again.
+//! for i in 0..1000 {
+//!     reading[config.normal_channel] = if (100..500).contains(&i) { 200.0 } else { 0.0 };
+//!     if let Some(window) = segmenter.push(&reading) {
+//!         windows.push((window.first_index, window.values.len()));
+//!     }
+//! }
+//! // One contact: one window of 160 readings of 6 channels, from the touchdown.
+//! assert_eq!(windows, [(100, 160 * 6)]);
+//! # Ok::<(), common::InvalidParameter>(())
+//! ```
 
 mod contact;
 mod evaluation;

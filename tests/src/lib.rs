@@ -25,7 +25,10 @@ pub fn shipped_model() -> PathBuf {
 
 /// A binary of the workspace, built for this test run. `cargo test --workspace` has built
 /// them all (each process crate has command-line tests of its own); `cargo test -p e2e` has
-/// not, so the first call builds the workspace's binaries in the same profile.
+/// not, so the first call builds the workspace's binaries in the same profile when one is
+/// missing. Run alone, these tests take the binaries already in `target/` as they are: always
+/// rebuilding them here would rebuild the dependencies, since `cargo build` unifies features
+/// without the dev-dependencies that `cargo test` builds with.
 pub fn binary(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("the test executable has a path");
     let dir = exe

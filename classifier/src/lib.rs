@@ -7,8 +7,7 @@
 //! - [`engine`]: readings in, predictions out, no transport (tested without shared memory);
 //! - [`run`]: the process around the engine: iceoryx2 topics, WaitSet, status, summary.
 
-// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
-// message (clippy.toml allows them in tests).
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod cli;

@@ -16,8 +16,7 @@
 //!
 //! Nothing here links a training framework: the robot-side binaries depend on this crate.
 
-// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
-// message (clippy.toml allows them in tests).
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod clock;

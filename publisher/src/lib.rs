@@ -11,8 +11,7 @@
 //! - [`replay`]: the handshake, pacing (real time, faster, or as fast as the readers take it),
 //!   and the end-of-stream messages.
 
-// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
-// message (clippy.toml allows them in tests).
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod cli;

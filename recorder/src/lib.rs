@@ -6,8 +6,7 @@
 //! - [`report`]: `report.json` and `report.md` (Acc, Acc_min, confusion, accounting, latency);
 //! - [`run`]: the process around them.
 
-// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
-// message (clippy.toml allows them in tests).
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod cli;

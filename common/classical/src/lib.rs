@@ -5,8 +5,7 @@
 //! fitted model needs to classify a window is here, with no dependency beyond `common`.
 //! Windows are z-scored (the model file's normalisation) and row-major `length x channels`.
 
-// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
-// message (clippy.toml allows them in tests).
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod dtw;

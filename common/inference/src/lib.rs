@@ -35,8 +35,7 @@
 //! # Ok::<(), terrain_inference::ModelError>(())
 //! ```
 
-// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
-// message (clippy.toml allows them in tests).
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod engine;

@@ -7,8 +7,7 @@
 //! - [`probe`]: a bare iceoryx2 hop between two processes, the yardstick of the overhead;
 //! - [`mod@bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference.
 
-// Robot side: an unwrap or expect outside tests claims it cannot fail and says why in its
-// message (clippy.toml allows them in tests).
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod bench;

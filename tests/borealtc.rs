@@ -4,12 +4,12 @@
 
 use std::time::Duration;
 
-use common::published::borealtc::{BorealTc, BorealTcProtocol};
 use e2e::{Process, RunFiles, read_report, repository, scratch, shared_memory_files, unique_prefix};
+use terrain_data::published::borealtc::{BorealTc, BorealTcProtocol};
 use terrain_inference::TerrainModel;
 
 fn fixture() -> std::path::PathBuf {
-    repository().join("common/tests/fixtures/borealtc")
+    repository().join("common/data/tests/fixtures/borealtc")
 }
 
 #[test]

@@ -335,7 +335,7 @@ mod tests {
 
     use common::messages::MAX_CHANNELS;
     use common::segmentation::{ContactSegmenter, ContactSegmenterConfig};
-    use common::synthetic::{FEET, SyntheticConfig, SyntheticStream};
+    use terrain_data::synthetic::{FEET, SyntheticConfig, SyntheticStream};
 
     use super::*;
     use crate::windower::ContactThresholds;
@@ -364,7 +364,7 @@ mod tests {
         let mut config = SyntheticConfig::with_seed(5);
         config.walks_per_terrain = [3; 8];
         config.walk_duration_s = (3.0, 3.0);
-        let mut train = common::synthetic::synthetic_dataset(&config)
+        let mut train = terrain_data::synthetic::synthetic_dataset(&config)
             .unwrap()
             .dataset
             .train;

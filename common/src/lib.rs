@@ -2,37 +2,37 @@
 //!
 //! - [`messages`]: what crosses shared memory between publisher, classifier and recorder;
 //! - [`clock`]: the system-wide clock those messages are stamped with;
-//! - [`synthetic`]: the built-in physical F/T stream of a trotting quadruped on eight terrains;
+//! - [`ft_sensor`]: the channel layout of a foot's six-axis force/torque sensor;
 //! - [`dataset`]: labelled windows, splits, modalities and normalisation statistics;
-//! - [`dataset_files`]: data sets on disk (numpy archives + manifest) and the `--data` argument;
-//! - [`published`]: readers for BorealTC, PUTany and QCAT in their published formats;
-//! - [`folds`]: cross-validation folds over partitions, steps or whole recordings;
 //! - [`segmentation`]: contact windows (and fixed sliding windows) from a continuous stream;
+//! - [`run_report`]: the run report's schema, which the recorder writes and the tools read;
 //! - [`metrics`]: Acc, Acc_min, confusion matrices and latency summaries, as JSON and Markdown;
 //! - [`model`]: what a model file declares about itself (classes, channels, window);
-//! - [`nearest_centroid`]: the simplest classifier, a yardstick for how hard a data set is;
+//! - [`model_file`]: that declaration read from a model file, without loading the model;
 //! - [`transport`]: the iceoryx2 services the processes talk over, opened the same way by all;
+//! - [`random`]: seeded random draws that give the same bits on every machine;
 //! - [`mod@panic`]: a panic ends the whole process, as a supervisor expects.
 //!
-//! Nothing here links a training framework: the robot-side binaries depend on this crate.
+//! Every robot-side binary links this crate, so it holds no training framework and no file
+//! reader a robot does not need: the synthetic stream, the data set files and the published
+//! readers are in `terrain-data`, which only the publisher and the offline tool link.
 
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod clock;
 pub mod dataset;
-pub mod dataset_files;
 pub mod engine;
 pub mod error;
-pub mod folds;
+pub mod ft_sensor;
 pub mod messages;
 pub mod metrics;
 pub mod model;
-pub mod nearest_centroid;
+pub mod model_file;
 pub mod panic;
-pub mod published;
+pub mod random;
+pub mod run_report;
 pub mod segmentation;
-pub mod synthetic;
 pub mod transport;
 
 pub use error::InvalidParameter;

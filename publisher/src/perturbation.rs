@@ -12,7 +12,7 @@
 use std::ops::Range;
 
 use common::dataset::{ChannelStats, Modality};
-use common::synthetic::random::Noise;
+use common::random::Noise;
 
 /// `MODALITY=VALUE`, as given on the command line (and as a string in a TOML file).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -3,13 +3,14 @@
 //!
 //! - [`cli`]: the command line (`recorder --help`);
 //! - [`log`]: the append-only `predictions.jsonl`;
-//! - [`report`]: `report.json` and `report.md` (Acc, Acc_min, confusion, accounting, latency);
+//! - [`accumulator`]: the predictions counted and scored as they arrive, and the run report
+//!   (`common::run_report`: Acc, Acc_min, confusion, accounting, latency) made of them;
 //! - [`run`]: the process around them.
 
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
+pub mod accumulator;
 pub mod cli;
 pub mod log;
-pub mod report;
 pub mod run;

@@ -3,12 +3,13 @@
 use std::path::PathBuf;
 
 use common::clock::monotonic_ns;
+use common::model_file::{ModelFileError, read_metadata_and_id};
+use common::run_report::RunReport;
 use common::transport::{self, PREDICTION_TOPIC, PredictionServices, TransportError};
 use iceoryx2::prelude::*;
-use terrain_inference::{ModelError, read_metadata_and_id};
 
+use crate::accumulator::{ReportError, RunAccumulator};
 use crate::log::{LoggedPrediction, PredictionLog};
-use crate::report::{ReportError, RunAccumulator, RunReport};
 
 #[derive(Debug, Clone)]
 pub struct RecorderSettings {
@@ -22,7 +23,7 @@ pub struct RecorderSettings {
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
     #[error(transparent)]
-    Model(#[from] ModelError),
+    Model(#[from] ModelFileError),
     #[error(transparent)]
     Transport(#[from] TransportError),
     #[error(transparent)]

@@ -23,6 +23,7 @@
 use std::collections::HashMap;
 
 use common::model::ModelMetadata;
+use common::model_file::metadata_from_entry;
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::{SafeTensors, serialize};
 use serde::{Deserialize, Serialize};
@@ -67,16 +68,6 @@ enum Kind {
     DtwKnn { k: usize, band: Band },
     Rocket,
     Minirocket,
-}
-
-/// Whether `bytes` look like a safetensors file (the header length, then a JSON object),
-/// which an ONNX protobuf never does.
-pub fn looks_like_safetensors(bytes: &[u8]) -> bool {
-    bytes
-        .split_first_chunk::<8>()
-        .is_some_and(|(header_length, rest)| {
-            rest.first() == Some(&b'{') && u64::from_le_bytes(*header_length) <= rest.len() as u64
-        })
 }
 
 /// Encodes a model and its metadata.
@@ -144,27 +135,14 @@ pub fn write_model(model: &ClassicalModel, metadata: &ModelMetadata) -> Vec<u8> 
     serialize(views, Some(info)).expect("arrays serialise")
 }
 
-/// Reads the metadata only.
-pub fn read_metadata(bytes: &[u8]) -> Result<ModelMetadata, ClassicalError> {
-    let (_, info) =
-        SafeTensors::read_metadata(bytes).map_err(|e| ClassicalError::NotSafetensors(e.to_string()))?;
-    let entries = info.metadata().clone().unwrap_or_default();
-    metadata_entry(&entries)
-}
-
 fn metadata_entry(entries: &HashMap<String, String>) -> Result<ModelMetadata, ClassicalError> {
     let text = entries
         .get(ModelMetadata::KEY)
         .ok_or(ClassicalError::MissingHeader(ModelMetadata::KEY))?;
-    let metadata: ModelMetadata = serde_json::from_str(text).map_err(|e| ClassicalError::BadHeader {
-        key: ModelMetadata::KEY,
-        reason: e.to_string(),
-    })?;
-    metadata.validate().map_err(|reason| ClassicalError::BadHeader {
+    metadata_from_entry(text).map_err(|reason| ClassicalError::BadHeader {
         key: ModelMetadata::KEY,
         reason,
-    })?;
-    Ok(metadata)
+    })
 }
 
 /// Decodes a model file and checks that the model fits its metadata.
@@ -378,9 +356,12 @@ impl Reader<'_> {
 
 #[cfg(test)]
 mod tests {
+    use std::path::Path;
+
     use super::*;
     use common::dataset::{ChannelStats, Modality};
     use common::model::Windowing;
+    use common::model_file::{self, looks_like_safetensors};
 
     pub(crate) fn metadata(model: &str, length: usize, channels: usize) -> ModelMetadata {
         ModelMetadata {
@@ -455,7 +436,8 @@ mod tests {
             assert!(looks_like_safetensors(&bytes));
             let (back_meta, back) = read_model(&bytes).unwrap();
             assert_eq!((back_meta, &back), (meta.clone(), &model));
-            assert_eq!(read_metadata(&bytes).unwrap(), meta);
+            // What the recorder reads of it, without this crate.
+            assert_eq!(model_file::metadata(Path::new("m"), &bytes).unwrap(), meta);
         }
     }
 

@@ -9,7 +9,7 @@
 //! dilation, the sum of the -1 taps is computed once per channel and shared by the 84 kernels,
 //! which then only add their three 3x taps.
 
-use common::synthetic::random::Noise;
+use common::random::Noise;
 use pulp::Simd;
 
 use crate::rocket::MAX_LANES;

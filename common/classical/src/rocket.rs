@@ -11,7 +11,7 @@
 //! vectors, run at the CPU's widest (see the `simd` module).
 
 use crate::simd::Simd;
-use common::synthetic::random::Noise;
+use common::random::Noise;
 
 /// The candidate kernel lengths.
 pub const KERNEL_LENGTHS: [usize; 3] = [7, 9, 11];

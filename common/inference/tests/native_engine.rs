@@ -4,8 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use common::dataset_files::load_dataset;
 use prost::Message;
+use terrain_data::dataset_files::load_dataset;
 use terrain_inference::native::Isa;
 use terrain_inference::{Engine, EngineChoice, ModelError, TerrainModel};
 

@@ -36,8 +36,8 @@ impl ContactSegmenterConfig {
     /// Light lost 5 points of accuracy to it on the held-out walks).
     pub fn synthetic_ft() -> Self {
         Self {
-            channels: crate::synthetic::CHANNELS,
-            normal_channel: crate::synthetic::NORMAL_FORCE_CHANNEL,
+            channels: crate::ft_sensor::CHANNELS,
+            normal_channel: crate::ft_sensor::NORMAL_FORCE_CHANNEL,
             enter_threshold: 40.0,
             exit_threshold: 15.0,
             onset_threshold: 4.0,

@@ -20,7 +20,7 @@
 //! ```
 
 use common::dataset::Modality;
-use common::synthetic::random::Noise;
+use common::random::Noise;
 use serde::{Deserialize, Serialize};
 
 /// What to perturb and by how much; [`Augmentation::default`] perturbs nothing (the paper's

@@ -438,7 +438,7 @@ mod tests {
     #[test]
     fn a_python_that_cannot_run_is_a_note_not_a_failure() {
         let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/haptr2-light.onnx");
-        let meta = terrain_inference::read_metadata(&shipped).unwrap();
+        let meta = common::model_file::read_metadata_and_id(&shipped).unwrap().0;
         let set = WindowSet::empty(meta.window_length, meta.channel_count());
         let err = OnnxRuntime::start("/nonexistent/python3", &shipped, &set, &meta)
             .err()

@@ -6,7 +6,6 @@
 use std::time::Instant;
 
 use common::dataset::{DatasetInfo, WindowSet};
-use common::dataset_files::LoadedDataset;
 use common::model::ModelMetadata;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -14,6 +13,7 @@ use terrain_classical::minirocket::MiniRocket;
 use terrain_classical::{
     Band, ClassicalModel, DtwKnn, FeatureTransform, MiniRocketClassifier, Rocket, RocketKernels,
 };
+use terrain_data::dataset_files::LoadedDataset;
 
 use crate::ridge::{FeatureColumns, default_penalties, fit_ridge, fit_ridge_columns};
 use crate::rocket_columns::RocketColumns;

@@ -17,13 +17,13 @@ use std::sync::{Mutex, PoisonError};
 use std::time::Instant;
 
 use common::dataset::DatasetInfo;
-use common::dataset_files::LoadedDataset;
-use common::folds::{FoldUnit, PooledWindows};
 use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
-use common::published::borealtc::{BorealTc, BorealTcProtocol};
-use common::published::putany::{self, read_putany};
-use common::published::qcat::read_qcat;
 use serde::{Deserialize, Serialize};
+use terrain_data::dataset_files::LoadedDataset;
+use terrain_data::folds::{FoldUnit, PooledWindows};
+use terrain_data::published::borealtc::{BorealTc, BorealTcProtocol};
+use terrain_data::published::putany::{self, read_putany};
+use terrain_data::published::qcat::read_qcat;
 
 use crate::fit::{TrainArgs, fit_and_test};
 use crate::model_args::ModelArgs;

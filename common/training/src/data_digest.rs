@@ -3,8 +3,8 @@
 //! does), so `terrain paper --reuse` takes a file only when both agree.
 
 use common::dataset::WindowSet;
-use common::dataset_files::LoadedDataset;
 use sha2::{Digest, Sha256};
+use terrain_data::dataset_files::LoadedDataset;
 
 /// SHA-256, in hex, of the class names and of the training and validation windows (every value
 /// as little-endian f32) and labels: what fitting and model selection saw.

@@ -5,10 +5,10 @@ use std::error::Error;
 use std::path::Path;
 
 use common::dataset::{DatasetInfo, WindowSet};
-use common::dataset_files::{LoadedDataset, load_dataset};
 use common::metrics::{ClassificationReport, ConfusionMatrix};
-use common::synthetic::{SyntheticConfig, synthetic_dataset};
 use rayon::prelude::*;
+use terrain_data::dataset_files::{LoadedDataset, load_dataset};
+use terrain_data::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::{EngineChoice, TerrainModel};
 
 /// Classifies every window of `set` through the model file, one window per call (the

@@ -4,10 +4,10 @@
 use std::error::Error;
 use std::path::{Path, PathBuf};
 
-use common::dataset_files::{LoadedDataset, load_dataset};
 use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
 use common::model::ModelMetadata;
 use serde::Serialize;
+use terrain_data::dataset_files::{LoadedDataset, load_dataset};
 use terrain_inference::TerrainModel;
 
 use crate::classical::{ClassicalFit, ClassicalSpec, classical_metadata, fit_classical};

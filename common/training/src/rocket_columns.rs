@@ -88,7 +88,7 @@ impl FeatureColumns for RocketColumns<'_> {
 
 #[cfg(test)]
 mod tests {
-    use common::synthetic::random::Noise;
+    use common::random::Noise;
     use terrain_classical::FeatureTransform;
 
     use super::*;

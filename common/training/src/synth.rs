@@ -3,8 +3,8 @@
 use std::error::Error;
 use std::path::Path;
 
-use common::dataset_files::{LoadedDataset, write_dataset};
-use common::synthetic::{SyntheticConfig, synthetic_dataset};
+use terrain_data::dataset_files::{LoadedDataset, write_dataset};
+use terrain_data::synthetic::{SyntheticConfig, synthetic_dataset};
 
 /// Generates the campaign of `seed` and writes it into `out`.
 pub fn synth(seed: u64, out: &Path) -> Result<(), Box<dyn Error>> {

@@ -5,10 +5,10 @@
 use std::error::Error;
 use std::path::{Path, PathBuf};
 
-use common::dataset_files::load_dataset;
 use common::metrics::{ClassificationReport, LatencySummary, markdown_table};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
+use terrain_data::dataset_files::load_dataset;
 use terrain_inference::TerrainModel;
 
 use crate::evaluation::{benchmark_windows, check_fit, evaluate, time_inference};

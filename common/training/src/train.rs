@@ -27,7 +27,7 @@ use serde::{Deserialize, Serialize};
 use crate::augment::Augmentation;
 use crate::dropout::seed_dropout_step;
 use crate::network::{Network, NetworkConfig};
-use common::dataset_files::LoadedDataset;
+use terrain_data::dataset_files::LoadedDataset;
 
 /// How to train.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

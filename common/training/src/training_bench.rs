@@ -6,9 +6,9 @@
 
 use std::error::Error;
 
-use common::dataset_files::LoadedDataset;
 use common::metrics::{LatencySummary, latency_histogram};
 use serde::Serialize;
+use terrain_data::dataset_files::LoadedDataset;
 
 use crate::haptr2::HaptrVersion;
 use crate::network::NetworkConfig;

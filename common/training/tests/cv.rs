@@ -29,7 +29,7 @@ fn minirocket() -> ModelArgs {
 fn a_protocol_that_cannot_run_keeps_the_other_ones_report_and_says_why() {
     // The BorealTC fixture with SNOW renamed GRAVEL (so not the published set) and holding two
     // runs: with 3 recording-disjoint folds, some fold's test and validation take both.
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/borealtc");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/tests/fixtures/borealtc");
     let root = std::env::temp_dir().join(format!("terrain-cv-failing-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let (data, out) = (root.join("data"), root.join("out"));
@@ -92,7 +92,7 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
     let _ = std::fs::remove_dir_all(&out);
     let args = CvArgs {
         dataset: PublishedDataset::Qcat,
-        path: Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/qcat"),
+        path: Path::new(env!("CARGO_MANIFEST_DIR")).join("../data/tests/fixtures/qcat"),
         spec: minirocket(),
         folds: None,
         protocol: ProtocolChoice::Both,

@@ -4,9 +4,10 @@ use std::path::PathBuf;
 
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
-use common::dataset_files::LoadedDataset;
 use common::model::ModelMetadata;
-use common::synthetic::{SyntheticConfig, synthetic_dataset};
+use common::model_file::ModelFileError;
+use terrain_data::dataset_files::LoadedDataset;
+use terrain_data::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::{Engine, EngineChoice, ModelError, TerrainModel};
 use terrain_training::haptr2::Variant;
 use terrain_training::network::{Architecture, Network, NetworkConfig};
@@ -220,7 +221,10 @@ fn files_that_are_not_terrain_models_are_refused_by_name() {
     let path = scratch("garbage");
     std::fs::write(&path, b"\x07\x08 this is not protobuf").unwrap();
     let err = TerrainModel::load(&path, 1).unwrap_err();
-    assert!(matches!(err, ModelError::NotOnnx { .. }), "{err}");
+    assert!(
+        matches!(err, ModelError::File(ModelFileError::NotOnnx { .. })),
+        "{err}"
+    );
     assert!(err.to_string().contains(path.to_str().unwrap()), "{err}");
 
     // Valid ONNX, but without the metadata.
@@ -230,11 +234,17 @@ fn files_that_are_not_terrain_models_are_refused_by_name() {
     };
     std::fs::write(&path, prost::Message::encode_to_vec(&model)).unwrap();
     let err = TerrainModel::load(&path, 1).unwrap_err();
-    assert!(matches!(err, ModelError::MissingMetadata { .. }), "{err}");
+    assert!(
+        matches!(err, ModelError::File(ModelFileError::MissingMetadata { .. })),
+        "{err}"
+    );
     std::fs::remove_file(&path).unwrap();
 
     let missing = TerrainModel::load(&scratch("missing"), 1).unwrap_err();
-    assert!(matches!(missing, ModelError::Read { .. }), "{missing}");
+    assert!(
+        matches!(missing, ModelError::File(ModelFileError::Read { .. })),
+        "{missing}"
+    );
 }
 
 #[test]

@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use common::dataset_files::LoadedDataset;
-use common::synthetic::{SyntheticConfig, synthetic_dataset};
+use terrain_data::dataset_files::LoadedDataset;
+use terrain_data::synthetic::{SyntheticConfig, synthetic_dataset};
 use terrain_inference::TerrainModel;
 use terrain_training::evaluation::check_fit;
 use terrain_training::haptr2::Variant;

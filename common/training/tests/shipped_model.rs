@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use common::dataset_files::load_dataset;
 use common::model::Windowing;
+use terrain_data::dataset_files::load_dataset;
 use terrain_inference::TerrainModel;
 use terrain_training::evaluation::evaluate;
 

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use common::dataset::{ChannelStats, Modality, WindowSet};
 use common::messages::GroundTruth;
-use common::published::borealtc::{self, BorealRun, BorealTc, BorealTcProtocol};
+use terrain_data::published::borealtc::{self, BorealRun, BorealTc, BorealTcProtocol};
 
 use super::{Reading, SampleSource, SourceError};
 

@@ -13,8 +13,8 @@ pub use stitched::StitchedWindows;
 pub use synthetic::{SyntheticSelection, SyntheticSource};
 
 use common::dataset::{ChannelStats, Modality};
-use common::dataset_files::DataError;
 use common::messages::{GroundTruth, MAX_CHANNELS};
+use terrain_data::dataset_files::DataError;
 
 /// One stream's reading at one tick.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use common::dataset::{ChannelStats, Modality, Split};
-use common::dataset_files::{DataError, LoadedDataset, load_dataset};
 use common::messages::{GroundTruth, MAX_CHANNELS};
+use terrain_data::dataset_files::{DataError, LoadedDataset, load_dataset};
 
 use super::{Reading, SampleSource, SourceError};
 
@@ -130,7 +130,7 @@ impl SampleSource for StitchedWindows {
 #[cfg(test)]
 mod tests {
     use common::dataset::{Dataset, DatasetInfo, WindowSet};
-    use common::dataset_files::write_dataset;
+    use terrain_data::dataset_files::write_dataset;
 
     use super::*;
 

@@ -1,7 +1,7 @@
 //! The built-in synthetic four-foot stream, replayed walk by walk, or a selection of its walks.
 
 use common::dataset::{ChannelStats, Modality, Split};
-use common::synthetic::{self, SyntheticConfig, SyntheticStream, plan_walks, synthetic_dataset};
+use terrain_data::synthetic::{self, SyntheticConfig, SyntheticStream, plan_walks, synthetic_dataset};
 
 use super::{Reading, SampleSource, SourceError};
 

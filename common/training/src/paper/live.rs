@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use common::metrics::LatencySummary;
-use recorder::report::{ModalityWeight, RunReport};
+use common::run_report::{ModalityWeight, RunReport};
 use serde::Serialize;
 
 /// What the pipeline measured in one run.

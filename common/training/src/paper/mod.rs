@@ -23,9 +23,9 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use common::dataset_files::{LoadedDataset, load_dataset};
 use common::metrics::ClassificationReport;
 use indicatif::{ProgressBar, ProgressStyle};
+use terrain_data::dataset_files::{LoadedDataset, load_dataset};
 use terrain_inference::TerrainModel;
 
 use crate::augment::Augmentation;

@@ -256,7 +256,7 @@ pub(super) fn to_markdown(r: &PaperReport) -> String {
 #[cfg(test)]
 mod tests {
     use common::metrics::{ConfusionMatrix, LatencySummary};
-    use recorder::report::ModalityWeight;
+    use common::run_report::ModalityWeight;
 
     use super::*;
     use crate::paper::plan::Perturbation;

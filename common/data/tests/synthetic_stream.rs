@@ -1,8 +1,8 @@
 //! The synthetic stream is reproducible to the byte and physically sane.
 
 use common::dataset::Split;
-use common::synthetic::{CHANNELS, SyntheticConfig, SyntheticStream, Terrain, WalkPlan};
 use sha2::{Digest, Sha256};
+use terrain_data::synthetic::{CHANNELS, SyntheticConfig, SyntheticStream, Terrain, WalkPlan};
 
 /// SHA-256 of the first `seconds` of a seed's stream: every foot's six values (f32, little
 /// endian) and its ground truth, tick by tick.

@@ -8,7 +8,7 @@ pub use super::foot::{ContactPhysics, ContactRecord, FootReading};
 use super::foot::{FootSimulator, MIN_SWING_SHARE, Schedule, gait_timing};
 use super::plan::{WalkPlan, plan_walks};
 use super::{FEET, SyntheticConfig};
-use crate::error::InvalidParameter;
+use common::error::InvalidParameter;
 
 /// Phase of each foot in the gait cycle.
 const GAIT_PHASE: [f64; FEET] = [0.0, 0.5, 0.5, 0.0];

@@ -7,9 +7,9 @@
 
 use std::collections::BTreeMap;
 
-use crate::dataset::{Dataset, DatasetInfo, WindowSet};
-use crate::error::InvalidParameter;
-use crate::synthetic::random::Noise;
+use common::dataset::{Dataset, DatasetInfo, WindowSet};
+use common::error::InvalidParameter;
+use common::random::Noise;
 
 /// What folds are drawn over.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -158,7 +158,7 @@ mod tests {
                 name: "pool".into(),
                 class_names: vec!["a".into(), "b".into()],
                 channel_names: vec!["x".into()],
-                modalities: vec![crate::dataset::Modality::new("x", 0..1)],
+                modalities: vec![common::dataset::Modality::new("x", 0..1)],
                 sample_rate_hz: 100.0,
                 window_length: 1,
                 windowing: Default::default(),

@@ -37,10 +37,10 @@
 use core::f64::consts::PI;
 
 use super::plan::WalkPlan;
-use super::random::Noise;
 use super::terrain::{ContactParameters, Terrain};
 use super::{CHANNELS, GRAVITY};
-use crate::messages::GroundTruth;
+use common::messages::GroundTruth;
+use common::random::Noise;
 
 /// Internal integration rate of the contact dynamics, in Hz: fast enough for the stiffest
 /// terrain (about 70 Hz ringing on tiles) to be integrated accurately.

@@ -4,8 +4,8 @@
 
 use super::stream::{ContactRecord, SyntheticStream};
 use super::{CHANNEL_NAMES, CHANNELS, FEET, SyntheticConfig, Terrain, WalkPlan, modalities};
-use crate::dataset::{Dataset, DatasetInfo, Split, WindowSet, Windowing};
-use crate::error::InvalidParameter;
+use common::dataset::{Dataset, DatasetInfo, Split, WindowSet, Windowing};
+use common::error::InvalidParameter;
 
 /// The labelled data set of a synthetic campaign, with its ground truth.
 #[derive(Debug, Clone)]

@@ -231,7 +231,7 @@ mod tests {
              [classifier]\nmodel = \"models/haptr2-light.onnx\"\n",
         )
         .unwrap();
-        let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/haptr2-light.onnx");
+        let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/haptr2-light.onnx");
         let command = RunArgs::augment_args(clap::Command::new("run"));
         let matches = command.get_matches_from([
             "run",

@@ -12,7 +12,6 @@
 
 pub mod foot;
 pub mod plan;
-pub mod random;
 pub mod stream;
 pub mod terrain;
 pub mod windows;
@@ -21,9 +20,10 @@ pub use plan::{WalkPlan, plan_walks};
 pub use stream::{ContactRecord, FootReading, SyntheticStream, Tick};
 pub use terrain::{ContactParameters, Terrain};
 pub use windows::{SyntheticWindows, synthetic_dataset};
+// The synthetic robot carries the six-axis F/T sensor of an ANYmal foot.
+pub use common::ft_sensor::{CHANNEL_NAMES, CHANNELS, NORMAL_FORCE_CHANNEL, modalities};
 
-use crate::dataset::Modality;
-use crate::error::{InvalidParameter, check_interval, check_range};
+use common::error::{InvalidParameter, check_interval, check_range};
 
 /// Load at which each terrain's reference sinkage is given, in N (about a quarter of ANYmal's
 /// weight: one foot's share in a trot).
@@ -33,17 +33,6 @@ pub const GRAVITY: f64 = 9.81;
 /// Feet of the robot: left-front, right-front, left-hind, right-hind.
 pub const FEET: usize = 4;
 pub const FOOT_NAMES: [&str; FEET] = ["LF", "RF", "LH", "RH"];
-/// Channels of each foot's F/T sensor.
-pub const CHANNELS: usize = 6;
-pub const CHANNEL_NAMES: [&str; CHANNELS] = ["fx", "fy", "fz", "tx", "ty", "tz"];
-/// The sensor-frame axial force channel, which the contact segmenter watches.
-pub const NORMAL_FORCE_CHANNEL: usize = 2;
-
-/// The two modalities of an F/T sensor, as in HAPTR2.
-pub fn modalities() -> Vec<Modality> {
-    vec![Modality::new("force", 0..3), Modality::new("torque", 3..6)]
-}
-
 /// Everything that decides the synthetic campaign. Equal configurations give equal bytes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SyntheticConfig {

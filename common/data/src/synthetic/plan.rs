@@ -5,9 +5,9 @@
 //! walk share payload, speed, slope and friction, so a split by step would let the test set see
 //! walks the model was trained on.
 
-use super::random::Noise;
 use super::{SyntheticConfig, Terrain};
-use crate::dataset::Split;
+use common::dataset::Split;
+use common::random::Noise;
 
 /// The random stream reserved for the walk plan (the feet use 1..=4).
 const PLAN_STREAM: u64 = 0;

@@ -9,10 +9,10 @@
 use std::path::Path;
 
 use super::pickle::{self, NdArray, Pickle, Value};
-use crate::dataset::{ChannelStats, Dataset, DatasetInfo, Split, WindowSet, Windowing};
 use crate::dataset_files::{DataError, LoadedDataset, file_error};
 use crate::folds::PooledWindows;
 use crate::synthetic::{self, Terrain};
+use common::dataset::{ChannelStats, Dataset, DatasetInfo, Split, WindowSet, Windowing};
 
 /// Samples per window: the reference code's `signal[0:160]`.
 pub const WINDOW_LENGTH: usize = 160;

@@ -8,7 +8,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use common::metrics::{LatencySummary, latency_histogram, markdown_table};
-use recorder::report::LatencyReport;
+use common::run_report::LatencyReport;
 use serde::{Deserialize, Serialize};
 use terrain_inference::{EngineChoice, TerrainModel};
 

@@ -12,9 +12,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::csv_columns::{Column, read_numeric_columns};
-use crate::dataset::{DatasetInfo, Modality, WindowSet, Windowing};
 use crate::dataset_files::{DataError, file_error};
 use crate::folds::PooledWindows;
+use common::dataset::{DatasetInfo, Modality, WindowSet, Windowing};
 
 pub const TERRAINS: usize = 6;
 pub const SPEEDS: std::ops::RangeInclusive<u32> = 1..=6;

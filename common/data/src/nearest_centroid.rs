@@ -3,8 +3,8 @@
 //! is a yardstick of how hard a data set is: far above chance means the classes differ, far
 //! below the good models means they overlap the way real terrains do.
 
-use crate::dataset::WindowSet;
-use crate::metrics::ConfusionMatrix;
+use common::dataset::WindowSet;
+use common::metrics::ConfusionMatrix;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct NearestCentroid {

@@ -14,9 +14,9 @@
 use std::path::{Path, PathBuf};
 
 use super::csv_columns::{Column, check_increasing, read_numeric_columns};
-use crate::dataset::{DatasetInfo, Modality, WindowSet, Windowing};
 use crate::dataset_files::{DataError, file_error};
 use crate::folds::{PooledWindows, balanced_folds};
+use common::dataset::{DatasetInfo, Modality, WindowSet, Windowing};
 
 const IMU_COLUMNS: [&str; 6] = ["wx", "wy", "wz", "ax", "ay", "az"];
 const WHEEL_COLUMNS: [&str; 4] = ["curL", "curR", "velL", "velR"];

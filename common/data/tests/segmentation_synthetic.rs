@@ -2,9 +2,9 @@
 //! nearest-centroid yardstick of how hard the generated data is.
 
 use common::dataset::ChannelStats;
-use common::nearest_centroid::NearestCentroid;
 use common::segmentation::{ContactMatcher, ContactSegmenter, ContactSegmenterConfig, TrueContact};
-use common::synthetic::{FEET, SyntheticConfig, SyntheticStream, synthetic_dataset};
+use terrain_data::nearest_centroid::NearestCentroid;
+use terrain_data::synthetic::{FEET, SyntheticConfig, SyntheticStream, synthetic_dataset};
 
 /// Runs one segmenter per foot over a stream, optionally corrupting samples, and returns the
 /// matcher plus the segmenters (for their counters).

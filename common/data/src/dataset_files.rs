@@ -14,8 +14,8 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use crate::dataset::{ChannelStats, Dataset, DatasetInfo, Split, WindowSet};
 use crate::synthetic::{SyntheticConfig, synthetic_dataset};
+use common::dataset::{ChannelStats, Dataset, DatasetInfo, Split, WindowSet};
 use ndarray::{Array1, Array3};
 use ndarray_npy::{NpzReader, NpzWriter};
 use serde::{Deserialize, Serialize};
@@ -31,7 +31,7 @@ pub enum DataError {
     #[error("--data {0:?}: expected a directory written by `terrain synth` or synthetic:SEED")]
     Spec(String),
     #[error(transparent)]
-    Parameter(#[from] crate::InvalidParameter),
+    Parameter(#[from] common::InvalidParameter),
 }
 
 pub(crate) fn file_error(path: &Path, reason: impl std::fmt::Display) -> DataError {
@@ -249,7 +249,7 @@ fn read_split(path: &Path, expected_windows: usize, info: &DatasetInfo) -> Resul
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::Modality;
+    use common::dataset::Modality;
 
     fn tiny() -> LoadedDataset {
         let info = DatasetInfo {

@@ -7,9 +7,9 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use common::run_report::RunReport;
 use common::transport::{self, PREFIX_ENV};
 use crossbeam::channel::{Receiver, Sender, unbounded};
-use recorder::report::RunReport;
 
 use crate::config::PipelineConfig;
 

@@ -4,7 +4,7 @@
 //! training walks names the terrain of every window found on the test walks.
 //!
 //! ```text
-//! cargo run --release -p common --example demo [-- SEED]
+//! cargo run --release -p terrain-data --example demo [-- SEED]
 //! ```
 
 use std::process::ExitCode;
@@ -13,9 +13,9 @@ use std::time::Instant;
 use common::dataset::{ChannelStats, Split};
 use common::messages::GroundTruth;
 use common::metrics::{ClassificationReport, ConfusionMatrix, markdown_table};
-use common::nearest_centroid::NearestCentroid;
 use common::segmentation::{ContactMatcher, ContactSegmenter, ContactSegmenterConfig, TrueContact};
-use common::synthetic::{FEET, FOOT_NAMES, SyntheticConfig, SyntheticStream, synthetic_dataset};
+use terrain_data::nearest_centroid::NearestCentroid;
+use terrain_data::synthetic::{FEET, FOOT_NAMES, SyntheticConfig, SyntheticStream, synthetic_dataset};
 
 fn main() -> ExitCode {
     let seed = match std::env::args().nth(1).map(|s| s.parse::<u64>()) {

@@ -640,7 +640,7 @@ fn run_fold(
         data: format!("{} {name} ({protocol})", info.name),
         out: model_file.clone(),
         resume: args.resume && checkpoint_dir.join("state.json").is_file(),
-        checkpoint_dir: Some(checkpoint_dir),
+        checkpoint_dir: Some(checkpoint_dir.clone()),
         command_line: args.command_line.clone(),
         progress_label: labelled.then(|| format!("{protocol} {name}")),
     };
@@ -666,6 +666,14 @@ fn run_fold(
         result: result.clone(),
     };
     write_atomically(&result_file, &serde_json::to_string_pretty(&record)?)?;
+    // From now on the result is what a later run reads back: the checkpoint only served to
+    // resume the training, and left behind it would be committed with the fold.
+    match std::fs::remove_dir_all(&checkpoint_dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(format!("cannot remove {}: {e}", checkpoint_dir.display()).into());
+        }
+        _ => {}
+    }
     Ok((result, true))
 }
 

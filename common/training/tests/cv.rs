@@ -145,6 +145,10 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
     let written = |path: &Path| std::fs::metadata(path).unwrap().modified().unwrap();
     let before = written(&fold("published", 0));
     std::fs::remove_file(fold("published", 1).with_extension("result.json")).unwrap();
+    // A checkpoint left by the interrupted fold goes once the fold has its result.
+    let checkpoint = fold("published", 1).with_extension("checkpoint");
+    std::fs::create_dir_all(&checkpoint).unwrap();
+    std::fs::write(checkpoint.join("state.json"), "{}").unwrap();
     let first = report["protocols"].clone();
     cv(&CvArgs {
         resume: true,
@@ -157,6 +161,7 @@ fn both_protocols_write_fold_models_and_a_pooled_report() {
     assert_eq!(resumed["protocols"], first);
     assert_eq!(written(&fold("published", 0)), before, "fold 0 was fitted again");
     assert!(fold("published", 1).with_extension("result.json").is_file());
+    assert!(!checkpoint.exists(), "the finished fold's checkpoint was left");
     // Resuming with other model arguments is refused, naming the result file.
     let mut other = CvArgs {
         resume: true,

@@ -14,8 +14,9 @@ pub struct Inference {
     pub modality_weights: Option<Vec<f32>>,
 }
 
-/// What one caller keeps between calls so that [`TerrainModel::infer_into`] allocates nothing
-/// (on the native engine): the results and the intermediate values of the forward pass.
+/// What one caller keeps between calls so that
+/// [`TerrainModel::infer_into`](crate::TerrainModel::infer_into) allocates nothing (on the
+/// native engine): the results and the intermediate values of the forward pass.
 #[derive(Debug, Clone, Default)]
 pub struct InferenceBuffers {
     pub(crate) inference: Inference,

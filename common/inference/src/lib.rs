@@ -1,10 +1,10 @@
 //! A terrain model file, loaded and run: the one facade the classifier and the offline
 //! evaluation share, whatever the model is.
 //!
-//! A model file is either ONNX whose `metadata_props` carry a [`ModelMetadata`] (classes,
-//! channels, window, normalisation), a network, or a classical model file
-//! (`terrain_classical::file`, safetensors with the same metadata: DTW-KNN, ROCKET,
-//! MiniRocket). The file's first bytes say which. Loading checks that the model takes what the
+//! A model file is either ONNX whose `metadata_props` carry a
+//! [`ModelMetadata`](common::model::ModelMetadata) (classes, channels, window, normalisation),
+//! a network, or a classical model file (`terrain_classical::file`, safetensors with the same
+//! metadata: DTW-KNN, ROCKET, MiniRocket). The file's first bytes say which. Loading checks that the model takes what the
 //! metadata declares, so a file that does not fit fails here, with its name, rather than at the
 //! first window.
 //!

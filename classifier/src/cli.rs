@@ -87,13 +87,13 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     let result = settings.and_then(|s| run(&s).map_err(|e| e.to_string()));
     match result {
         Ok(summary) => {
-            eprintln!("{}", summary.to_markdown());
+            common::status!("{}", summary.to_markdown());
             // For the launcher: one machine-readable line on stdout.
-            println!("summary {}", summary.to_json());
+            common::output!("summary {}", summary.to_json());
             ExitCode::SUCCESS
         }
         Err(message) => {
-            eprintln!("classifier: error: {message}");
+            common::status!("classifier: error: {message}");
             ExitCode::FAILURE
         }
     }

@@ -122,7 +122,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     // The model first: a wrong model fails before anything waits for a peer.
     let model = TerrainModel::load_with(&settings.model, 1, settings.engine)?;
     if let Some(reason) = model.fallback() {
-        eprintln!("classifier: running tract, not the native engine: {reason}");
+        common::status!("classifier: running tract, not the native engine: {reason}");
     }
     let windower = WindowerConfig::for_model(model.metadata(), &settings.thresholds).map_err(|reason| {
         ClassifierError::Windowing {
@@ -130,7 +130,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             reason,
         }
     })?;
-    eprintln!(
+    common::status!(
         "classifier: {} on the {} engine ({} classes, window {} x {}, {:?})",
         model.metadata().display_name(),
         model.engine(),
@@ -144,12 +144,12 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     let config = transport::config(&settings.prefix)?;
     let (node, cleaned) = transport::create_node("classifier", &config)?;
     if cleaned > 0 {
-        eprintln!("classifier: removed {cleaned} dead node(s) left by a crashed run");
+        common::status!("classifier: removed {cleaned} dead node(s) left by a crashed run");
     }
     let prediction_services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let predictions = prediction_services.writer(settings.stalled_reader_timeout)?;
     if settings.readers > 0 {
-        eprintln!(
+        common::status!(
             "classifier: waiting for {} recorder(s) on {:?}",
             settings.readers, PREDICTION_TOPIC.name
         );
@@ -158,24 +158,24 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     let sensor_services = SensorServices::open(&node, SENSOR_TOPIC)?;
     let readings = sensor_services.reader()?;
     if sensor_services.writer_count() == 0 {
-        eprintln!(
+        common::status!(
             "classifier: no publisher on {:?} yet; waiting for one",
             SENSOR_TOPIC.name
         );
     }
     // The launcher waits for this line.
-    println!("ready");
+    common::output!("ready");
 
     let mut status = Status::new(settings.status_every);
     // Takes every pending reading, then every end of stream (an end follows its stream's last
     // reading, so this order never loses one).
     let drain = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
         if readings.handle_wakeups()? {
-            eprintln!("classifier: a publisher connected");
+            common::status!("classifier: a publisher connected");
             // A new run may come with a new recorder: attach it before the first prediction.
             // The publisher's readings wait in the buffer meanwhile.
             if let Err(e) = predictions.wait_for_readers(&node, settings.readers, Some(RECORDER_GRACE)) {
-                eprintln!("classifier: warning: {e}; predictions go nowhere until a recorder connects");
+                common::status!("classifier: warning: {e}; predictions go nowhere until a recorder connects");
             }
         }
         while let Some(sample) = readings.receive()? {
@@ -192,7 +192,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
                     if cleaned == 0 {
                         return Err(e.into());
                     }
-                    eprintln!("classifier: a recorder died; removed {cleaned} dead node(s) and went on");
+                    common::status!("classifier: a recorder died; removed {cleaned} dead node(s) and went on");
                     predictions.send(prediction)?;
                 }
                 predictions.notify()?;
@@ -286,7 +286,7 @@ impl Status {
         }
         let seconds = elapsed.as_secs_f64();
         let inference = &engine.latency().inference;
-        eprintln!(
+        common::status!(
             "classifier: {:.0} readings/s, {:.1} windows/s, {} windows in all; inference ({}) p50 {:.3} ms p99 {:.3} ms; missing {}",
             (totals.samples - self.last_totals.samples) as f64 / seconds,
             (totals.windows - self.last_totals.windows) as f64 / seconds,

@@ -41,3 +41,38 @@ fn impossible_thresholds_are_refused_by_name() {
     assert!(!ok);
     assert!(stderr.contains("threshold"), "{stderr}");
 }
+
+#[test]
+fn a_launcher_gone_from_its_pipes_does_not_abort_it() {
+    // The launcher reads the classifier's stdout and stderr through pipes; killed, it leaves
+    // them broken. The classifier then ends as asked (here SIGTERM), not by an abort on its
+    // next line.
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/haptr2-light.onnx");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_classifier"))
+        .args(["--model", model, "--readers", "0"])
+        .env(
+            "TERRAIN_IOX2_PREFIX",
+            format!("trn_cli_pipe{}_", std::process::id()),
+        )
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Its status lines now meet a closed pipe.
+    drop(child.stderr.take());
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    assert_eq!(line, "ready\n");
+    // And so does its summary.
+    drop(stdout);
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status:?}");
+}

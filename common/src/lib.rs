@@ -1,6 +1,7 @@
 //! The shared vocabulary of the terrain perception pipeline.
 //!
 //! - [`messages`]: what crosses shared memory between publisher, classifier and recorder;
+//! - [`console`]: status lines that survive a launcher gone from the other end of the pipe;
 //! - [`clock`]: the system-wide clock those messages are stamped with;
 //! - [`ft_sensor`]: the channel layout of a foot's six-axis force/torque sensor;
 //! - [`dataset`]: labelled windows, splits, modalities and normalisation statistics;
@@ -21,6 +22,7 @@
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod clock;
+pub mod console;
 pub mod dataset;
 pub mod engine;
 pub mod error;

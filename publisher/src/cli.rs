@@ -110,7 +110,7 @@ fn run(args: Args) -> Result<(), String> {
     };
     let summary = replay(source.as_mut(), perturbation, &settings).map_err(|e| e.to_string())?;
     let seconds = summary.elapsed.as_secs_f64();
-    eprintln!(
+    common::status!(
         "publisher: {}sent {} readings ({} ticks) and {} contacts in {seconds:.2} s ({:.0} readings/s)",
         if summary.interrupted { "interrupted; " } else { "" },
         summary.samples_sent,
@@ -126,7 +126,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     match run(Args::parse_from(args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
-            eprintln!("publisher: error: {message}");
+            common::status!("publisher: error: {message}");
             ExitCode::FAILURE
         }
     }

@@ -66,11 +66,11 @@ pub fn replay(
     let config = transport::config(&settings.prefix)?;
     let (node, cleaned) = transport::create_node("publisher", &config)?;
     if cleaned > 0 {
-        eprintln!("publisher: removed {cleaned} dead node(s) left by a crashed run");
+        common::status!("publisher: removed {cleaned} dead node(s) left by a crashed run");
     }
     let services = SensorServices::open(&node, SENSOR_TOPIC)?;
     let writer = services.writer(settings.stalled_reader_timeout)?;
-    eprintln!(
+    common::status!(
         "publisher: {}; waiting for {} reader(s) on {:?} (prefix {:?})",
         source.describe(),
         settings.readers,
@@ -79,7 +79,7 @@ pub fn replay(
     );
     writer.wait_for_readers(&node, settings.readers, settings.reader_timeout)?;
     // The launcher waits for this line.
-    println!("ready");
+    common::output!("ready");
 
     let streams = source.stream_count();
     let channels = source.channel_count();

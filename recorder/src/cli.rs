@@ -35,7 +35,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     };
     match run(&settings) {
         Ok(report) => {
-            eprintln!(
+            common::status!(
                 "recorder: {} predictions; report in {}",
                 report.predictions_received,
                 settings.out.join("report.md").display()
@@ -47,7 +47,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             }
         }
         Err(e) => {
-            eprintln!("recorder: error: {e}");
+            common::status!("recorder: error: {e}");
             ExitCode::FAILURE
         }
     }

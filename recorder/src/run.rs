@@ -53,17 +53,17 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     let config = transport::config(&settings.prefix)?;
     let (node, cleaned) = transport::create_node("recorder", &config)?;
     if cleaned > 0 {
-        eprintln!("recorder: removed {cleaned} dead node(s) left by a crashed run");
+        common::status!("recorder: removed {cleaned} dead node(s) left by a crashed run");
     }
     let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let predictions = services.reader()?;
-    eprintln!(
+    common::status!(
         "recorder: {} -> {}; waiting for a classifier on {:?}",
         model_id.name(),
         settings.out.display(),
         PREDICTION_TOPIC.name
     );
-    println!("ready");
+    common::output!("ready");
 
     let waitset = WaitSetBuilder::new()
         .create::<transport::Ipc>()

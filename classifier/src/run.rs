@@ -151,7 +151,8 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     if settings.readers > 0 {
         common::status!(
             "classifier: waiting for {} recorder(s) on {:?}",
-            settings.readers, PREDICTION_TOPIC.name
+            settings.readers,
+            PREDICTION_TOPIC.name
         );
     }
     predictions.wait_for_readers(&node, settings.readers, None)?;
@@ -192,7 +193,9 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
                     if cleaned == 0 {
                         return Err(e.into());
                     }
-                    common::status!("classifier: a recorder died; removed {cleaned} dead node(s) and went on");
+                    common::status!(
+                        "classifier: a recorder died; removed {cleaned} dead node(s) and went on"
+                    );
                     predictions.send(prediction)?;
                 }
                 predictions.notify()?;

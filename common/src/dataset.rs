@@ -79,6 +79,50 @@ impl DatasetInfo {
     pub fn class_count(&self) -> usize {
         self.class_names.len()
     }
+
+    /// Refuses a description no window can have; see [`check_layout`].
+    pub fn validate(&self) -> Result<(), String> {
+        check_layout(
+            self.channel_count(),
+            self.class_count(),
+            self.window_length,
+            &self.modalities,
+            self.sample_rate_hz,
+        )
+    }
+}
+
+/// What windows must be, wherever it is declared (a data set's manifest, a model file's
+/// metadata): at least one channel and a window of one sample, two classes, each modality a
+/// non-empty range of the channels, and a positive, finite sample rate (a rate of 0 would pace
+/// a replay at one reading per eternity).
+pub fn check_layout(
+    channels: usize,
+    classes: usize,
+    window_length: usize,
+    modalities: &[Modality],
+    sample_rate_hz: f64,
+) -> Result<(), String> {
+    if channels == 0 || classes < 2 || window_length == 0 {
+        return Err(format!(
+            "{channels} channels, {classes} classes and a window of {window_length} samples (expected at least 1, 2 and 1)"
+        ));
+    }
+    if let Some(m) = modalities
+        .iter()
+        .find(|m| m.channels.end > channels || m.channels.is_empty())
+    {
+        return Err(format!(
+            "modality {} covers channels {:?}, outside 0..{channels}",
+            m.name, m.channels
+        ));
+    }
+    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
+        return Err(format!(
+            "sample rate {sample_rate_hz} Hz (expected a positive rate)"
+        ));
+    }
+    Ok(())
 }
 
 /// Labelled windows of one split: `windows[[i, t, c]]` is channel `c` at time step `t` of
@@ -187,6 +231,31 @@ impl ChannelStats {
     /// A standard deviation below this is treated as this, so that a constant channel maps to 0
     /// instead of dividing by zero.
     pub const MIN_STD: f32 = 1e-6;
+
+    /// Refuses statistics that would turn a channel's readings into NaN or infinity: one mean
+    /// and one std per channel of `channel_names`, finite, each std at least [`Self::MIN_STD`].
+    pub fn check(&self, channel_names: &[String]) -> Result<(), String> {
+        let channels = channel_names.len();
+        if self.mean.len() != channels || self.std.len() != channels {
+            return Err(format!(
+                "normalisation for {} / {} channels, but {channels} channels are named",
+                self.mean.len(),
+                self.std.len()
+            ));
+        }
+        match (0..channels).find(|&c| {
+            !self.mean[c].is_finite() || !(self.std[c].is_finite() && self.std[c] >= Self::MIN_STD)
+        }) {
+            Some(c) => Err(format!(
+                "normalisation of channel {c} ({}): mean {} and std {} (expected a finite mean and a finite std of at least {:e})",
+                channel_names[c],
+                self.mean[c],
+                self.std[c],
+                Self::MIN_STD
+            )),
+            None => Ok(()),
+        }
+    }
 
     /// Statistics over every time step of every window of `training` (in f64, so that millions
     /// of samples do not lose precision).

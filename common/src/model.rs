@@ -7,7 +7,7 @@
 use serde::{Deserialize, Serialize};
 
 pub use crate::dataset::Windowing;
-use crate::dataset::{ChannelStats, DatasetInfo, Modality};
+use crate::dataset::{ChannelStats, DatasetInfo, Modality, check_layout};
 
 /// The self-description every model file carries.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,13 +94,13 @@ impl ModelMetadata {
             ));
         }
         let channels = self.channel_count();
-        if channels == 0 || self.class_count() < 2 || self.window_length == 0 {
-            return Err(format!(
-                "{channels} channels, {} classes and a window of {} samples (expected at least 1, 2 and 1)",
-                self.class_count(),
-                self.window_length
-            ));
-        }
+        check_layout(
+            channels,
+            self.class_count(),
+            self.window_length,
+            &self.modalities,
+            self.sample_rate_hz,
+        )?;
         // What one message carries: the classifier's predictions and the publisher's readings.
         use crate::messages::{MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES};
         if channels > MAX_CHANNELS
@@ -113,29 +113,7 @@ impl ModelMetadata {
                 self.modalities.len()
             ));
         }
-        if self.normalisation.mean.len() != channels || self.normalisation.std.len() != channels {
-            return Err(format!(
-                "normalisation for {} / {} channels, but {channels} channels are named",
-                self.normalisation.mean.len(),
-                self.normalisation.std.len()
-            ));
-        }
-        if let Some(m) = self
-            .modalities
-            .iter()
-            .find(|m| m.channels.end > channels || m.channels.is_empty())
-        {
-            return Err(format!(
-                "modality {} covers channels {:?}, outside 0..{channels}",
-                m.name, m.channels
-            ));
-        }
-        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
-            return Err(format!(
-                "sample rate {} Hz (expected a positive rate)",
-                self.sample_rate_hz
-            ));
-        }
+        self.normalisation.check(&self.channel_names)?;
         Ok(())
     }
 }
@@ -184,6 +162,16 @@ mod tests {
         let mut meta = example();
         meta.normalisation.std.pop();
         assert!(meta.validate().unwrap_err().contains("normalisation"));
+        let mut meta = example();
+        meta.normalisation.std[1] = 0.0;
+        let err = meta.validate().unwrap_err();
+        assert!(err.contains("channel 1 (tz): mean 0 and std 0"), "{err}");
+        let mut meta = example();
+        meta.normalisation.mean[0] = f32::NAN;
+        assert!(meta.validate().unwrap_err().contains("channel 0 (fz)"));
+        let mut meta = example();
+        meta.normalisation.std[0] = f32::INFINITY;
+        assert!(meta.validate().unwrap_err().contains("std inf"));
         let mut meta = example();
         meta.format_version = 9;
         assert!(meta.validate().unwrap_err().contains("version 9"));

@@ -111,6 +111,26 @@ impl Perturbation {
                                 known.join(", ")
                             )
                         })?;
+                    if modality.channels.end > stats.std.len() {
+                        return Err(format!(
+                            "modality {:?} covers channels {:?}, but the source has {} channels",
+                            modality.name,
+                            modality.channels,
+                            stats.std.len()
+                        ));
+                    }
+                    // In sensor units the value must stay a finite f32: 1e300 standard
+                    // deviations would turn every reading infinite.
+                    if let Some(c) = modality
+                        .channels
+                        .clone()
+                        .find(|&c| !((spec.value * f64::from(stats.std[c])) as f32).is_finite())
+                    {
+                        return Err(format!(
+                            "{}={}: {} standard deviations of channel {c} ({}) overflow a 32-bit reading",
+                            spec.modality, spec.value, spec.value, stats.std[c]
+                        ));
+                    }
                     Ok(Term {
                         channels: modality.channels.clone(),
                         value: spec.value,
@@ -221,5 +241,21 @@ mod tests {
         };
         let err = Perturbation::new(&specs, &modalities(), stats(), 0).unwrap_err();
         assert!(err.contains("grip") && err.contains("force, torque"), "{err}");
+        // Finite in f64, infinite as a reading.
+        let specs = PerturbationSpecs {
+            bias: vec!["force=1e300".parse().unwrap()],
+            ..PerturbationSpecs::default()
+        };
+        let err = Perturbation::new(&specs, &modalities(), stats(), 0).unwrap_err();
+        assert!(err.contains("overflow a 32-bit reading"), "{err}");
+        // A modality past the source's channels.
+        let mut wide = modalities();
+        wide[1].channels = 2..6;
+        let specs = PerturbationSpecs {
+            bias: vec!["torque=1".parse().unwrap()],
+            ..PerturbationSpecs::default()
+        };
+        let err = Perturbation::new(&specs, &wide, stats(), 0).unwrap_err();
+        assert!(err.contains("but the source has 4 channels"), "{err}");
     }
 }

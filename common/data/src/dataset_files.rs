@@ -148,14 +148,9 @@ fn read_dataset(dir: &Path) -> Result<LoadedDataset, DataError> {
         ));
     }
     let info = &manifest.info;
-    if manifest.normalisation.mean.len() != info.channel_count()
-        || manifest.normalisation.std.len() != info.channel_count()
-    {
-        return Err(file_error(
-            &path,
-            format!("normalisation does not have {} channels", info.channel_count()),
-        ));
-    }
+    info.validate()
+        .and_then(|()| manifest.normalisation.check(&info.channel_names))
+        .map_err(|reason| file_error(&path, reason))?;
     let read = |entry: &SplitEntry| read_split(&dir.join(&entry.file), entry.windows, info);
     Ok(LoadedDataset {
         dataset: Dataset {
@@ -169,6 +164,15 @@ fn read_dataset(dir: &Path) -> Result<LoadedDataset, DataError> {
 }
 
 fn read_split(path: &Path, expected_windows: usize, info: &DatasetInfo) -> Result<WindowSet, DataError> {
+    let (length, channels) = (info.window_length, info.channel_count());
+    check_array_headers(
+        path,
+        &[
+            ("windows", &[expected_windows, length, channels], 4),
+            ("labels", &[expected_windows], 8),
+            ("groups", &[expected_windows], 8),
+        ],
+    )?;
     let file = File::open(path).map_err(|e| file_error(path, e))?;
     let mut npz =
         NpzReader::new(file).map_err(|e| file_error(path, format!("not a numpy .npz archive: {e}")))?;
@@ -246,6 +250,41 @@ fn read_split(path: &Path, expected_windows: usize, info: &DatasetInfo) -> Resul
     })
 }
 
+/// Checks each array's `.npy` header against the shape the manifest gives, and that the archive
+/// holds its bytes, before the numpy reader sizes a buffer: it allocates whatever shape a header
+/// declares. The archives are stored, not compressed (ndarray-npy is built without deflate),
+/// so an array that fits its entry fits in the file.
+fn check_array_headers(path: &Path, arrays: &[(&str, &[usize], u64)]) -> Result<(), DataError> {
+    let file = File::open(path).map_err(|e| file_error(path, e))?;
+    let file_bytes = file.metadata().map_err(|e| file_error(path, e))?.len();
+    let mut zip =
+        zip::ZipArchive::new(file).map_err(|e| file_error(path, format!("not a numpy .npz archive: {e}")))?;
+    for &(name, shape, element_bytes) in arrays {
+        let array_error = |reason: String| file_error(path, format!("array `{name}`: {reason}"));
+        let mut entry = zip
+            .by_name(&format!("{name}.npy"))
+            .map_err(|e| array_error(e.to_string()))?;
+        let entry_bytes = entry.compressed_size().max(entry.size());
+        let header = ndarray_npy::npy::header::Header::from_reader(&mut entry)
+            .map_err(|e| array_error(format!("not a numpy array header: {e}")))?;
+        if header.shape != shape {
+            return Err(array_error(format!(
+                "shape {:?} in its header, the manifest says {shape:?}",
+                header.shape
+            )));
+        }
+        let data_bytes = shape
+            .iter()
+            .try_fold(element_bytes, |bytes, &n| bytes.checked_mul(n as u64));
+        if data_bytes.is_none_or(|bytes| bytes > entry_bytes || entry_bytes > file_bytes) {
+            return Err(array_error(format!(
+                "shape {shape:?} needs more bytes than the archive holds ({entry_bytes} in its entry, {file_bytes} in the file)"
+            )));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,6 +346,85 @@ mod tests {
 
         let err = load_dataset("synthetic:x").unwrap_err().to_string();
         assert!(err.contains("synthetic:SEED"), "{err}");
+    }
+
+    /// An `.npy` entry whose header declares `shape` (float32) and which holds no data.
+    fn npy_header_only(shape: &str) -> Vec<u8> {
+        let mut dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape}, }}");
+        while (10 + dict.len() + 1) % 64 != 0 {
+            dict.push(' ');
+        }
+        dict.push('\n');
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+        bytes.extend_from_slice(dict.as_bytes());
+        bytes
+    }
+
+    #[test]
+    fn an_array_header_that_declares_a_huge_shape_is_refused_before_any_allocation() {
+        use std::io::Write;
+        let dir = scratch("huge");
+        write_dataset(&tiny(), &dir).unwrap();
+        // test.npz with its windows replaced by a header of 10^12 windows (24 TB as float32)
+        // and no data.
+        let path = dir.join("test.npz");
+        let mut old = zip::ZipArchive::new(File::open(&path).unwrap()).unwrap();
+        let forged = dir.join("forged.npz");
+        let mut out = zip::ZipWriter::new(File::create(&forged).unwrap());
+        for name in ["labels.npy", "groups.npy"] {
+            out.raw_copy_file(old.by_name(name).unwrap()).unwrap();
+        }
+        let stored =
+            zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored);
+        out.start_file("windows.npy", stored).unwrap();
+        out.write_all(&npy_header_only("(1000000000000, 3, 2)")).unwrap();
+        out.finish().unwrap();
+        std::fs::rename(&forged, &path).unwrap();
+        let err = load_dataset(dir.to_str().unwrap()).unwrap_err().to_string();
+        assert!(
+            err.contains("test.npz")
+                && err.contains(
+                    "array `windows`: shape [1000000000000, 3, 2] in its header, the manifest says [2, 3, 2]"
+                ),
+            "{err}"
+        );
+        // A manifest that agrees with the header does not help: the archive lacks the bytes.
+        let manifest = dir.join(MANIFEST);
+        let mut json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+        json["test"]["windows"] = 1_000_000_000_000u64.into();
+        std::fs::write(&manifest, json.to_string()).unwrap();
+        let err = load_dataset(dir.to_str().unwrap()).unwrap_err().to_string();
+        assert!(err.contains("needs more bytes than the archive holds"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_manifest_that_cannot_describe_its_windows_is_refused_by_name() {
+        let dir = scratch("manifest");
+        write_dataset(&tiny(), &dir).unwrap();
+        let manifest = dir.join(MANIFEST);
+        let original: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&manifest).unwrap()).unwrap();
+        let refused = |edit: &dyn Fn(&mut serde_json::Value)| {
+            let mut json = original.clone();
+            edit(&mut json);
+            std::fs::write(&manifest, json.to_string()).unwrap();
+            load_dataset(dir.to_str().unwrap()).unwrap_err().to_string()
+        };
+        // A modality past the channels (the publisher's perturbations indexed by it).
+        let err = refused(&|j| j["info"]["modalities"][1]["channels"]["end"] = 5.into());
+        assert!(
+            err.contains("manifest.json") && err.contains("modality y covers channels 1..5, outside 0..2"),
+            "{err}"
+        );
+        // A rate that would pace the replay at one reading per eternity.
+        let err = refused(&|j| j["info"]["sample_rate_hz"] = 0.into());
+        assert!(err.contains("sample rate 0 Hz"), "{err}");
+        let err = refused(&|j| j["normalisation"]["std"][0] = 0.into());
+        assert!(err.contains("normalisation of channel 0 (x)"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -96,12 +96,14 @@ pub fn read_numeric_columns(path: &Path, columns: &[Column<'_>]) -> Result<Numer
                     format!("line {line}, column {}: `{field}` is not a number", name_of(c)),
                 )
             })?;
-            if !value.is_finite() {
+            // The readings become 32-bit floats: 1e39 is finite only in f64.
+            if !(value.is_finite() && value.abs() <= f64::from(f32::MAX)) {
                 return Err(file_error(
                     path,
                     format!(
-                        "line {line}, column {}: {field} (expected a finite number)",
-                        name_of(c)
+                        "line {line}, column {}: {field} (expected a finite number, at most {:e} in magnitude)",
+                        name_of(c),
+                        f32::MAX
                     ),
                 ));
             }
@@ -167,7 +169,12 @@ mod tests {
         assert!(error("text", "t,a\n1,2\n3,x\n", &named).contains("line 3, column `a`: `x` is not a number"));
         assert!(
             error("nan", "t,a\n1,NaN\n", &named)
-                .contains("line 2, column `a`: NaN (expected a finite number)")
+                .contains("line 2, column `a`: NaN (expected a finite number")
+        );
+        // Finite in f64, infinite as the 32-bit reading it becomes.
+        assert!(
+            error("f32", "t,a\n1,2\n2,1e39\n", &named)
+                .contains("line 3, column `a`: 1e39 (expected a finite number")
         );
         assert!(error("empty", "t,a\n", &named).contains("no data rows"));
         assert!(

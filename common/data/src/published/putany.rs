@@ -201,9 +201,15 @@ fn read_stats(pickle: &Pickle, value: Value) -> Result<ChannelStats, String> {
             std.len()
         ));
     }
-    if mean.iter().chain(&std).any(|v| !v.is_finite()) || std.iter().any(|&s| s <= 0.0) {
+    // Checked in f32, the precision the models use: 1e39 is finite in f64 only.
+    if mean.iter().any(|&v| !(v as f32).is_finite())
+        || std
+            .iter()
+            .any(|&s| !((s as f32).is_finite() && s as f32 >= ChannelStats::MIN_STD))
+    {
         return Err(format!(
-            "mean {mean:?}, std {std:?}: expected finite values and positive stds"
+            "mean {mean:?}, std {std:?}: expected finite f32 values and stds of at least {:e}",
+            ChannelStats::MIN_STD
         ));
     }
     Ok(ChannelStats {

@@ -95,19 +95,14 @@ fn build(
         .and_then(|o| pickle.str(o))
         == Some(">");
     let code = code.trim_start_matches(['<', '>', '|', '=']);
-    let (kind, size) = code.split_at(1);
-    let size: usize = size
-        .parse()
-        .map_err(|_| format!("numpy dtype `{code}` (expected a number type)"))?;
-    let count: usize = shape.iter().product();
-    if data.len() != count * size {
-        return Err(format!(
-            "numpy array of shape {shape:?} and dtype {code} holds {} bytes, expected {}",
-            data.len(),
-            count * size
-        ));
-    }
-    let decode = |chunk: &[u8]| -> Result<f64, String> {
+    let (kind, size) = element_type(code)?;
+    let count = element_count(&shape, size, data.len()).map_err(|expected| {
+        format!(
+            "numpy array of shape {shape:?} and dtype {code} holds {} bytes, expected {expected}",
+            data.len()
+        )
+    })?;
+    let decode = |chunk: &[u8]| -> f64 {
         let mut bytes = [0u8; 8];
         bytes[..size].copy_from_slice(chunk);
         if big_endian {
@@ -117,22 +112,17 @@ fn build(
             let shift = 64 - bits;
             ((u64::from_le_bytes(bytes) << shift) as i64) >> shift
         };
-        Ok(match (kind, size) {
-            ("f", 4) => {
+        match (kind, size) {
+            ('f', 4) => {
                 let [a, b, c, d, ..] = bytes;
                 f64::from(f32::from_le_bytes([a, b, c, d]))
             }
-            ("f", 8) => f64::from_le_bytes(bytes),
-            ("i", 1 | 2 | 4 | 8) => sign_extend(8 * size as u32) as f64,
-            ("u" | "b", 1 | 2 | 4 | 8) => u64::from_le_bytes(bytes) as f64,
-            _ => {
-                return Err(format!(
-                    "numpy dtype `{code}` (this reader takes floats f4/f8 and integers)"
-                ));
-            }
-        })
+            ('f', _) => f64::from_le_bytes(bytes),
+            ('i', _) => sign_extend(8 * size as u32) as f64,
+            _ => u64::from_le_bytes(bytes) as f64,
+        }
     };
-    let mut values: Vec<f64> = data.chunks_exact(size).map(decode).collect::<Result<_, _>>()?;
+    let mut values: Vec<f64> = data.chunks_exact(size).map(decode).collect();
     if fortran && shape.len() > 1 {
         // Column-major to row-major.
         let column_major = std::mem::take(&mut values);
@@ -156,4 +146,59 @@ fn build(
         data: values,
         dtype: code.to_owned(),
     })
+}
+
+/// The kind and byte size of a numpy type code (`f4`, `i8`, `u1`...), refused unless this reader
+/// decodes it: floats of 4 or 8 bytes, integers and booleans of 1, 2, 4 or 8.
+fn element_type(code: &str) -> Result<(char, usize), String> {
+    let mut chars = code.chars();
+    let kind = chars.next().ok_or("a numpy dtype with an empty type code")?;
+    let size = chars.as_str().parse::<usize>().ok();
+    match (kind, size) {
+        ('f', Some(size @ (4 | 8))) | ('i' | 'u' | 'b', Some(size @ (1 | 2 | 4 | 8))) => Ok((kind, size)),
+        _ => Err(format!(
+            "numpy dtype `{code}` (this reader takes floats f4/f8 and integers of 1, 2, 4 or 8 bytes)"
+        )),
+    }
+}
+
+/// The elements of `shape`, if `data_bytes` holds exactly that many of `size` bytes; otherwise
+/// the bytes expected (saturated: a forged shape may not fit a usize).
+fn element_count(shape: &[usize], size: usize, data_bytes: usize) -> Result<usize, u128> {
+    let count = shape.iter().try_fold(1usize, |n, &d| n.checked_mul(d));
+    match count.and_then(|c| c.checked_mul(size)) {
+        Some(bytes) if bytes == data_bytes => count.ok_or(0),
+        _ => Err(shape
+            .iter()
+            .fold(size as u128, |n, &d| n.saturating_mul(d as u128))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_type_codes_it_decodes_are_accepted() {
+        assert_eq!(element_type("f4"), Ok(('f', 4)));
+        assert_eq!(element_type("i8"), Ok(('i', 8)));
+        assert_eq!(element_type("b1"), Ok(('b', 1)));
+        // Wider than 8 bytes, size 0, empty, not a number, or a code that starts with a
+        // multi-byte character: each once panicked.
+        for code in ["f16", "c16", "i0", "f0", "", "f", "fx", "é4", "U8"] {
+            let err = element_type(code).unwrap_err();
+            assert!(err.contains("numpy dtype"), "{code}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_shape_must_match_the_bytes_without_overflowing() {
+        assert_eq!(element_count(&[2, 3], 4, 24), Ok(6));
+        assert_eq!(element_count(&[], 8, 8), Ok(1));
+        assert_eq!(element_count(&[2, 3], 4, 20), Err(24));
+        // 2^40 x 2^40 elements: the product overflows a usize, and 0 bytes wrapped to match.
+        let huge = 1usize << 40;
+        assert_eq!(element_count(&[huge, huge], 8, 0), Err(8u128 << 80));
+        assert!(element_count(&[usize::MAX, 2], 4, 0).is_err());
+    }
 }

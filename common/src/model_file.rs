@@ -61,13 +61,19 @@ struct StringStringEntry {
     value: String,
 }
 
-/// Whether `bytes` look like a safetensors file (the header length, then a JSON object),
-/// which an ONNX protobuf never does.
+/// The largest header the safetensors crate reads.
+const MAX_SAFETENSORS_HEADER: u64 = 100_000_000;
+
+/// Whether `bytes` start like a safetensors file (a header length safetensors accepts, then a
+/// JSON object), which an ONNX protobuf never does: its first 8 bytes hold a field tag, a
+/// version and the start of a string, far above that length. A file cut anywhere after its
+/// ninth byte still looks like one, so that it is reported as a truncated safetensors file,
+/// not as a malformed ONNX model.
 pub fn looks_like_safetensors(bytes: &[u8]) -> bool {
     bytes
         .split_first_chunk::<8>()
         .is_some_and(|(header_length, rest)| {
-            rest.first() == Some(&b'{') && u64::from_le_bytes(*header_length) <= rest.len() as u64
+            rest.first() == Some(&b'{') && u64::from_le_bytes(*header_length) <= MAX_SAFETENSORS_HEADER
         })
 }
 
@@ -202,7 +208,10 @@ mod tests {
         // A safetensors header that claims more bytes than follow it.
         let mut bytes = 100u64.to_le_bytes().to_vec();
         bytes.extend_from_slice(b"{\"__metadata__\":{}}");
-        assert!(!looks_like_safetensors(&bytes));
+        assert!(looks_like_safetensors(&bytes));
+        let err = metadata(Path::new("m.safetensors"), &bytes).unwrap_err();
+        assert!(matches!(err, ModelFileError::NotSafetensors { .. }), "{err}");
+        // Whole, it reads (and lacks the terrain entry).
         bytes.resize(8 + 100, b' ');
         assert!(looks_like_safetensors(&bytes));
         let err = metadata(Path::new("m.safetensors"), &bytes).unwrap_err();

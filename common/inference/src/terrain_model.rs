@@ -425,4 +425,21 @@ mod tests {
         );
         std::fs::remove_file(&path).unwrap();
     }
+
+    #[test]
+    fn a_truncated_classical_file_is_named_as_one() {
+        let path = write("truncated", 2);
+        let bytes = std::fs::read(&path).unwrap();
+        // Cut inside the header, and inside the arrays: neither is taken for an ONNX model.
+        for cut in [20, bytes.len() - 5] {
+            std::fs::write(&path, &bytes[..cut]).unwrap();
+            let err = TerrainModel::load(&path, 1).unwrap_err();
+            let text = err.to_string();
+            assert!(matches!(err, ModelError::Classical { .. }), "{cut}: {text}");
+            assert!(text.contains("not a usable classical model file"), "{text}");
+            let err = model_file::read_metadata_and_id(&path).unwrap_err().to_string();
+            assert!(err.contains("not a usable classical model file"), "{err}");
+        }
+        std::fs::remove_file(&path).unwrap();
+    }
 }

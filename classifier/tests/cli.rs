@@ -50,12 +50,10 @@ fn a_launcher_gone_from_its_pipes_does_not_abort_it() {
     use std::io::{BufRead, BufReader};
     use std::process::Stdio;
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/haptr2-light.onnx");
+    let prefix = format!("trn_cli_pipe{}_", std::process::id());
     let mut child = Command::new(env!("CARGO_BIN_EXE_classifier"))
         .args(["--model", model, "--readers", "0"])
-        .env(
-            "TERRAIN_IOX2_PREFIX",
-            format!("trn_cli_pipe{}_", std::process::id()),
-        )
+        .env("TERRAIN_IOX2_PREFIX", &prefix)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -74,5 +72,7 @@ fn a_launcher_gone_from_its_pipes_does_not_abort_it() {
         .unwrap();
     assert!(killed.success());
     let status = child.wait().unwrap();
+    // The management file iceoryx2 leaves even after a clean exit.
+    common::transport::remove_run_files(&common::transport::config(&prefix).unwrap()).unwrap();
     assert!(status.success(), "{status:?}");
 }

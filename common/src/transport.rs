@@ -81,17 +81,25 @@ const MAX_NODES: usize = 8;
 
 /// A transport failure, naming what was being done.
 #[derive(Debug, thiserror::Error)]
-#[error("{context}: {detail}")]
+#[error("{context}{}", detail.as_ref().map(|d| format!(": {d}")).unwrap_or_default())]
 pub struct TransportError {
     context: String,
-    detail: String,
+    detail: Option<String>,
 }
 
 impl TransportError {
     fn new(context: impl Into<String>, detail: impl Debug) -> Self {
         Self {
             context: context.into(),
-            detail: format!("{detail:?}"),
+            detail: Some(format!("{detail:?}")),
+        }
+    }
+
+    /// A refusal that says everything in its context.
+    fn refused(context: String) -> Self {
+        Self {
+            context,
+            detail: None,
         }
     }
 }
@@ -139,6 +147,58 @@ pub fn create_node(name: &str, config: &Config) -> Result<(Node<Ipc>, u64), Tran
 /// Where iceoryx2 keeps a run's shared memory; its other files live under the config's root path.
 const SHARED_MEMORY_DIR: &str = "/dev/shm";
 
+/// Makes `config`'s prefix ready for a new run: refused while a node of exactly this prefix is
+/// alive (another run uses it), otherwise the resources of its dead nodes are removed through
+/// iceoryx2 and then the files they leave ([`remove_run_files`]). Another run whose prefix
+/// only starts with this one (`relpx_` and `relpx_a_`) is not touched. Returns the files
+/// removed.
+pub fn prepare_prefix(config: &Config) -> Result<Vec<std::path::PathBuf>, TransportError> {
+    let prefix = config.global.prefix.to_string();
+    let mut alive = 0;
+    let mut cleanup_failure = None;
+    Node::<Ipc>::list(config, |state| {
+        match state {
+            NodeState::Alive(_) => alive += 1,
+            NodeState::Dead(view) => {
+                if let Err(e) = view.try_remove_stale_resources() {
+                    cleanup_failure = Some(format!("{e:?}"));
+                }
+            }
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| TransportError::new(format!("could not list the nodes of prefix {prefix:?}"), e))?;
+    if alive > 0 {
+        return Err(TransportError::refused(format!(
+            "the iceoryx2 prefix {prefix:?} is in use by a live run ({alive} live node(s)); stop it, or give this run its own --prefix"
+        )));
+    }
+    if let Some(failure) = cleanup_failure {
+        return Err(TransportError::new(
+            format!("could not remove a dead node of prefix {prefix:?}"),
+            failure,
+        ));
+    }
+    remove_run_files(config)
+        .map_err(|e| TransportError::new(format!("could not remove the files of prefix {prefix:?}"), e))
+}
+
+/// Whether `file_name` is a file iceoryx2 made for exactly `prefix`: the prefix, then a
+/// 40-digit hex service hash or a decimal node or port id, then `_` or `.`. Files of a prefix
+/// that merely starts with this one (`relpx_a_` for `relpx_`) have a letter or a short token
+/// there.
+fn is_file_of_prefix(file_name: &str, prefix: &str) -> bool {
+    let Some(rest) = file_name.strip_prefix(prefix) else {
+        return false;
+    };
+    let token_end = rest.find(['_', '.']).unwrap_or(rest.len());
+    let token = &rest[..token_end];
+    let hash = token.len() == 40 && token.bytes().all(|b| b.is_ascii_hexdigit());
+    let id = token.len() >= 16 && token.bytes().all(|b| b.is_ascii_digit());
+    (hash || id) && token_end < rest.len()
+}
+
 /// Removes every file of the run with this prefix: the shared memory and the management file
 /// iceoryx2 leaves even after a clean shutdown, and whatever crashed processes left behind.
 /// Call it only once no process of the run is alive. Returns the files removed.
@@ -156,7 +216,7 @@ pub fn remove_run_files(config: &Config) -> std::io::Result<Vec<std::path::PathB
         for entry in entries {
             let entry = entry?;
             let path = entry.path();
-            let is_run_file = entry.file_name().to_string_lossy().starts_with(&prefix);
+            let is_run_file = is_file_of_prefix(&entry.file_name().to_string_lossy(), &prefix);
             if entry.file_type()?.is_dir() {
                 if dir != std::path::Path::new(SHARED_MEMORY_DIR) {
                     pending.push(path);
@@ -561,6 +621,83 @@ mod tests {
             }
             (received, end)
         })
+    }
+
+    #[test]
+    fn a_run_touches_only_its_own_prefix_and_refuses_one_in_use() {
+        quiet_iceoryx2_log();
+        let ours = format!("trn_px{}_", std::process::id());
+        let theirs = format!("{ours}a_");
+        // A live run with a prefix that starts with ours.
+        let their_config = config(&theirs).unwrap();
+        let (their_node, _) = create_node("theirs", &their_config).unwrap();
+        let _their_topic = SensorServices::open(&their_node, SENSOR_TOPIC).unwrap();
+        let files = |prefix: &str| -> usize {
+            [
+                SHARED_MEMORY_DIR.to_owned(),
+                their_config.global.root_path().to_string(),
+            ]
+            .iter()
+            .flat_map(|dir| walk(std::path::Path::new(dir)))
+            .filter(|name| name.starts_with(prefix) && !name.starts_with(&format!("{prefix}a_")))
+            .count()
+        };
+        let before = files(&theirs);
+        assert!(before > 5, "{before} files");
+        // Preparing ours leaves theirs whole...
+        prepare_prefix(&config(&ours).unwrap()).unwrap();
+        assert_eq!(files(&theirs), before);
+        // ...and theirs, live, is refused.
+        let err = prepare_prefix(&their_config).unwrap_err().to_string();
+        assert!(err.contains("in use by a live run"), "{err}");
+        drop(_their_topic);
+        drop(their_node);
+        remove_run_files(&their_config).unwrap();
+        assert_eq!(files(&theirs), 0);
+    }
+
+    /// Every file name under `dir`, recursively.
+    fn walk(dir: &std::path::Path) -> Vec<String> {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return Vec::new();
+        };
+        entries
+            .flatten()
+            .flat_map(|e| {
+                if e.file_type().is_ok_and(|t| t.is_dir()) {
+                    walk(&e.path())
+                } else {
+                    vec![e.file_name().to_string_lossy().into_owned()]
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn file_names_of_exactly_one_prefix() {
+        let hash = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
+        assert!(is_file_of_prefix(
+            &format!("px_{hash}_node.0_10_0.global_mgmt"),
+            "px_"
+        ));
+        assert!(is_file_of_prefix(
+            "px_438018489105873461316511.node_monitor",
+            "px_"
+        ));
+        assert!(is_file_of_prefix(
+            "px_1188422875732551221812578487199.port_tag",
+            "px_"
+        ));
+        assert!(!is_file_of_prefix(
+            &format!("px_a_{hash}_node.0_10_0.global_mgmt"),
+            "px_"
+        ));
+        assert!(!is_file_of_prefix(
+            "px_a_438018489105873461316511.node_monitor",
+            "px_"
+        ));
+        assert!(!is_file_of_prefix(&format!("qx_{hash}.service"), "px_"));
+        assert!(!is_file_of_prefix(&format!("px_{hash}"), "px_"));
     }
 
     #[test]

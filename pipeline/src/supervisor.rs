@@ -241,8 +241,8 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
     let prefix = config.prefix.clone().unwrap_or_else(fresh_prefix);
     let iceoryx = transport::config(&prefix).map_err(|e| LaunchError::Setup(e.to_string()))?;
     // Files of an earlier run that crashed with the same prefix would be mistaken for live
-    // services.
-    let stale = transport::remove_run_files(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))?;
+    // services; a live run with it is refused, and other prefixes are not touched.
+    let stale = transport::prepare_prefix(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))?;
     if !stale.is_empty() {
         eprintln!(
             "pipeline: removed {} files left by an earlier run with prefix {prefix:?}",

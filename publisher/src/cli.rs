@@ -106,6 +106,7 @@ fn run(args: Args) -> Result<(), String> {
             .map(|t| positive_seconds("reader-timeout", t))
             .transpose()?,
         stalled_reader_timeout: positive_seconds("stalled-reader-timeout", args.stalled_reader_timeout)?,
+        duration_s: options.duration,
         progress: args.progress || std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
     let summary = replay(source.as_mut(), perturbation, &settings).map_err(|e| e.to_string())?;

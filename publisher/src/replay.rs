@@ -30,8 +30,15 @@ pub struct ReplaySettings {
     pub reader_timeout: Option<Duration>,
     /// Give up when a reader has taken nothing for this long (it is stuck or dead).
     pub stalled_reader_timeout: Duration,
+    /// Stop after this much of the source, in seconds of sensor time (every source: the
+    /// synthetic one also trims its walks to it).
+    pub duration_s: Option<f64>,
     pub progress: bool,
 }
+
+/// The longest the pacing sleeps between two looks for a termination request (Ctrl-C, the
+/// launcher's SIGTERM, its death): a replay at one reading an hour still stops within this.
+const MAX_SLEEP: Duration = Duration::from_millis(100);
 
 /// What a replay did.
 #[derive(Debug, Clone, PartialEq)]
@@ -106,13 +113,21 @@ pub fn replay(
     let mut sent = vec![0u64; streams];
     let mut sequence = 0u64;
     let mut interrupted = false;
+    let max_ticks = settings.duration_s.map(|s| (s * source.sample_rate_hz()).ceil());
     let started = Instant::now();
     let start_ns = monotonic_ns();
-    while source.next_tick(&mut readings) {
+    'ticks: while max_ticks.is_none_or(|max| (sequence as f64) < max) && source.next_tick(&mut readings) {
         if let Some(period) = period_ns {
-            let due = Duration::from_nanos((sequence as f64 * period) as u64);
-            if let Some(wait) = due.checked_sub(started.elapsed()) {
-                std::thread::sleep(wait);
+            // A pace so slow that the due time overflows is due never.
+            let due = Duration::try_from_secs_f64(sequence as f64 * period / 1e9).unwrap_or(Duration::MAX);
+            while let Some(wait) = due.checked_sub(started.elapsed()) {
+                if wait.is_zero() {
+                    break;
+                }
+                if node.wait(wait.min(MAX_SLEEP)).is_err() {
+                    interrupted = true;
+                    break 'ticks;
+                }
             }
         }
         if node.wait(Duration::ZERO).is_err() {

@@ -60,3 +60,83 @@ fn without_a_reader_it_gives_up_after_its_timeout() {
     assert!(!ok);
     assert!(stderr.contains("no reader of \"terrain/samples\""), "{stderr}");
 }
+
+#[test]
+fn a_replay_paced_to_a_crawl_still_stops_on_sigterm() {
+    use std::process::Stdio;
+    use std::time::{Duration, Instant};
+    let prefix = format!("trn_cli_crawl{}_", std::process::id());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_publisher"))
+        .args(["--speed", "1e-300", "--readers", "0"])
+        .env("TERRAIN_IOX2_PREFIX", &prefix)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The first reading goes at once, the second is due in centuries.
+    std::thread::sleep(Duration::from_secs(1));
+    let killed = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    // It slept through the signal before; it has 10 s to notice.
+    let asked = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break Some(status);
+        }
+        if asked.elapsed() > Duration::from_secs(10) {
+            child.kill().unwrap();
+            child.wait().unwrap();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    common::transport::remove_run_files(&common::transport::config(&prefix).unwrap()).unwrap();
+    let status = status.expect("the publisher was still asleep 10 s after SIGTERM");
+    assert!(status.success(), "{status:?}: {stderr}");
+    assert!(stderr.contains("interrupted; sent"), "{stderr}");
+}
+
+#[test]
+fn duration_limits_a_data_set_replay_too() {
+    use common::dataset::{Dataset, DatasetInfo, Modality, WindowSet};
+    use terrain_data::dataset_files::{LoadedDataset, write_dataset};
+    // Eight windows of 100 readings at 100 Hz in each split: 8 s of readings, stitched.
+    let mut set = WindowSet::empty(100, 6);
+    for w in 0..8 {
+        set.push(&[w as f32; 600], (w % 2) as u16, w);
+    }
+    let info = DatasetInfo {
+        name: "long".into(),
+        class_names: vec!["a".into(), "b".into()],
+        channel_names: ["fx", "fy", "fz", "tx", "ty", "tz"].map(String::from).to_vec(),
+        modalities: vec![Modality::new("force", 0..3), Modality::new("torque", 3..6)],
+        sample_rate_hz: 100.0,
+        window_length: 100,
+        windowing: Default::default(),
+    };
+    let dir = std::env::temp_dir().join(format!("publisher-duration-{}", std::process::id()));
+    let data = LoadedDataset::from_dataset(Dataset {
+        info,
+        train: set.clone(),
+        validation: set.clone(),
+        test: set,
+    });
+    write_dataset(&data, &dir).unwrap();
+    let (ok, stderr) = publisher(&[
+        "--data",
+        dir.to_str().unwrap(),
+        "--max",
+        "--readers",
+        "0",
+        "--duration",
+        "0.5",
+    ]);
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(ok, "{stderr}");
+    // 0.5 s at 100 Hz.
+    assert!(stderr.contains("(50 ticks)"), "{stderr}");
+}

@@ -196,9 +196,20 @@ impl Run {
             {
                 return Ok(());
             }
-            if let Some(status) = self.processes.last_mut().and_then(Managed::poll) {
+            // Any process of the run, not only this one: a classifier that dies while the
+            // publisher waits for it would otherwise be blamed on the publisher's timeout.
+            if let Some((dead, status)) = self
+                .processes
+                .iter_mut()
+                .find_map(|p| p.poll().map(|status| (p.name, status)))
+            {
+                let when = if dead == name {
+                    "during start-up".to_owned()
+                } else {
+                    format!("while the {name} was starting")
+                };
                 return Err(LaunchError::Start(format!(
-                    "{name} {} during start-up (its message is above)",
+                    "{dead} {} {when} (its message is above)",
                     describe_exit(status)
                 )));
             }
@@ -329,5 +340,43 @@ fn supervise(
             ));
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_process_that_dies_while_the_next_starts_is_named_at_once() {
+        // A stand-in for this executable: the classifier gets ready and dies, the publisher
+        // never gets ready (it waits for a classifier that is gone).
+        let script = std::env::temp_dir().join(format!("supervisor-roles-{}.sh", std::process::id()));
+        std::fs::write(
+            &script,
+            "#!/bin/sh\ncase \"$1\" in\n  classifier) echo ready; sleep 0.3; exit 3 ;;\n  *) sleep 30 ;;\nesac\n",
+        )
+        .unwrap();
+        std::fs::set_permissions(&script, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+        let mut run = Run {
+            prefix: "trn_unused_".into(),
+            executable: script.clone(),
+            processes: Vec::new(),
+            events: unbounded(),
+        };
+        run.start("classifier", &[], Duration::from_secs(20)).unwrap();
+        let started = Instant::now();
+        let err = run
+            .start("publisher", &[], Duration::from_secs(20))
+            .unwrap_err()
+            .to_string();
+        let waited = started.elapsed();
+        run.stop_all();
+        std::fs::remove_file(&script).unwrap();
+        // Named when it died, not blamed on the publisher when its start-up time ran out.
+        assert_eq!(
+            err,
+            "classifier exited with status 3 while the publisher was starting (its message is above)"
+        );
     }
 }

@@ -365,12 +365,10 @@ mod tests {
             events: unbounded(),
         };
         run.start("classifier", &[], Duration::from_secs(20)).unwrap();
-        let started = Instant::now();
         let err = run
             .start("publisher", &[], Duration::from_secs(20))
             .unwrap_err()
             .to_string();
-        let waited = started.elapsed();
         run.stop_all();
         std::fs::remove_file(&script).unwrap();
         // Named when it died, not blamed on the publisher when its start-up time ran out.

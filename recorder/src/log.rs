@@ -2,7 +2,7 @@
 //! prediction arrives, so a crash of the recorder loses nothing it had received.
 
 use std::fs::{File, OpenOptions};
-use std::io::Write;
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use common::messages::{GroundTruth, Prediction};
@@ -54,6 +54,8 @@ pub struct PredictionLog {
     path: PathBuf,
     file: File,
     line: Vec<u8>,
+    /// Bytes of the whole lines written: where a line cut short is taken back to.
+    whole: u64,
 }
 
 impl PredictionLog {
@@ -68,6 +70,7 @@ impl PredictionLog {
             path: path.to_owned(),
             file,
             line: Vec::with_capacity(512),
+            whole: 0,
         })
     }
 
@@ -76,12 +79,19 @@ impl PredictionLog {
     }
 
     /// Appends one line with a single write: the kernel has it once this returns, whatever
-    /// happens to the process next.
+    /// happens to the process next. A write that fails part-way (a full disk) is taken back,
+    /// so the log holds whole lines only, the last one the last prediction written.
     pub fn append(&mut self, entry: &LoggedPrediction) -> std::io::Result<()> {
         self.line.clear();
         serde_json::to_writer(&mut self.line, entry)?;
         self.line.push(b'\n');
-        self.file.write_all(&self.line)
+        if let Err(e) = self.file.write_all(&self.line) {
+            self.file.set_len(self.whole)?;
+            self.file.seek(SeekFrom::Start(self.whole))?;
+            return Err(e);
+        }
+        self.whole += self.line.len() as u64;
+        Ok(())
     }
 
     /// Reads a log back (for tests and tools); a last line cut short by a crash mid-write is
@@ -102,16 +112,11 @@ mod tests {
     use super::*;
     use common::messages::{MAX_CLASSES, MAX_MODALITIES, ModelId};
 
-    #[test]
-    fn every_appended_line_reads_back() {
-        let dir = std::env::temp_dir().join(format!("recorder-log-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("predictions.jsonl");
-        let classes = vec!["sand".to_owned(), "tiles".to_owned()];
+    fn example() -> Prediction {
         let mut probabilities = [0.0; MAX_CLASSES];
         probabilities[1] = 0.75;
         probabilities[0] = 0.25;
-        let prediction = Prediction {
+        Prediction {
             window_sequence: 3,
             first_sample_sequence: 100,
             last_sample_sequence: 259,
@@ -129,7 +134,50 @@ mod tests {
             modality_weights: [0.0; MAX_MODALITIES],
             engine: common::engine::Engine::Native.code(),
             reserved: 0,
-        };
+        }
+    }
+
+    /// Set in the copy of this test that runs under a file size limit.
+    const FULL_DISK_DIR: &str = "RECORDER_TEST_FULL_DISK_DIR";
+
+    #[test]
+    fn a_full_disk_leaves_whole_lines_only() {
+        let classes = vec!["sand".to_owned(), "tiles".to_owned()];
+        let entry = LoggedPrediction::new(&example(), &classes, 11_000);
+        if let Some(dir) = std::env::var_os(FULL_DISK_DIR) {
+            // In the limited copy: lines until the limit refuses one.
+            let path = Path::new(&dir).join("predictions.jsonl");
+            let mut log = PredictionLog::create(&path).unwrap();
+            let written = (0..10_000).take_while(|_| log.append(&entry).is_ok()).count();
+            assert!((1..10_000).contains(&written), "{written} lines before the limit");
+            assert!(log.append(&entry).is_err());
+            assert_eq!(PredictionLog::read(&path).unwrap().len(), written);
+            return;
+        }
+        // The limit stands in for a full disk: a write past it is cut short with EFBIG (once
+        // SIGXFSZ is ignored), as one past the last free block is with ENOSPC.
+        let dir = std::env::temp_dir().join(format!("recorder-full-disk-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let status = std::process::Command::new("sh")
+            .arg("-c")
+            .arg("ulimit -f 8 && trap '' XFSZ && exec \"$0\" --exact log::tests::a_full_disk_leaves_whole_lines_only")
+            .arg(std::env::current_exe().unwrap())
+            .env(FULL_DISK_DIR, &dir)
+            .status()
+            .unwrap();
+        let back = PredictionLog::read(&dir.join("predictions.jsonl"));
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(status.success(), "{status:?}");
+        assert!(back.unwrap().len() > 1);
+    }
+
+    #[test]
+    fn every_appended_line_reads_back() {
+        let dir = std::env::temp_dir().join(format!("recorder-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("predictions.jsonl");
+        let classes = vec!["sand".to_owned(), "tiles".to_owned()];
+        let prediction = example();
         let mut log = PredictionLog::create(&path).unwrap();
         for _ in 0..3 {
             log.append(&LoggedPrediction::new(&prediction, &classes, 11_000))

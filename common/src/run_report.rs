@@ -3,7 +3,7 @@
 //! received, lost), and latency percentiles. The recorder writes it; the launcher, the benchmark
 //! and the offline tool read it, without linking the recorder.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -197,15 +197,19 @@ impl RunReport {
 
     /// Writes `report.json` and `report.md` into `dir`, each through a temporary file and a
     /// rename, so neither is ever seen half-written.
-    pub fn write(&self, dir: &Path) -> std::io::Result<()> {
-        let json = serde_json::to_string_pretty(self).map_err(std::io::Error::other)?;
-        write_atomically(&dir.join("report.json"), json.as_bytes())?;
+    /// A failure names the file (a full disk, or a directory removed under the run).
+    pub fn write(&self, dir: &Path) -> Result<(), (PathBuf, std::io::Error)> {
+        let path = dir.join("report.json");
+        let json =
+            serde_json::to_string_pretty(self).map_err(|e| (path.clone(), std::io::Error::other(e)))?;
+        write_atomically(&path, json.as_bytes())?;
         write_atomically(&dir.join("report.md"), self.to_markdown().as_bytes())
     }
 }
 
-fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), (PathBuf, std::io::Error)> {
     let temporary = path.with_extension("tmp");
-    std::fs::write(&temporary, bytes)?;
-    std::fs::rename(&temporary, path)
+    std::fs::write(&temporary, bytes)
+        .and_then(|()| std::fs::rename(&temporary, path))
+        .map_err(|e| (path.to_owned(), e))
 }

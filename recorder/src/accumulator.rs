@@ -364,6 +364,20 @@ mod tests {
     }
 
     #[test]
+    fn a_report_that_cannot_be_written_names_its_file() {
+        let report = RunAccumulator::new(
+            ModelId::new("m", 1),
+            vec!["a".into(), "b".into()],
+            Windowing::Contact,
+        )
+        .report();
+        let dir = std::path::Path::new("/nonexistent/run");
+        let (path, error) = report.write(dir).unwrap_err();
+        assert_eq!(path, dir.join("report.json"));
+        assert_eq!(error.kind(), std::io::ErrorKind::NotFound);
+    }
+
+    #[test]
     fn sliding_window_reports_leave_out_the_contact_accounting() {
         let model = ModelId::new("m", 9);
         let mut run = RunAccumulator::new(

@@ -101,7 +101,9 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     });
     // Whatever stopped the loop, what was received is reported.
     let report = run.report();
-    report.write(&settings.out).map_err(io(&settings.out))?;
+    report
+        .write(&settings.out)
+        .map_err(|(path, source)| RecorderError::Io { path, source })?;
     if let Some(e) = failure {
         return Err(e);
     }

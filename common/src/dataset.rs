@@ -243,9 +243,9 @@ impl ChannelStats {
                 self.std.len()
             ));
         }
-        match (0..channels).find(|&c| {
-            !self.mean[c].is_finite() || !(self.std[c].is_finite() && self.std[c] >= Self::MIN_STD)
-        }) {
+        match (0..channels)
+            .find(|&c| !(self.mean[c].is_finite() && self.std[c].is_finite() && self.std[c] >= Self::MIN_STD))
+        {
             Some(c) => Err(format!(
                 "normalisation of channel {c} ({}): mean {} and std {} (expected a finite mean and a finite std of at least {:e})",
                 channel_names[c],

@@ -2,7 +2,7 @@
 //! prediction arrives, so a crash of the recorder loses nothing it had received.
 
 use std::fs::{File, OpenOptions};
-use std::io::{Seek, SeekFrom, Write};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use common::messages::{GroundTruth, Prediction};
@@ -59,10 +59,12 @@ pub struct PredictionLog {
 }
 
 impl PredictionLog {
-    /// Creates (or truncates) the log.
+    /// Creates (or truncates) the log. It is opened for reading too, so that a log removed
+    /// from under the run can be written out again from the open file ([`Self::restore`]).
     pub fn create(path: &Path) -> std::io::Result<Self> {
         let file = OpenOptions::new()
             .create(true)
+            .read(true)
             .write(true)
             .truncate(true)
             .open(path)?;
@@ -92,6 +94,31 @@ impl PredictionLog {
         }
         self.whole += self.line.len() as u64;
         Ok(())
+    }
+
+    /// Puts the log back at its path if it is no longer there (its directory was removed, or
+    /// the file replaced, during the run): the open file still holds every line, and they are
+    /// copied to a new file at the path, its directory re-created if needed. Returns the bytes
+    /// restored, `None` when the path still is this log.
+    pub fn restore(&mut self) -> std::io::Result<Option<u64>> {
+        use std::os::unix::fs::MetadataExt;
+        let open = self.file.metadata()?;
+        match std::fs::metadata(&self.path) {
+            Ok(on_disk) if (on_disk.dev(), on_disk.ino()) == (open.dev(), open.ino()) => return Ok(None),
+            Ok(_) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e),
+        }
+        if let Some(dir) = self.path.parent() {
+            std::fs::create_dir_all(dir)?;
+        }
+        let mut copy = File::create(&self.path)?;
+        self.file.seek(SeekFrom::Start(0))?;
+        let restored = std::io::copy(&mut (&self.file).take(self.whole), &mut copy)?;
+        copy.sync_all()?;
+        self.file = OpenOptions::new().read(true).write(true).open(&self.path)?;
+        self.file.seek(SeekFrom::Start(self.whole))?;
+        Ok(Some(restored))
     }
 
     /// Reads a log back (for tests and tools); a last line cut short by a crash mid-write is
@@ -158,17 +185,49 @@ mod tests {
         // SIGXFSZ is ignored), as one past the last free block is with ENOSPC.
         let dir = std::env::temp_dir().join(format!("recorder-full-disk-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let status = std::process::Command::new("sh")
+        let copy = std::process::Command::new("sh")
             .arg("-c")
             .arg("ulimit -f 8 && trap '' XFSZ && exec \"$0\" --exact log::tests::a_full_disk_leaves_whole_lines_only")
             .arg(std::env::current_exe().unwrap())
             .env(FULL_DISK_DIR, &dir)
-            .status()
+            // Pipes, not files: the limit would cut the copy's own output short when the
+            // tests' output goes to a file.
+            .output()
             .unwrap();
         let back = PredictionLog::read(&dir.join("predictions.jsonl"));
         std::fs::remove_dir_all(&dir).unwrap();
-        assert!(status.success(), "{status:?}");
+        assert!(
+            copy.status.success(),
+            "{:?}\n{}{}",
+            copy.status,
+            String::from_utf8_lossy(&copy.stdout),
+            String::from_utf8_lossy(&copy.stderr)
+        );
         assert!(back.unwrap().len() > 1);
+    }
+
+    #[test]
+    fn a_log_removed_during_the_run_is_put_back_whole() {
+        let dir = std::env::temp_dir().join(format!("recorder-removed-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("predictions.jsonl");
+        let classes = vec!["sand".to_owned(), "tiles".to_owned()];
+        let entry = LoggedPrediction::new(&example(), &classes, 11_000);
+        let mut log = PredictionLog::create(&path).unwrap();
+        assert_eq!(log.restore().unwrap(), None);
+        log.append(&entry).unwrap();
+        log.append(&entry).unwrap();
+        // The output directory deleted and re-created under the run.
+        std::fs::remove_dir_all(&dir).unwrap();
+        std::fs::create_dir_all(&dir).unwrap();
+        log.append(&entry).unwrap();
+        let restored = log.restore().unwrap().unwrap();
+        assert_eq!(restored, std::fs::metadata(&path).unwrap().len());
+        // It goes on at the restored path.
+        log.append(&entry).unwrap();
+        assert_eq!(PredictionLog::read(&path).unwrap().len(), 4);
+        assert_eq!(log.restore().unwrap(), None);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -99,7 +99,14 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
             }
         }
     });
-    // Whatever stopped the loop, what was received is reported.
+    // Whatever stopped the loop, what was received is reported, and the log is where the
+    // report says it is.
+    if let Some(bytes) = log.restore().map_err(io(log.path()))? {
+        common::status!(
+            "recorder: warning: {} was removed during the run; its {bytes} bytes were written back from the open file",
+            log.path().display()
+        );
+    }
     let report = run.report();
     report
         .write(&settings.out)

@@ -194,28 +194,15 @@ fn read_stats(pickle: &Pickle, value: Value) -> Result<ChannelStats, String> {
             (mean.to_vec(), std.to_vec())
         };
     let (mean, std) = pair;
-    if mean.len() != synthetic::CHANNELS || std.len() != synthetic::CHANNELS {
-        return Err(format!(
-            "{} means and {} stds, expected 6 of each",
-            mean.len(),
-            std.len()
-        ));
-    }
-    // Checked in f32, the precision the models use: 1e39 is finite in f64 only.
-    if mean.iter().any(|&v| !(v as f32).is_finite())
-        || std
-            .iter()
-            .any(|&s| !((s as f32).is_finite() && s as f32 >= ChannelStats::MIN_STD))
-    {
-        return Err(format!(
-            "mean {mean:?}, std {std:?}: expected finite f32 values and stds of at least {:e}",
-            ChannelStats::MIN_STD
-        ));
-    }
-    Ok(ChannelStats {
+    // Checked in f32, the precision the models use (1e39 is finite in f64 only), by the same
+    // rule as every model file's and manifest's statistics.
+    let stats = ChannelStats {
         mean: mean.iter().map(|&v| v as f32).collect(),
         std: std.iter().map(|&v| v as f32).collect(),
-    })
+    };
+    let channel_names = synthetic::CHANNEL_NAMES.map(String::from);
+    stats.check(&channel_names)?;
+    Ok(stats)
 }
 
 #[cfg(test)]

@@ -274,6 +274,85 @@ fn the_classifier_survives_a_publisher_restart_and_a_second_publisher_is_refused
     );
 }
 
+/// The finding: a classifier restarted mid-run used to leave a report that said
+/// `complete: true, lost 0` while a quarter of the readings were never classified, with more
+/// predictions than windows published.
+#[test]
+fn a_classifier_restarted_mid_run_leaves_an_incomplete_report_that_says_where_the_readings_went() {
+    let prefix = unique_prefix("reclassify");
+    let _cleanup = RunFiles(prefix.clone());
+    let model = shipped_model();
+    let model = model.to_str().unwrap();
+    let out = scratch("reclassify");
+    let mut recorder = Process::start(
+        "recorder",
+        &["--model", model, "--out", out.to_str().unwrap()],
+        &prefix,
+    );
+    recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
+    let classifier_args = ["--model", model, "--status-every", "0"];
+    let mut first = Process::start("classifier", &classifier_args, &prefix);
+    first.wait_for_line("waiting for one", Duration::from_secs(30));
+    let mut publisher = Process::start(
+        "publisher",
+        &["--speed", "1", "--duration", "8", "--split", "test"],
+        &prefix,
+    );
+    // Let the first classifier publish a few windows, then kill it and start another: the
+    // publisher (or the new classifier) removes what the dead one left, and the replay goes on.
+    let log = out.join("predictions.jsonl");
+    let started = std::time::Instant::now();
+    while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < 5 {
+        assert!(started.elapsed() < Duration::from_secs(30), "no predictions");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    first.signal(rustix::process::Signal::KILL);
+    assert!(!first.wait(Duration::from_secs(30)).success());
+    let mut second = Process::start("classifier", &classifier_args, &prefix);
+    assert!(
+        publisher.wait(Duration::from_secs(60)).success(),
+        "{}",
+        publisher.stderr_text()
+    );
+    // Incomplete: the recorder says so in its exit status and in the report.
+    let status = recorder.wait(Duration::from_secs(30));
+    assert_eq!(status.code(), Some(3), "{}", recorder.stderr_text());
+    second.signal(rustix::process::Signal::INT);
+    assert!(second.wait(Duration::from_secs(30)).success());
+
+    let report = read_report(&out);
+    let n = |key: &str| report[key].as_u64().unwrap();
+    assert_eq!(report["complete"], false);
+    let from_stopped = n("predictions_from_stopped_classifiers");
+    assert!(from_stopped >= 5, "{report:#}");
+    assert_eq!(n("predictions_received"), n("windows_published") + from_stopped);
+    assert_eq!(n("lost"), 0);
+    // Every reading sent is accounted for: the successor's, none connected, the stopped one's.
+    assert!(n("samples_to_stopped_classifier") > 0, "{report:#}");
+    assert_eq!(
+        n("samples_sent"),
+        n("samples_received_by_classifier")
+            + n("samples_unheard")
+            + n("samples_to_stopped_classifier")
+            + n("samples_missing")
+    );
+    let reasons: Vec<&str> = report["incomplete"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_str().unwrap())
+        .collect();
+    // One per stream (and one more per stream where readings came while no classifier ran).
+    let restarts = reasons
+        .iter()
+        .filter(|r| r.contains("went to a classifier that stopped before the end"))
+        .count();
+    assert_eq!(restarts, 4, "{reasons:?}");
+    let markdown = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(markdown.contains("Incomplete:\n- publisher run "), "{markdown}");
+    remove_run_files(&prefix);
+}
+
 #[test]
 fn ctrl_c_on_the_launcher_ends_the_streams_and_leaves_a_complete_report() {
     let prefix = unique_prefix("stop");

@@ -3,7 +3,8 @@
 
 use common::clock::monotonic_ns;
 use common::messages::{
-    EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd, SensorSample,
+    EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd, RunId,
+    SensorSample,
 };
 use hdrhistogram::Histogram;
 use terrain_inference::{InferenceBuffers, ModelError, TerrainModel};
@@ -59,6 +60,8 @@ struct StreamState {
     windower: Windower,
     /// The publisher these readings come from (its iceoryx2 port id).
     origin: Option<u128>,
+    /// The publisher run these readings belong to.
+    publisher_run: Option<RunId>,
     /// Sequence number of the first reading the windower saw.
     first_sequence: u64,
     next_sequence: Option<u64>,
@@ -77,6 +80,7 @@ impl StreamState {
         Self {
             windower: config.build().expect("the configuration was validated"),
             origin: None,
+            publisher_run: None,
             first_sequence: 0,
             next_sequence: None,
             truth_at_onset: GroundTruth::UNKNOWN,
@@ -121,6 +125,8 @@ fn mean_modality_weights(weights: &[f32], modalities: usize) -> [f32; MAX_MODALI
 }
 
 pub struct ClassifierEngine {
+    /// This classifier's run, stamped on every prediction and end it sends.
+    run: RunId,
     model: TerrainModel,
     model_id: ModelId,
     windower: WindowerConfig,
@@ -141,6 +147,7 @@ impl ClassifierEngine {
             "model metadata validation bounds the class count"
         );
         Self {
+            run: RunId::now(),
             model_id: model.id(),
             window: vec![0.0; model.input_len()],
             buffers: model.buffers(),
@@ -198,6 +205,9 @@ impl ClassifierEngine {
         );
         let stream = stream_state(&mut self.streams, &self.windower, sample.stream_id)?;
         let restarted = stream.origin.is_some_and(|o| o != origin)
+            || stream
+                .publisher_run
+                .is_some_and(|run| run != sample.publisher_run)
             || stream.next_sequence.is_some_and(|next| sample.sequence < next);
         if restarted {
             *stream = StreamState::new(&self.windower);
@@ -205,6 +215,7 @@ impl ClassifierEngine {
         }
         if stream.origin.is_none() {
             stream.origin = Some(origin);
+            stream.publisher_run = Some(sample.publisher_run);
             stream.first_sequence = sample.sequence;
         }
         let missing = stream.next_sequence.map_or(0, |next| sample.sequence - next);
@@ -269,6 +280,8 @@ impl ClassifierEngine {
             inference_start_ns,
             inference_end_ns,
             publish_time_ns: 0,
+            publisher_run: sample.publisher_run,
+            classifier_run: self.run,
             model: self.model_id,
             stream_id: sample.stream_id,
             class: class as u16,
@@ -283,12 +296,14 @@ impl ClassifierEngine {
 
     /// The publisher ended stream `end.stream_id`: what the recorder needs to account for its
     /// windows. The stream starts afresh afterwards (a window being filled is dropped: the
-    /// stream stopped before it was complete).
+    /// stream stopped before it was complete). Counts kept for another publisher run are not
+    /// this run's: the end then says that this classifier received none of its readings.
     pub fn on_end(&mut self, end: EndOfStream) -> PredictionsEnd {
         let state = self
             .streams
             .get_mut(end.stream_id as usize)
-            .and_then(Option::take);
+            .and_then(Option::take)
+            .filter(|s| s.publisher_run == Some(end.publisher_run));
         self.totals.streams_ended += 1;
         let (received, missing, windows, discarded) = state.map_or((0, 0, 0, 0), |s| {
             let stats = s.windower.stats();
@@ -301,6 +316,7 @@ impl ClassifierEngine {
         });
         PredictionsEnd {
             stream: end,
+            classifier_run: self.run,
             samples_received: received,
             samples_missing: missing,
             windows_published: windows,
@@ -435,6 +451,7 @@ mod tests {
                     sequence: tick.index,
                     sensor_time_ns: tick.time_ns,
                     publish_time_ns: 0,
+                    publisher_run: RunId(1),
                     stream_id: foot as u32,
                     channel_count: 6,
                     values,
@@ -510,30 +527,47 @@ mod tests {
             .iter()
             .filter_map(|s| engine.on_sample(s, 1, 0).unwrap())
             .count();
-        // The same stream again from another publisher: numbering restarts at 0.
+        // The same stream again from another publisher run: numbering restarts at 0, and the
+        // predictions name the run.
+        let stream: Vec<_> = stream
+            .into_iter()
+            .map(|s| SensorSample {
+                publisher_run: RunId(2),
+                ..s
+            })
+            .collect();
         let second: Vec<_> = stream
             .iter()
             .filter_map(|s| engine.on_sample(s, 2, 0).unwrap())
             .collect();
         assert_eq!(second.len(), first_run);
         assert_eq!(second[0].window_sequence, 0);
+        assert!(second.iter().all(|p| p.publisher_run == RunId(2)));
         assert_eq!(engine.totals().publisher_restarts, 1);
         // Skip ten readings: counted, not hidden.
         let mut skipped = *stream.last().unwrap();
         skipped.sequence += 11;
         engine.on_sample(&skipped, 2, 0).unwrap();
         assert_eq!(engine.totals().samples_missing, 10);
-        let end = engine.on_end(EndOfStream {
+        let end_of = |run| EndOfStream {
             samples_sent: 0,
+            samples_unheard: 0,
             contacts_announced: 0,
             publish_time_ns: 0,
+            publisher_run: run,
             stream_id: 0,
             stream_count: 1,
-        });
+        };
+        let end = engine.on_end(end_of(RunId(2)));
         assert_eq!(
-            (end.windows_published, end.samples_missing),
-            (first_run as u64, 10)
+            (end.windows_published, end.samples_missing, end.samples_received),
+            (first_run as u64, 10, stream.len() as u64 + 1)
         );
+        assert_eq!(end.classifier_run, second[0].classifier_run);
+        // The end of a run whose readings this classifier never saw claims none of them.
+        engine.on_sample(&stream[0], 2, 0).unwrap();
+        let foreign = engine.on_end(end_of(RunId(1)));
+        assert_eq!((foreign.samples_received, foreign.windows_published), (0, 0));
     }
 
     #[test]

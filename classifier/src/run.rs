@@ -185,18 +185,13 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             if let Some(mut prediction) = engine.on_sample(&sample, origin, receive_ns)? {
                 drop(sample);
                 prediction.publish_time_ns = monotonic_ns();
-                if let Err(e) = predictions.send(prediction) {
-                    // A recorder that died with a full buffer blocks every send: remove what
-                    // it left and go on (a new recorder can attach); a live but stuck one is an
-                    // error.
-                    let cleaned = node.try_cleanup_dead_nodes().cleanups;
-                    if cleaned == 0 {
-                        return Err(e.into());
-                    }
+                // A recorder that died with a full buffer is removed and the run goes on: a new
+                // recorder can attach.
+                let (_, cleaned) = predictions.send_past_dead_readers(&node, prediction)?;
+                if cleaned > 0 {
                     common::status!(
                         "classifier: a recorder died; removed {cleaned} dead node(s) and went on"
                     );
-                    predictions.send(prediction)?;
                 }
                 predictions.notify()?;
                 engine.record_publish(&prediction);

@@ -17,6 +17,27 @@ pub const MAX_CLASSES: usize = 16;
 /// Largest modality count whose attention weights a prediction can carry (BorealTC has 4).
 pub const MAX_MODALITIES: usize = 8;
 
+/// Names one run of one process: the `CLOCK_MONOTONIC` nanosecond at which it started, which
+/// every process of the machine reads alike. A restarted publisher or classifier gets a new one,
+/// later than the last, so that the recorder accounts for each run apart and can tell whether it
+/// started after a run began.
+#[repr(C)]
+#[derive(ZeroCopySend, Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[type_name("terrain::RunId")]
+pub struct RunId(pub u64);
+
+impl RunId {
+    /// The id of a run starting now.
+    pub fn now() -> Self {
+        Self(crate::clock::monotonic_ns())
+    }
+
+    /// The run's start, in seconds of the monotonic clock.
+    pub fn start_s(self) -> f64 {
+        self.0 as f64 / 1e9
+    }
+}
+
 /// Evaluation-only ground truth that travels with the data.
 ///
 /// The classifier copies it into its predictions so that the recorder can score them; it never
@@ -78,6 +99,8 @@ pub struct SensorSample {
     pub sensor_time_ns: u64,
     /// When the publisher sent it (`CLOCK_MONOTONIC`); the transport latency starts here.
     pub publish_time_ns: u64,
+    /// The publisher run this reading belongs to: [`RunId`] of the publisher process.
+    pub publisher_run: RunId,
     /// Which stream (foot, or sensor) this reading belongs to.
     pub stream_id: u32,
     /// How many leading entries of `values` are valid.
@@ -148,6 +171,11 @@ pub struct Prediction {
     pub inference_end_ns: u64,
     /// When the classifier sent this prediction.
     pub publish_time_ns: u64,
+    /// The publisher run of the window's readings.
+    pub publisher_run: RunId,
+    /// The classifier process that formed the window: after a restart, the recorder tells the
+    /// predictions of the stopped classifier from those of its successor.
+    pub classifier_run: RunId,
     pub model: ModelId,
     pub stream_id: u32,
     /// The predicted class index.
@@ -181,11 +209,15 @@ impl Prediction {
 pub struct EndOfStream {
     /// Readings sent on this stream.
     pub samples_sent: u64,
+    /// Readings of `samples_sent` that no reader was connected to receive (no classifier ran).
+    pub samples_unheard: u64,
     /// True contacts in the replayed stream according to its ground truth: the windows a
     /// perfect segmenter would form.
     pub contacts_announced: u64,
     /// When the publisher sent this message.
     pub publish_time_ns: u64,
+    /// The publisher run that ends.
+    pub publisher_run: RunId,
     pub stream_id: u32,
     /// How many streams the run has, so that a reader knows when every one has ended.
     pub stream_count: u32,
@@ -199,6 +231,8 @@ pub struct EndOfStream {
 pub struct PredictionsEnd {
     /// The publisher's end of the stream, forwarded as it came.
     pub stream: EndOfStream,
+    /// The classifier that forwards the end; the counts below are its own.
+    pub classifier_run: RunId,
     /// Readings of this stream the classifier received.
     pub samples_received: u64,
     /// Readings missing between consecutive sequence numbers (0 on a lossless run).
@@ -219,23 +253,24 @@ mod tests {
         assert_eq!(size_of::<GroundTruth>(), 4 + 2 + 1 + 1);
         assert_eq!(align_of::<GroundTruth>(), 4);
 
-        assert_eq!(size_of::<SensorSample>(), 3 * 8 + 2 * 4 + MAX_CHANNELS * 4 + 8);
-        assert_eq!(size_of::<SensorSample>(), 136);
-        assert_eq!(offset_of!(SensorSample, values), 32);
-        assert_eq!(offset_of!(SensorSample, evaluation_truth), 128);
+        assert_eq!(size_of::<RunId>(), 8);
+        assert_eq!(size_of::<SensorSample>(), 4 * 8 + 2 * 4 + MAX_CHANNELS * 4 + 8);
+        assert_eq!(size_of::<SensorSample>(), 144);
+        assert_eq!(offset_of!(SensorSample, values), 40);
+        assert_eq!(offset_of!(SensorSample, evaluation_truth), 136);
 
         assert_eq!(size_of::<ModelId>(), 40);
         assert_eq!(
             size_of::<Prediction>(),
-            8 * 8 + 40 + 4 + 2 + 2 + 8 + MAX_CLASSES * 4 + MAX_MODALITIES * 4 + 2 * 4
+            10 * 8 + 40 + 4 + 2 + 2 + 8 + MAX_CLASSES * 4 + MAX_MODALITIES * 4 + 2 * 4
         );
-        assert_eq!(size_of::<Prediction>(), 224);
-        assert_eq!(offset_of!(Prediction, engine), 216);
-        assert_eq!(offset_of!(Prediction, probabilities), 120);
-        assert_eq!(offset_of!(Prediction, modality_weights), 184);
+        assert_eq!(size_of::<Prediction>(), 240);
+        assert_eq!(offset_of!(Prediction, engine), 232);
+        assert_eq!(offset_of!(Prediction, probabilities), 136);
+        assert_eq!(offset_of!(Prediction, modality_weights), 200);
 
-        assert_eq!(size_of::<EndOfStream>(), 3 * 8 + 2 * 4);
-        assert_eq!(size_of::<PredictionsEnd>(), 32 + 4 * 8);
+        assert_eq!(size_of::<EndOfStream>(), 5 * 8 + 2 * 4);
+        assert_eq!(size_of::<PredictionsEnd>(), 48 + 5 * 8);
     }
 
     #[test]
@@ -265,6 +300,7 @@ mod tests {
             sequence: 0,
             sensor_time_ns: 0,
             publish_time_ns: 0,
+            publisher_run: RunId(1),
             stream_id: 0,
             channel_count: 6,
             values: [0.0; MAX_CHANNELS],

@@ -39,6 +39,96 @@ pub struct ContactAccount {
     pub duplicate_windows: u64,
 }
 
+/// One stream of one publisher run: where each reading sent and each window published went.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StreamAccount {
+    /// The publisher run ([`crate::messages::RunId`]: its start, ns of the monotonic clock).
+    pub publisher_run: u64,
+    pub stream: u32,
+    /// The publisher's end of the stream arrived; without it the counts below but the
+    /// predictions are unknown (0).
+    pub ended: bool,
+    pub samples_sent: u64,
+    /// Sent while no classifier was connected.
+    pub samples_unheard: u64,
+    /// Received by the classifier that ended the stream.
+    pub samples_received: u64,
+    /// Sequence gaps that classifier saw.
+    pub samples_missing: u64,
+    /// The rest: taken by a classifier that stopped before the end (a restart), or left in its
+    /// buffer when it stopped.
+    pub samples_to_stopped_classifier: u64,
+    /// True contacts in the stream.
+    pub windows_expected: u64,
+    /// Windows the classifier that ended the stream published.
+    pub windows_published: u64,
+    pub windows_discarded: u64,
+    /// From every classifier of the run.
+    pub predictions_received: u64,
+    /// From classifiers that stopped before the end: their windows published are not known.
+    pub predictions_from_stopped_classifiers: u64,
+    /// Published before this recorder started (it started after the run).
+    pub windows_before_recorder: u64,
+    /// Published by the classifier that ended the stream, and neither received nor published
+    /// before this recorder started.
+    pub lost: u64,
+}
+
+impl StreamAccount {
+    /// Why this stream's counts do not close; empty when every reading sent reached the
+    /// classifier that ended the stream and every window it published reached this recorder.
+    pub fn shortfalls(&self) -> Vec<String> {
+        if !self.ended {
+            return vec![format!(
+                "no end of stream (the publisher stopped before its end, or the recorder before the stream ended); {} predictions received",
+                self.predictions_received
+            )];
+        }
+        let mut why = Vec::new();
+        if self.samples_unheard > 0 {
+            why.push(format!(
+                "{} readings were sent while no classifier was connected",
+                self.samples_unheard
+            ));
+        }
+        if self.samples_to_stopped_classifier > 0 || self.predictions_from_stopped_classifiers > 0 {
+            why.push(format!(
+                "{} readings went to a classifier that stopped before the end (a restart): its {} predictions are counted, its windows published are not known",
+                self.samples_to_stopped_classifier, self.predictions_from_stopped_classifiers
+            ));
+        }
+        if self.samples_missing > 0 {
+            why.push(format!(
+                "{} readings missing (sequence gaps)",
+                self.samples_missing
+            ));
+        }
+        if self.windows_before_recorder > 0 {
+            why.push(format!(
+                "{} windows were published before this recorder started",
+                self.windows_before_recorder
+            ));
+        }
+        if self.lost > 0 {
+            why.push(format!("{} windows lost", self.lost));
+        }
+        why
+    }
+}
+
+/// One publisher run: its streams' accounts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PublisherRunAccount {
+    /// The run's id: its start, ns of the monotonic clock.
+    pub run: u64,
+    /// Streams the run has, from its ends; `null` when none arrived.
+    pub stream_count: Option<u32>,
+    /// When the recorder started after the run began, by how much (its earlier windows are
+    /// not in this report).
+    pub recorder_started_after_s: Option<f64>,
+    pub streams: Vec<StreamAccount>,
+}
+
 /// `report.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunReport {
@@ -48,8 +138,13 @@ pub struct RunReport {
     /// comma-separated, if a restarted classifier used another; `none` without predictions.
     #[serde(default)]
     pub engine: String,
-    /// All streams ended; `false` when the recorder was stopped first.
+    /// Every count closes: every stream of every publisher run ended, every reading sent went
+    /// to the classifier that ended its stream, and every window it published was received.
+    /// `false` otherwise, with the reasons in `incomplete`.
     pub complete: bool,
+    /// Why the report is not complete, one line per shortfall; empty when it is.
+    #[serde(default)]
+    pub incomplete: Vec<String>,
     pub streams: u32,
     /// The model's windowing: with sliding windows a stream is one recording on one terrain
     /// and the contact accounting does not apply.
@@ -71,7 +166,22 @@ pub struct RunReport {
     pub samples_sent: u64,
     pub samples_received_by_classifier: u64,
     pub samples_missing: u64,
+    /// Sent while no classifier was connected.
+    #[serde(default)]
+    pub samples_unheard: u64,
+    /// Taken by a classifier that stopped before its stream's end.
+    #[serde(default)]
+    pub samples_to_stopped_classifier: u64,
+    /// Predictions of classifiers that stopped before their stream's end.
+    #[serde(default)]
+    pub predictions_from_stopped_classifiers: u64,
+    /// Windows published before this recorder started.
+    #[serde(default)]
+    pub windows_before_recorder: u64,
     pub windows_discarded: u64,
+    /// Every publisher run, stream by stream.
+    #[serde(default)]
+    pub publisher_runs: Vec<PublisherRunAccount>,
     pub latency_us: LatencyReport,
     /// Models with a Modality Attention Layer: each modality's attention weight averaged over
     /// every prediction received (empty for other models).
@@ -102,15 +212,21 @@ impl LatencyReport {
 
 impl RunReport {
     pub fn to_markdown(&self) -> String {
+        let runs = self.publisher_runs.len();
         let mut out = format!(
             "# Run report: {} ({}), {} engine\n\n{}\n\n## Accounting\n\n",
             self.model,
             self.model_digest,
             self.engine,
             if self.complete {
-                format!("All {} streams ended.", self.streams)
+                format!(
+                    "Complete: every count closes ({runs} publisher run{}, {} streams).",
+                    if runs == 1 { "" } else { "s" },
+                    self.streams
+                )
             } else {
-                "Incomplete: the recorder stopped before every stream ended.".to_owned()
+                let reasons: String = self.incomplete.iter().map(|r| format!("\n- {r}")).collect();
+                format!("Incomplete:{reasons}")
             }
         );
         let row = |name: &str, value: u64, meaning: &str| {
@@ -133,7 +249,7 @@ impl RunReport {
             row(
                 "windows_published",
                 self.windows_published,
-                "windows the classifier formed",
+                "windows formed by the classifiers that ended the streams",
             ),
             row(
                 "predictions_received",
@@ -167,6 +283,26 @@ impl RunReport {
                 self.samples_missing,
                 "sequence gaps seen by the classifier",
             ),
+            row(
+                "samples_unheard",
+                self.samples_unheard,
+                "sent while no classifier was connected",
+            ),
+            row(
+                "samples_to_stopped_classifier",
+                self.samples_to_stopped_classifier,
+                "taken by a classifier that stopped before the end",
+            ),
+            row(
+                "predictions_from_stopped_classifiers",
+                self.predictions_from_stopped_classifiers,
+                "their windows published are not known",
+            ),
+            row(
+                "windows_before_recorder",
+                self.windows_before_recorder,
+                "published before this recorder started",
+            ),
         ]
         .into_iter()
         .filter(|r| !(sliding && contact_rows.contains(&r[0].as_str())))
@@ -178,6 +314,7 @@ impl RunReport {
                  there are no contacts to account for.\n"
             ));
         }
+        out.push_str(&self.runs_markdown());
         out.push_str("\n## Classification\n\n");
         out.push_str(&self.classification.to_markdown());
         if !self.modality_weights.is_empty() {
@@ -192,6 +329,63 @@ impl RunReport {
         let l = &self.latency_us;
         out.push_str("\n## Latency\n\n");
         out.push_str(&LatencySummary::markdown(&l.rows()));
+        out
+    }
+
+    /// The table of publisher runs, one row per stream.
+    fn runs_markdown(&self) -> String {
+        let mut out = String::from("\n### Publisher runs\n\n");
+        for run in &self.publisher_runs {
+            if let Some(after) = run.recorder_started_after_s {
+                out.push_str(&format!(
+                    "The recorder started {after:.3} s after publisher run {} began: windows published before are not in this report.\n\n",
+                    run.run
+                ));
+            }
+        }
+        let rows: Vec<Vec<String>> = self
+            .publisher_runs
+            .iter()
+            .flat_map(|run| {
+                run.streams.iter().map(|s| {
+                    let n = |v: u64| if s.ended { v.to_string() } else { "?".to_owned() };
+                    vec![
+                        run.run.to_string(),
+                        s.stream.to_string(),
+                        if s.ended { "yes" } else { "no" }.to_owned(),
+                        n(s.samples_sent),
+                        n(s.samples_received),
+                        n(s.samples_unheard),
+                        n(s.samples_to_stopped_classifier),
+                        n(s.samples_missing),
+                        n(s.windows_published),
+                        format!(
+                            "{} ({})",
+                            s.predictions_received, s.predictions_from_stopped_classifiers
+                        ),
+                        n(s.windows_before_recorder),
+                        n(s.lost),
+                    ]
+                })
+            })
+            .collect();
+        out.push_str(&markdown_table(
+            &[
+                "publisher run",
+                "stream",
+                "ended",
+                "sent",
+                "received",
+                "unheard",
+                "to a stopped classifier",
+                "missing",
+                "windows published",
+                "predictions received (from stopped classifiers)",
+                "before recorder",
+                "lost",
+            ],
+            &rows,
+        ));
         out
     }
 

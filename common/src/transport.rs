@@ -472,8 +472,9 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
     }
 
     /// Sends one message, written straight into shared memory, without waking the reader:
-    /// call [`TopicWriter::notify`] after a burst.
-    pub fn send(&self, message: M) -> Result<(), TransportError> {
+    /// call [`TopicWriter::notify`] after a burst. Returns how many readers it reached (0: no
+    /// reader is connected, and the message is gone).
+    pub fn send(&self, message: M) -> Result<usize, TransportError> {
         let sample = self.messages.loan_uninit().map_err(|e| {
             TransportError::new(
                 format!("could not loan a message of {:?}", self.services.topic.name),
@@ -488,8 +489,28 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
                 ),
                 e,
             )
-        })?;
-        Ok(())
+        })
+    }
+
+    /// Sends like [`TopicWriter::send`], but a reader that died with its buffer full, which
+    /// blocks every send until the writer's bound, is removed through iceoryx2's dead-node
+    /// cleanup and the message sent again, so that a restarted reader can take over. Returns
+    /// the readers reached and the dead nodes removed; a live reader that stopped taking
+    /// messages is still an error.
+    pub fn send_past_dead_readers(&self, node: &Node<Ipc>, message: M) -> Result<(usize, u64), TransportError>
+    where
+        M: Copy,
+    {
+        match self.send(message) {
+            Ok(reached) => Ok((reached, 0)),
+            Err(e) => {
+                let cleaned = node.try_cleanup_dead_nodes().cleanups;
+                if cleaned == 0 {
+                    return Err(e);
+                }
+                Ok((self.send(message)?, cleaned))
+            }
+        }
     }
 
     /// Wakes the readers.
@@ -586,6 +607,7 @@ mod tests {
             sequence,
             sensor_time_ns: 0,
             publish_time_ns: 0,
+            publisher_run: crate::messages::RunId(1),
             stream_id: 0,
             channel_count: 6,
             values: [0.0; crate::messages::MAX_CHANNELS],
@@ -708,19 +730,23 @@ mod tests {
         let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
         let writer = services.writer(Duration::from_secs(5)).unwrap();
         assert!(services.writer(Duration::from_millis(50)).is_err());
+        // Before any reader exists a message reaches nobody, and the writer says so.
+        assert_eq!(writer.send(sample(0)).unwrap(), 0);
         let reader = reader_thread(config.clone(), 3000);
         writer
             .wait_for_readers(&node, 1, Some(Duration::from_secs(10)))
             .unwrap();
         // Three buffers' worth: the writer has to wait for the reader, and nothing is dropped.
         for i in 0..3000 {
-            writer.send(sample(i)).unwrap();
+            assert_eq!(writer.send(sample(i)).unwrap(), 1);
             writer.notify().unwrap();
         }
         let end = EndOfStream {
             samples_sent: 3000,
+            samples_unheard: 0,
             contacts_announced: 0,
             publish_time_ns: 0,
+            publisher_run: crate::messages::RunId(1),
             stream_id: 0,
             stream_count: 1,
         };

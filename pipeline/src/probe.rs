@@ -5,7 +5,7 @@
 use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
-use common::messages::{EndOfStream, GroundTruth, MAX_CHANNELS, SensorSample};
+use common::messages::{EndOfStream, GroundTruth, MAX_CHANNELS, RunId, SensorSample};
 use common::metrics::{LatencySummary, latency_histogram};
 use common::transport::{self, SENSOR_TOPIC, SensorServices};
 use iceoryx2::prelude::*;
@@ -26,28 +26,34 @@ pub fn send(prefix: &str, rate_hz: f64, count: u64) -> Result<(), String> {
     println!("ready");
     let period = Duration::from_secs_f64(1.0 / rate_hz);
     let started = Instant::now();
+    let run = RunId::now();
+    let mut unheard = 0;
     for sequence in 0..count {
         if let Some(wait) = (period * sequence as u32).checked_sub(started.elapsed()) {
             std::thread::sleep(wait);
         }
-        writer
+        let reached = writer
             .send(SensorSample {
                 sequence,
                 sensor_time_ns: 0,
                 publish_time_ns: monotonic_ns(),
+                publisher_run: run,
                 stream_id: 0,
                 channel_count: 6,
                 values: [0.0; MAX_CHANNELS],
                 evaluation_truth: GroundTruth::UNKNOWN,
             })
             .map_err(failure)?;
+        unheard += u64::from(reached == 0);
         writer.notify().map_err(failure)?;
     }
     writer
         .send_end(EndOfStream {
             samples_sent: count,
+            samples_unheard: unheard,
             contacts_announced: 0,
             publish_time_ns: monotonic_ns(),
+            publisher_run: run,
             stream_id: 0,
             stream_count: 1,
         })

@@ -111,6 +111,12 @@ fn run(args: Args) -> Result<(), String> {
     };
     let summary = replay(source.as_mut(), perturbation, &settings).map_err(|e| e.to_string())?;
     let seconds = summary.elapsed.as_secs_f64();
+    if summary.samples_unheard > 0 {
+        common::status!(
+            "publisher: warning: {} of the readings were sent while no classifier was connected",
+            summary.samples_unheard
+        );
+    }
     common::status!(
         "publisher: {}sent {} readings ({} ticks) and {} contacts in {seconds:.2} s ({:.0} readings/s)",
         if summary.interrupted { "interrupted; " } else { "" },

@@ -3,7 +3,7 @@
 use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
-use common::messages::{EndOfStream, SensorSample};
+use common::messages::{EndOfStream, RunId, SensorSample};
 use common::transport::{self, SENSOR_TOPIC, SensorServices, TransportError, WaitForReadersError};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -44,6 +44,8 @@ const MAX_SLEEP: Duration = Duration::from_millis(100);
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReplaySummary {
     pub samples_sent: u64,
+    /// Readings sent while no reader was connected (lost to every reader).
+    pub samples_unheard: u64,
     pub contacts_announced: u64,
     pub ticks: u64,
     pub elapsed: Duration,
@@ -111,6 +113,9 @@ pub fn replay(
     let mut in_stance = vec![false; streams];
     let mut contacts = vec![0u64; streams];
     let mut sent = vec![0u64; streams];
+    // Readings sent while no classifier was connected to receive them: the report names them.
+    let mut unheard = vec![0u64; streams];
+    let run = RunId::now();
     let mut sequence = 0u64;
     let mut interrupted = false;
     let max_ticks = settings.duration_s.map(|s| (s * source.sample_rate_hz()).ceil());
@@ -148,15 +153,25 @@ pub fn replay(
                 contacts[stream] += 1;
             }
             in_stance[stream] = stance;
-            writer.send(SensorSample {
+            let sample = SensorSample {
                 sequence,
                 sensor_time_ns,
                 publish_time_ns: monotonic_ns(),
+                publisher_run: run,
                 stream_id: stream as u32,
                 channel_count: channels as u32,
                 values: reading.values,
                 evaluation_truth: reading.truth,
-            })?;
+            };
+            // A classifier killed with its buffer full is removed and the replay goes on: the
+            // next classifier takes the streams over, and the report counts what went where.
+            let (reached, cleaned) = writer.send_past_dead_readers(&node, sample)?;
+            if cleaned > 0 {
+                common::status!(
+                    "publisher: a classifier died; removed {cleaned} dead node(s); the streams go on for the next one"
+                );
+            }
+            unheard[stream] += u64::from(reached == 0);
         }
         writer.notify()?;
         sequence += 1;
@@ -168,14 +183,17 @@ pub fn replay(
     for (stream, &contacts) in contacts.iter().enumerate() {
         writer.send_end(EndOfStream {
             samples_sent: sent[stream],
+            samples_unheard: unheard[stream],
             contacts_announced: contacts,
             publish_time_ns: monotonic_ns(),
+            publisher_run: run,
             stream_id: stream as u32,
             stream_count: streams as u32,
         })?;
     }
     Ok(ReplaySummary {
         samples_sent: sent.iter().sum(),
+        samples_unheard: unheard.iter().sum(),
         contacts_announced: contacts.iter().sum(),
         ticks: sequence,
         elapsed: started.elapsed(),

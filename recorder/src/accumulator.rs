@@ -6,10 +6,12 @@ use std::collections::HashMap;
 
 use common::dataset::Windowing;
 use common::engine::Engine;
-use common::messages::{GroundTruth, ModelId, Prediction, PredictionsEnd};
+use common::messages::{GroundTruth, ModelId, Prediction, PredictionsEnd, RunId};
 use common::metrics::{ClassificationReport, ConfusionMatrix, LatencySummary, latency_histogram};
-use common::run_report::{ContactAccount, LatencyReport, ModalityWeight, RunReport};
+use common::run_report::{ContactAccount, LatencyReport, ModalityWeight, RunReport, StreamAccount};
 use hdrhistogram::Histogram;
+
+use crate::publisher_runs::PublisherRuns;
 
 /// Why a prediction cannot be scored against this report.
 #[derive(Debug, thiserror::Error)]
@@ -34,11 +36,10 @@ pub struct RunAccumulator {
     confusion: ConfusionMatrix,
     received: u64,
     unscored: u64,
-    /// Windows per (stream, true contact).
-    contact_windows: HashMap<(u32, u32), u64>,
+    /// Windows per (publisher run, stream, true contact).
+    contact_windows: HashMap<(RunId, u32, u32), u64>,
     false_windows: u64,
-    ends: BTreeMap<u32, PredictionsEnd>,
-    stream_count: Option<u32>,
+    runs: PublisherRuns,
     windowing: Windowing,
     end_to_end: Histogram<u64>,
     transport: Histogram<u64>,
@@ -58,7 +59,9 @@ fn record(h: &mut Histogram<u64>, from_ns: u64, to_ns: u64) {
 }
 
 impl RunAccumulator {
-    pub fn new(model: ModelId, classes: Vec<String>, windowing: Windowing) -> Self {
+    /// `started`: when the recorder started (predictions of a run that began earlier may have
+    /// gone before it listened).
+    pub fn new(model: ModelId, classes: Vec<String>, windowing: Windowing, started: RunId) -> Self {
         Self {
             model,
             windowing,
@@ -68,8 +71,7 @@ impl RunAccumulator {
             unscored: 0,
             contact_windows: HashMap::new(),
             false_windows: 0,
-            ends: BTreeMap::new(),
-            stream_count: None,
+            runs: PublisherRuns::new(started),
             end_to_end: latency_histogram(),
             transport: latency_histogram(),
             wait: latency_histogram(),
@@ -116,6 +118,7 @@ impl RunAccumulator {
             });
         }
         self.received += 1;
+        self.runs.add(p);
         *self.engines.entry(p.engine).or_default() += 1;
         let truth = p.evaluation_truth;
         if truth.terrain == GroundTruth::NO_TERRAIN || usize::from(truth.terrain) >= self.classes.len() {
@@ -128,7 +131,7 @@ impl RunAccumulator {
         if truth.is_stance() {
             *self
                 .contact_windows
-                .entry((p.stream_id, truth.contact))
+                .entry((p.publisher_run, p.stream_id, truth.contact))
                 .or_default() += 1;
         } else {
             self.false_windows += 1;
@@ -149,15 +152,11 @@ impl RunAccumulator {
         Ok(())
     }
 
-    /// Records a stream's end; returns whether every stream of the run has ended.
+    /// Records a stream's end; returns whether every stream of the latest publisher run has
+    /// ended (the recorder's work is done).
     pub fn end(&mut self, end: PredictionsEnd) -> bool {
-        self.stream_count = Some(end.stream.stream_count);
-        self.ends.insert(end.stream.stream_id, end);
-        self.is_complete()
-    }
-
-    pub fn is_complete(&self) -> bool {
-        self.stream_count.is_some_and(|n| self.ends.len() >= n as usize)
+        self.runs.end(end);
+        self.runs.latest_run_ended()
     }
 
     fn engine_names(&self) -> String {
@@ -175,9 +174,11 @@ impl RunAccumulator {
     }
 
     pub fn report(&self) -> RunReport {
-        let sum = |f: fn(&PredictionsEnd) -> u64| self.ends.values().map(f).sum::<u64>();
-        let windows_expected = sum(|e| e.stream.contacts_announced);
-        let windows_published = sum(|e| e.windows_published);
+        let (publisher_runs, incomplete) = self.runs.accounts();
+        let streams = || publisher_runs.iter().flat_map(|r| &r.streams);
+        let sum = |f: fn(&StreamAccount) -> u64| streams().map(f).sum::<u64>();
+        let windows_expected = sum(|s| s.windows_expected);
+        let windows_published = sum(|s| s.windows_published);
         let found = self.contact_windows.len() as u64;
         let duplicate_windows = self.contact_windows.values().map(|n| n - 1).sum();
         let s = LatencySummary::from_nanos;
@@ -185,14 +186,15 @@ impl RunAccumulator {
             model: self.model.name().to_owned(),
             model_digest: format!("{:016x}", self.model.digest),
             engine: self.engine_names(),
-            complete: self.is_complete(),
-            streams: self.stream_count.unwrap_or(self.ends.len() as u32),
+            complete: incomplete.is_empty(),
+            incomplete,
+            streams: self.runs.stream_count(),
             windowing: self.windowing,
             classification: ClassificationReport::new(&self.classes, &self.confusion),
             windows_expected,
             windows_published,
             predictions_received: self.received,
-            lost: windows_published.saturating_sub(self.received),
+            lost: sum(|s| s.lost),
             unscored: self.unscored,
             contacts: ContactAccount {
                 found,
@@ -200,10 +202,14 @@ impl RunAccumulator {
                 false_windows: self.false_windows,
                 duplicate_windows,
             },
-            samples_sent: sum(|e| e.stream.samples_sent),
-            samples_received_by_classifier: sum(|e| e.samples_received),
-            samples_missing: sum(|e| e.samples_missing),
-            windows_discarded: sum(|e| e.windows_discarded),
+            samples_sent: sum(|s| s.samples_sent),
+            samples_received_by_classifier: sum(|s| s.samples_received),
+            samples_missing: sum(|s| s.samples_missing),
+            samples_unheard: sum(|s| s.samples_unheard),
+            samples_to_stopped_classifier: sum(|s| s.samples_to_stopped_classifier),
+            predictions_from_stopped_classifiers: sum(|s| s.predictions_from_stopped_classifiers),
+            windows_before_recorder: sum(|s| s.windows_before_recorder),
+            windows_discarded: sum(|s| s.windows_discarded),
             latency_us: LatencyReport {
                 end_to_end: s(&self.end_to_end),
                 transport: s(&self.transport),
@@ -220,6 +226,7 @@ impl RunAccumulator {
                     mean: sum / self.received.max(1) as f64,
                 })
                 .collect(),
+            publisher_runs,
         }
     }
 }
@@ -239,6 +246,8 @@ mod tests {
             inference_start_ns: 4_000,
             inference_end_ns: 1_004_000,
             publish_time_ns: 1_005_000,
+            publisher_run: RunId(1),
+            classifier_run: RunId(2),
             model,
             stream_id: stream,
             class,
@@ -255,11 +264,14 @@ mod tests {
         PredictionsEnd {
             stream: EndOfStream {
                 samples_sent: 1000,
+                samples_unheard: 0,
                 contacts_announced: contacts,
                 publish_time_ns: 0,
+                publisher_run: RunId(1),
                 stream_id: stream,
                 stream_count: 2,
             },
+            classifier_run: RunId(2),
             samples_received: 1000,
             samples_missing: 0,
             windows_published: windows,
@@ -270,7 +282,12 @@ mod tests {
     #[test]
     fn the_report_names_the_engines_its_predictions_came_from() {
         let model = ModelId::new("m", 9);
-        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()], Windowing::Contact);
+        let mut run = RunAccumulator::new(
+            model,
+            vec!["sand".into(), "tiles".into()],
+            Windowing::Contact,
+            RunId(0),
+        );
         assert_eq!(run.report().engine, "none");
         run.add(&prediction(0, 0, GroundTruth::stance(0, 1), model), 2_000_000)
             .unwrap();
@@ -292,8 +309,13 @@ mod tests {
     #[test]
     fn accounts_for_every_window_and_scores_against_the_truth() {
         let model = ModelId::new("m", 9);
-        let mut run = RunAccumulator::new(model, vec!["sand".into(), "tiles".into()], Windowing::Contact)
-            .with_modality_attention(vec!["force".into(), "torque".into()]);
+        let mut run = RunAccumulator::new(
+            model,
+            vec!["sand".into(), "tiles".into()],
+            Windowing::Contact,
+            RunId(0),
+        )
+        .with_modality_attention(vec!["force".into(), "torque".into()]);
         // Stream 0: contacts 1 and 2, contact 2 twice; stream 1: one false window.
         run.add(&prediction(0, 0, GroundTruth::stance(0, 1), model), 2_000_000)
             .unwrap();
@@ -306,7 +328,9 @@ mod tests {
         assert!(!run.end(end(0, 3, 3)));
         assert!(run.end(end(1, 1, 2)));
         let r = run.report();
-        assert!(r.complete);
+        // Stream 1 published two windows and one arrived.
+        assert!(!r.complete);
+        assert_eq!(r.incomplete, ["publisher run 1 stream 1: 1 windows lost"]);
         assert_eq!(r.classification.accuracy, Some(0.75));
         assert_eq!(r.classification.acc_min, Some(2.0 / 3.0));
         assert_eq!(r.classification.acc_min_class.as_deref(), Some("sand"));
@@ -369,6 +393,7 @@ mod tests {
             ModelId::new("m", 1),
             vec!["a".into(), "b".into()],
             Windowing::Contact,
+            RunId(0),
         )
         .report();
         let dir = std::path::Path::new("/nonexistent/run");
@@ -384,6 +409,7 @@ mod tests {
             model,
             vec!["sand".into(), "tiles".into()],
             Windowing::Sliding { hop: 10 },
+            RunId(0),
         );
         run.add(&prediction(0, 1, GroundTruth::stance(1, 0), model), 5)
             .unwrap();
@@ -409,6 +435,7 @@ mod tests {
             ModelId::new("m", 9),
             vec!["sand".into(), "tiles".into()],
             Windowing::Contact,
+            RunId(0),
         );
         let other = prediction(0, 0, GroundTruth::stance(0, 1), ModelId::new("m", 10));
         assert!(matches!(run.add(&other, 0), Err(ReportError::WrongModel { .. })));

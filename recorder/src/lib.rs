@@ -5,6 +5,8 @@
 //! - [`log`]: the append-only `predictions.jsonl`;
 //! - [`accumulator`]: the predictions counted and scored as they arrive, and the run report
 //!   (`common::run_report`: Acc, Acc_min, confusion, accounting, latency) made of them;
+//! - [`publisher_runs`]: the account of every publisher run and stream, and why a report is
+//!   incomplete;
 //! - [`run`]: the process around them.
 
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
@@ -13,4 +15,5 @@
 pub mod accumulator;
 pub mod cli;
 pub mod log;
+pub mod publisher_runs;
 pub mod run;

@@ -11,6 +11,11 @@ use serde::{Deserialize, Serialize};
 /// One line of the log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LoggedPrediction {
+    /// The publisher run of the window's readings ([`common::messages::RunId`]: its start on
+    /// the monotonic clock, in ns).
+    pub publisher_run: u64,
+    /// The classifier that formed the window (a restart changes it).
+    pub classifier_run: u64,
     pub stream: u32,
     pub window: u64,
     pub first_sample: u64,
@@ -36,6 +41,8 @@ impl LoggedPrediction {
         };
         let truth = p.evaluation_truth;
         Self {
+            publisher_run: p.publisher_run.0,
+            classifier_run: p.classifier_run.0,
             stream: p.stream_id,
             window: p.window_sequence,
             first_sample: p.first_sample_sequence,
@@ -137,7 +144,7 @@ impl PredictionLog {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use common::messages::{MAX_CLASSES, MAX_MODALITIES, ModelId};
+    use common::messages::{MAX_CLASSES, MAX_MODALITIES, ModelId, RunId};
 
     fn example() -> Prediction {
         let mut probabilities = [0.0; MAX_CLASSES];
@@ -152,6 +159,8 @@ mod tests {
             inference_start_ns: 3_000,
             inference_end_ns: 5_500,
             publish_time_ns: 6_000,
+            publisher_run: RunId(10),
+            classifier_run: RunId(20),
             model: ModelId::new("m", 1),
             stream_id: 2,
             class: 1,

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use common::clock::monotonic_ns;
+use common::messages::RunId;
 use common::model_file::{ModelFileError, read_metadata_and_id};
 use common::run_report::RunReport;
 use common::transport::{self, PREDICTION_TOPIC, PredictionServices, TransportError};
@@ -45,7 +46,12 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     std::fs::create_dir_all(&settings.out).map_err(io(&settings.out))?;
     let log_path = settings.out.join("predictions.jsonl");
     let mut log = PredictionLog::create(&log_path).map_err(io(&log_path))?;
-    let mut run = RunAccumulator::new(model_id, metadata.class_names.clone(), metadata.windowing);
+    let mut run = RunAccumulator::new(
+        model_id,
+        metadata.class_names.clone(),
+        metadata.windowing,
+        RunId::now(),
+    );
     if metadata.modality_attention {
         run = run.with_modality_attention(metadata.modalities.iter().map(|m| m.name.clone()).collect());
     }

@@ -23,8 +23,10 @@ pub const STEPS_PER_TRIAL: usize = 8;
 pub const WINDOW_LENGTH: usize = 662;
 pub const SAMPLE_RATE_HZ: f64 = 100.0;
 const TRIAL_COLUMN: usize = 3;
-const FORCE_COLUMNS: std::ops::Range<usize> = 4..16;
-const IMU_COLUMNS: std::ops::Range<usize> = 4..14;
+/// The force columns of a `raw` file.
+pub const FORCE_COLUMNS: std::ops::Range<usize> = 4..16;
+/// The IMU columns of an `imu` file.
+pub const IMU_COLUMNS: std::ops::Range<usize> = 4..14;
 pub const CHANNELS: usize = 22;
 
 pub fn info(dir: &Path) -> DatasetInfo {
@@ -105,8 +107,12 @@ pub fn read_qcat(dir: &Path) -> Result<PooledWindows, DataError> {
     })
 }
 
-/// The `columns` of every row of `path`, by trial (row-major per trial, in file order).
-fn read_trials(path: &Path, columns: std::ops::Range<usize>) -> Result<BTreeMap<i64, Vec<f32>>, DataError> {
+/// The `columns` of every row of `path` (one QCAT file: [`FORCE_COLUMNS`] of a `raw` file,
+/// [`IMU_COLUMNS`] of an `imu` one), by trial (row-major per trial, in file order).
+pub fn read_trials(
+    path: &Path,
+    columns: std::ops::Range<usize>,
+) -> Result<BTreeMap<i64, Vec<f32>>, DataError> {
     if !path.is_file() {
         return Err(file_error(
             path,

@@ -1,0 +1,238 @@
+//! One fuzz target per parser of untrusted input. Each must return an error, never panic,
+//! allocate by the input or let a non-finite value through: what it accepts is checked here.
+//!
+//! `cargo test -p fuzz --release` runs each for one second after its corpus; the campaign of
+//! one million inputs per target is
+//! `BOLERO_RANDOM_ITERATIONS=1000000 cargo test -p fuzz --release -- --test-threads 1`
+//! (docs/fuzzing.md).
+//!
+//! Targets that read several files take a tagged input: its first byte picks the file (modulo
+//! their number) that the rest of the input replaces; the other files are the seed's own.
+
+use std::path::{Path, PathBuf};
+
+use common::dataset::WindowSet;
+use fuzz::{fuzz, repository, scratch};
+use terrain_data::dataset_files::{LoadedDataset, load_dataset, write_dataset};
+use terrain_data::published::{borealtc, putany, qcat};
+use terrain_data::synthetic::SyntheticConfig;
+use terrain_inference::TerrainModel;
+
+fn read(path: &Path) -> Vec<u8> {
+    std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn write(path: &Path, bytes: &[u8]) {
+    std::fs::write(path, bytes).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+}
+
+fn fixture(path: &str) -> PathBuf {
+    repository().join("common/data/tests/fixtures").join(path)
+}
+
+/// The first `lines` lines of a text file (a seed small enough to parse a million times).
+fn head(path: &Path, lines: usize) -> Vec<u8> {
+    let text = String::from_utf8(read(path)).unwrap_or_default();
+    let mut out: String = text.lines().take(lines).collect::<Vec<_>>().join("\n");
+    out.push('\n');
+    out.into_bytes()
+}
+
+fn tagged(tag: u8, bytes: Vec<u8>) -> Vec<u8> {
+    let mut out = vec![tag];
+    out.extend(bytes);
+    out
+}
+
+/// Splits a tagged input into the file it names (of `count`) and that file's bytes.
+fn untag(input: &[u8], count: usize) -> (usize, &[u8]) {
+    match input.split_first() {
+        Some((&tag, rest)) => (usize::from(tag) % count, rest),
+        None => (0, input),
+    }
+}
+
+fn assert_finite(set: &WindowSet, what: &str) {
+    assert!(
+        set.windows.iter().all(|v| v.is_finite()),
+        "{what}: a non-finite value was let through"
+    );
+}
+
+fn assert_dataset_finite(data: &LoadedDataset) {
+    for (name, set) in [
+        ("train", &data.dataset.train),
+        ("validation", &data.dataset.validation),
+        ("test", &data.dataset.test),
+    ] {
+        assert_finite(set, name);
+    }
+    let stats = &data.normalisation;
+    assert!(
+        stats.mean.iter().chain(&stats.std).all(|v| v.is_finite()),
+        "non-finite statistics"
+    );
+}
+
+#[test]
+fn putany_pickle() {
+    let dir = fixture("putany");
+    let mut seeds: Vec<Vec<u8>> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "pkl"))
+        .map(|p| read(&p))
+        .collect();
+    seeds.sort();
+    let work = scratch("putany");
+    let path = work.join("input.pkl");
+    fuzz("putany_pickle", seeds, |input| {
+        write(&path, input);
+        if let Ok(data) = putany::read_putany(&path) {
+            assert_dataset_finite(&data);
+        }
+    });
+}
+
+/// A data set directory as `terrain synth` writes it (manifest.json and one npz per split),
+/// from a campaign small enough to read a million times.
+fn small_dataset(dir: &Path) -> Vec<PathBuf> {
+    let mut config = SyntheticConfig::with_seed(0);
+    config.walks_per_terrain = [3; 8];
+    config.walk_duration_s = (2.0, 2.0);
+    let windows = terrain_data::synthetic::synthetic_dataset(&config).unwrap();
+    write_dataset(&LoadedDataset::from_dataset(windows.dataset), dir).unwrap();
+    ["manifest.json", "train.npz", "validation.npz", "test.npz"]
+        .map(|f| dir.join(f))
+        .to_vec()
+}
+
+#[test]
+fn npz_and_manifest() {
+    let seed_dir = scratch("npz-seed");
+    let files = small_dataset(&seed_dir);
+    let originals: Vec<Vec<u8>> = files.iter().map(|f| read(f)).collect();
+    let seeds = originals
+        .iter()
+        .enumerate()
+        .map(|(i, bytes)| tagged(i as u8, bytes.clone()))
+        .collect();
+    let work = scratch("npz");
+    let spec = work.display().to_string();
+    fuzz("npz_and_manifest", seeds, |input| {
+        let (which, bytes) = untag(input, files.len());
+        for (i, (file, original)) in files.iter().zip(&originals).enumerate() {
+            let name = file.file_name().unwrap_or_default();
+            write(&work.join(name), if i == which { bytes } else { original });
+        }
+        if let Ok(data) = load_dataset(&spec) {
+            assert_dataset_finite(&data);
+        }
+    });
+}
+
+#[test]
+fn borealtc_csv() {
+    let class_dir = fixture("borealtc/ASPHALT");
+    // Two seconds of the IMU (50 Hz) and of the wheels (20 Hz): the same stretch of time.
+    let seeds = vec![
+        tagged(0, head(&class_dir.join("imu_00.csv"), 101)),
+        tagged(1, head(&class_dir.join("pro_00.csv"), 41)),
+    ];
+    let originals: Vec<Vec<u8>> = seeds.iter().map(|s| s[1..].to_vec()).collect();
+    let work = scratch("borealtc");
+    let names = ["imu_00.csv", "pro_00.csv"];
+    for (name, original) in names.iter().zip(&originals) {
+        write(&work.join(name), original);
+    }
+    assert!(
+        borealtc::read_run(&work, "00", 0, "asphalt").is_ok(),
+        "the seed must be a valid run"
+    );
+    fuzz("borealtc_csv", seeds, |input| {
+        let (which, bytes) = untag(input, names.len());
+        for (i, (name, original)) in names.iter().zip(&originals).enumerate() {
+            write(&work.join(name), if i == which { bytes } else { original });
+        }
+        if let Ok((run, rate)) = borealtc::read_run(&work, "00", 0, "asphalt") {
+            assert!(run.samples.iter().all(|v| v.is_finite()), "non-finite sample");
+            assert!(rate.is_finite() && rate > 0.0, "rate {rate}");
+        }
+    });
+}
+
+#[test]
+fn qcat_csv() {
+    let seeds = vec![
+        tagged(0, read(&fixture("qcat/0_1_legSensors_raw.csv"))),
+        tagged(1, read(&fixture("qcat/0_1_legSensors_imu.csv"))),
+    ];
+    let work = scratch("qcat");
+    let path = work.join("input.csv");
+    fuzz("qcat_csv", seeds, |input| {
+        let (which, bytes) = untag(input, 2);
+        write(&path, bytes);
+        let columns = if which == 0 {
+            qcat::FORCE_COLUMNS
+        } else {
+            qcat::IMU_COLUMNS
+        };
+        if let Ok(trials) = qcat::read_trials(&path, columns.clone()) {
+            for values in trials.values() {
+                assert!(values.iter().all(|v| v.is_finite()), "non-finite value");
+                assert_eq!(values.len() % columns.len(), 0, "a partial row");
+            }
+        }
+    });
+}
+
+/// Loads a model file and, if it loads, runs it on one window: a file that loads must also
+/// run (a DTW-KNN file with a zero normalisation std used to panic here).
+fn load_and_run(path: &Path) {
+    if let Ok(model) = TerrainModel::load(path, 1) {
+        let window = vec![0.5f32; model.input_len()];
+        if let Ok(inference) = model.infer(&window) {
+            assert!(
+                inference.probabilities.iter().all(|p| p.is_finite()),
+                "non-finite probabilities"
+            );
+        }
+    }
+}
+
+#[test]
+fn classical_model_file() {
+    let seeds: Vec<Vec<u8>> = fuzz::corpus("classical_model").iter().map(|p| read(p)).collect();
+    let work = scratch("classical");
+    let path = work.join("model.safetensors");
+    fuzz("classical_model", seeds, |input| {
+        write(&path, input);
+        load_and_run(&path);
+    });
+}
+
+#[test]
+fn onnx_model() {
+    let seeds = vec![read(&repository().join("models/haptr2-light.onnx"))];
+    let work = scratch("onnx");
+    let path = work.join("model.onnx");
+    fuzz("onnx_model", seeds, |input| {
+        write(&path, input);
+        load_and_run(&path);
+    });
+}
+
+#[test]
+fn launcher_toml() {
+    let seeds = vec![read(&repository().join("pipeline/example.toml"))];
+    let work = scratch("toml");
+    let path = work.join("run.toml");
+    fuzz("launcher_toml", seeds, |input| {
+        write(&path, input);
+        if let Ok(config) = pipeline::config::PipelineConfig::from_file(&path)
+            && config.publisher.replay.validate().is_ok()
+        {
+            let _ = config.commands();
+        }
+    });
+}

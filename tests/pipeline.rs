@@ -444,3 +444,37 @@ fn the_processes_do_not_outlive_a_killed_launcher() {
     }
     remove_run_files(&prefix);
 }
+
+/// The kill storm of `pipeline stress`, ten rounds: each SIGKILLs the publisher, the
+/// classifier, the recorder or the launcher at a random moment (start-up included), and checks
+/// the death named within 3 s, a non-zero exit, no process and no shared-memory file left, a
+/// whole predictions log and every prediction the recorder counted in it.
+#[test]
+fn ten_random_kills_are_each_named_and_leave_nothing_behind() {
+    let out = scratch("stress");
+    // The storm bounds each round itself (a run not ended 30 s after its kill counts as hung).
+    let storm = std::process::Command::new(e2e::binary("pipeline"))
+        .args([
+            "stress",
+            "--kills",
+            "10",
+            "--seed",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .current_dir(repository())
+        .output()
+        .unwrap();
+    let output = String::from_utf8_lossy(&storm.stdout);
+    assert!(
+        storm.status.success(),
+        "{output}\n{}",
+        String::from_utf8_lossy(&storm.stderr)
+    );
+    assert!(output.trim_end().ends_with("survived 10/10"), "{output}");
+    // Every kind of victim came up in the ten.
+    for victim in ["| publisher |", "| classifier |", "| recorder |", "| launcher |"] {
+        assert!(output.contains(victim), "{victim}: {output}");
+    }
+}

@@ -84,7 +84,11 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             status_every: (!status_every.is_zero()).then_some(status_every),
         })
     })();
-    let result = settings.and_then(|s| run(&s).map_err(|e| e.to_string()));
+    let result = settings.and_then(|s| {
+        let outcome = run(&s).map_err(|e| e.to_string());
+        transport::leave_prefix("classifier", &s.prefix);
+        outcome
+    });
     match result {
         Ok(summary) => {
             common::status!("{}", summary.to_markdown());

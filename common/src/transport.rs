@@ -147,41 +147,74 @@ pub fn create_node(name: &str, config: &Config) -> Result<(Node<Ipc>, u64), Tran
 /// Where iceoryx2 keeps a run's shared memory; its other files live under the config's root path.
 const SHARED_MEMORY_DIR: &str = "/dev/shm";
 
-/// Makes `config`'s prefix ready for a new run: refused while a node of exactly this prefix is
-/// alive (another run uses it), otherwise the resources of its dead nodes are removed through
-/// iceoryx2 and then the files they leave ([`remove_run_files`]). Another run whose prefix
-/// only starts with this one (`relpx_` and `relpx_a_`) is not touched. Returns the files
-/// removed.
-pub fn prepare_prefix(config: &Config) -> Result<Vec<std::path::PathBuf>, TransportError> {
+/// What [`clean_prefix`] found.
+enum PrefixState {
+    /// Live nodes use the prefix; nothing was touched.
+    Alive(usize),
+    /// No live node: the files removed.
+    Cleaned(Vec<std::path::PathBuf>),
+}
+
+/// With no live node of exactly this prefix, removes the resources of its dead nodes through
+/// iceoryx2 and then the files they leave ([`remove_run_files`]).
+fn clean_prefix(config: &Config) -> Result<PrefixState, TransportError> {
     let prefix = config.global.prefix.to_string();
     let mut alive = 0;
-    let mut cleanup_failure = None;
+    let mut dead = Vec::new();
     Node::<Ipc>::list(config, |state| {
         match state {
             NodeState::Alive(_) => alive += 1,
-            NodeState::Dead(view) => {
-                if let Err(e) = view.try_remove_stale_resources() {
-                    cleanup_failure = Some(format!("{e:?}"));
-                }
-            }
+            NodeState::Dead(view) => dead.push(view),
             NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
         }
         CallbackProgression::Continue
     })
     .map_err(|e| TransportError::new(format!("could not list the nodes of prefix {prefix:?}"), e))?;
     if alive > 0 {
-        return Err(TransportError::refused(format!(
-            "the iceoryx2 prefix {prefix:?} is in use by a live run ({alive} live node(s)); stop it, or give this run its own --prefix"
-        )));
+        return Ok(PrefixState::Alive(alive));
     }
-    if let Some(failure) = cleanup_failure {
-        return Err(TransportError::new(
-            format!("could not remove a dead node of prefix {prefix:?}"),
-            failure,
-        ));
+    for view in dead {
+        view.try_remove_stale_resources().map_err(|e| {
+            TransportError::new(format!("could not remove a dead node of prefix {prefix:?}"), e)
+        })?;
     }
     remove_run_files(config)
+        .map(PrefixState::Cleaned)
         .map_err(|e| TransportError::new(format!("could not remove the files of prefix {prefix:?}"), e))
+}
+
+/// Makes `config`'s prefix ready for a new run: refused while a node of exactly this prefix is
+/// alive (another run uses it), otherwise what crashed runs of it left is removed
+/// ([`clean_prefix`]). Another run whose prefix only starts with this one (`relpx_` and
+/// `relpx_a_`) is not touched. Returns the files removed.
+pub fn prepare_prefix(config: &Config) -> Result<Vec<std::path::PathBuf>, TransportError> {
+    match clean_prefix(config)? {
+        PrefixState::Cleaned(removed) => Ok(removed),
+        PrefixState::Alive(alive) => Err(TransportError::refused(format!(
+            "the iceoryx2 prefix {:?} is in use by a live run ({alive} live node(s)); stop it, or give this run its own --prefix",
+            config.global.prefix.to_string()
+        ))),
+    }
+}
+
+/// Called by each process of a run once its node is gone: the last one to stop removes the
+/// prefix's files (iceoryx2 leaves a management file even after a clean shutdown), so that a
+/// run whose launcher was killed leaves nothing in `/dev/shm` either. While another node of the
+/// prefix lives, nothing is touched. Returns the files removed.
+pub fn remove_run_files_if_last(config: &Config) -> Result<Vec<std::path::PathBuf>, TransportError> {
+    match clean_prefix(config)? {
+        PrefixState::Cleaned(removed) => Ok(removed),
+        PrefixState::Alive(_) => Ok(Vec::new()),
+    }
+}
+
+/// What a process of a run calls as it exits, once its node is gone
+/// ([`remove_run_files_if_last`]). A failure to clean up is reported on stderr and leaves the
+/// process's exit status alone: the launcher, or the next run of the prefix, removes the rest.
+pub fn leave_prefix(process: &str, prefix: &str) {
+    if let Err(e) = config(prefix).and_then(|c| remove_run_files_if_last(&c)) {
+        crate::status!("{process}: warning: {e}");
+    }
 }
 
 /// Whether `file_name` is a file iceoryx2 made for exactly `prefix`: the prefix, then a
@@ -199,13 +232,12 @@ fn is_file_of_prefix(file_name: &str, prefix: &str) -> bool {
     (hash || id) && token_end < rest.len()
 }
 
-/// Removes every file of the run with this prefix: the shared memory and the management file
-/// iceoryx2 leaves even after a clean shutdown, and whatever crashed processes left behind.
-/// Call it only once no process of the run is alive. Returns the files removed.
-pub fn remove_run_files(config: &Config) -> std::io::Result<Vec<std::path::PathBuf>> {
+/// Every file of the run with this prefix: the shared memory in `/dev/shm` and the
+/// management files under iceoryx2's root, including what crashed processes left behind.
+pub fn run_files(config: &Config) -> std::io::Result<Vec<std::path::PathBuf>> {
     let prefix = config.global.prefix.to_string();
     let root = std::path::PathBuf::from(config.global.root_path().to_string());
-    let mut removed = Vec::new();
+    let mut files = Vec::new();
     let mut pending = vec![std::path::PathBuf::from(SHARED_MEMORY_DIR), root];
     while let Some(dir) = pending.pop() {
         let entries = match std::fs::read_dir(&dir) {
@@ -216,18 +248,28 @@ pub fn remove_run_files(config: &Config) -> std::io::Result<Vec<std::path::PathB
         for entry in entries {
             let entry = entry?;
             let path = entry.path();
-            let is_run_file = is_file_of_prefix(&entry.file_name().to_string_lossy(), &prefix);
             if entry.file_type()?.is_dir() {
                 if dir != std::path::Path::new(SHARED_MEMORY_DIR) {
                     pending.push(path);
                 }
-            } else if is_run_file {
-                match std::fs::remove_file(&path) {
-                    Ok(()) => removed.push(path),
-                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                    Err(e) => return Err(e),
-                }
+            } else if is_file_of_prefix(&entry.file_name().to_string_lossy(), &prefix) {
+                files.push(path);
             }
+        }
+    }
+    Ok(files)
+}
+
+/// Removes every file of the run with this prefix ([`run_files`]): iceoryx2 leaves its
+/// management files even after a clean shutdown. Call it only once no process of the run is
+/// alive. Returns the files removed.
+pub fn remove_run_files(config: &Config) -> std::io::Result<Vec<std::path::PathBuf>> {
+    let mut removed = Vec::new();
+    for path in run_files(config)? {
+        match std::fs::remove_file(&path) {
+            Ok(()) => removed.push(path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e),
         }
     }
     Ok(removed)

@@ -5,7 +5,9 @@
 //! - [`supervisor`]: start in order (readers first), wait for readiness, supervise, stop,
 //!   remove the run's files, read the report;
 //! - [`probe`]: a bare iceoryx2 hop between two processes, the yardstick of the overhead;
-//! - [`mod@bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference.
+//! - [`mod@bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference;
+//! - [`mod@stress`]: the kill storm, a random process of a run SIGKILLed at a random moment and
+//!   what it left checked.
 
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
@@ -13,4 +15,5 @@
 pub mod bench;
 pub mod config;
 pub mod probe;
+pub mod stress;
 pub mod supervisor;

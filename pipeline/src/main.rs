@@ -8,6 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use common::transport;
 use pipeline::config::{PipelineConfig, RunArgs};
+use pipeline::stress::StressSettings;
 use pipeline::supervisor::{RunOutcome, run_pipeline};
 use pipeline::{bench, probe};
 
@@ -39,6 +40,22 @@ enum Commands {
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
         #[arg(long, default_value_os_t = bench::default_out())]
+        out: PathBuf,
+    },
+    /// A kill storm: runs with one process (or the launcher) SIGKILLed at a random moment
+    /// each, and what each left checked; prints a table and `survived N/N`.
+    Stress {
+        #[arg(long, default_value_t = 10)]
+        kills: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Seconds of replay per run.
+        #[arg(long, default_value_t = 8.0)]
+        duration: f64,
+        /// Replay speed (times real time).
+        #[arg(long, default_value_t = 4.0)]
+        speed: f64,
+        #[arg(long, default_value = "runs/stress")]
         out: PathBuf,
     },
     /// One side of the bare iceoryx2 probe (used by `bench`).
@@ -86,6 +103,16 @@ fn launch(config: PipelineConfig) -> Result<(), String> {
     Ok(())
 }
 
+/// The storm fails (exit status 1) unless every round survived.
+fn stress(settings: &StressSettings) -> Result<(), String> {
+    let rounds = pipeline::stress::stress(settings)?;
+    let failed = rounds.iter().filter(|r| !r.survived()).count();
+    if failed > 0 {
+        return Err(format!("{failed} of {} rounds did not survive", rounds.len()));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     common::panic::abort_on_panic();
     let mut args = std::env::args_os();
@@ -118,6 +145,19 @@ fn main() -> ExitCode {
             out,
         } => bench::bench(&model, engine, seconds, &out).map(|report| {
             println!("{}", report.to_markdown());
+        }),
+        Commands::Stress {
+            kills,
+            seed,
+            duration,
+            speed,
+            out,
+        } => stress(&StressSettings {
+            kills,
+            seed,
+            duration_s: duration,
+            speed,
+            out,
         }),
         Commands::ProbeSend { prefix, rate, count } => probe::send(&prefix, rate, count),
         Commands::ProbeReceive { prefix } => probe::receive(&prefix).map(|summary| {

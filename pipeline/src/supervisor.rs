@@ -76,6 +76,14 @@ pub fn describe_exit(status: ExitStatus) -> String {
     format!("killed by signal {signal}{name}")
 }
 
+/// Names a process that died, on stderr at once (stopping the others takes up to their
+/// grace), and returns the same words for the run's error.
+fn announce_death(name: &str, pid: u32, status: ExitStatus, when: &str) -> String {
+    let message = format!("{name} (pid {pid}) {} {when}", describe_exit(status));
+    eprintln!("pipeline: {message}; stopping the others");
+    message
+}
+
 enum Event {
     Ready(&'static str),
     /// A `summary {json}` line a process printed when it stopped.
@@ -198,19 +206,21 @@ impl Run {
             }
             // Any process of the run, not only this one: a classifier that dies while the
             // publisher waits for it would otherwise be blamed on the publisher's timeout.
-            if let Some((dead, status)) = self
+            if let Some((dead, pid, status)) = self
                 .processes
                 .iter_mut()
-                .find_map(|p| p.poll().map(|status| (p.name, status)))
+                .find_map(|p| p.poll().map(|status| (p.name, p.child.id(), status)))
             {
                 let when = if dead == name {
                     "during start-up".to_owned()
                 } else {
                     format!("while the {name} was starting")
                 };
-                return Err(LaunchError::Start(format!(
-                    "{dead} {} {when} (its message is above)",
-                    describe_exit(status)
+                return Err(LaunchError::Start(announce_death(
+                    dead,
+                    pid,
+                    status,
+                    &format!("{when} (its message is above)"),
                 )));
             }
             if started.elapsed() > ready_timeout {
@@ -315,11 +325,11 @@ fn supervise(
             if let Some(status) = p.poll() {
                 let expected_end = status.success() && (p.name == "publisher" || p.name == "recorder");
                 if !expected_end {
-                    return Err(LaunchError::Died(format!(
-                        "{} (pid {}) {}; stopping the others",
+                    return Err(LaunchError::Died(announce_death(
                         p.name,
                         p.child.id(),
-                        describe_exit(status)
+                        status,
+                        "while streaming",
                     )));
                 }
             }
@@ -372,9 +382,10 @@ mod tests {
         run.stop_all();
         std::fs::remove_file(&script).unwrap();
         // Named when it died, not blamed on the publisher when its start-up time ran out.
-        assert_eq!(
-            err,
-            "classifier exited with status 3 while the publisher was starting (its message is above)"
+        assert!(err.starts_with("classifier (pid "), "{err}");
+        assert!(
+            err.ends_with(") exited with status 3 while the publisher was starting (its message is above)"),
+            "{err}"
         );
     }
 }

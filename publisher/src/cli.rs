@@ -109,7 +109,9 @@ fn run(args: Args) -> Result<(), String> {
         duration_s: options.duration,
         progress: args.progress || std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
-    let summary = replay(source.as_mut(), perturbation, &settings).map_err(|e| e.to_string())?;
+    let summary = replay(source.as_mut(), perturbation, &settings).map_err(|e| e.to_string());
+    transport::leave_prefix("publisher", &settings.prefix);
+    let summary = summary?;
     let seconds = summary.elapsed.as_secs_f64();
     if summary.samples_unheard > 0 {
         common::status!(

@@ -33,7 +33,9 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         model: args.model,
         out: args.out,
     };
-    match run(&settings) {
+    let outcome = run(&settings);
+    transport::leave_prefix("recorder", &settings.prefix);
+    match outcome {
         Ok(report) => {
             common::status!(
                 "recorder: {} predictions; report in {}",

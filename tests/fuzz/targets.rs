@@ -12,7 +12,7 @@
 use std::path::{Path, PathBuf};
 
 use common::dataset::WindowSet;
-use fuzz::{fuzz, repository, scratch};
+use fuzz::{Scratch, fuzz, repository};
 use terrain_data::dataset_files::{LoadedDataset, load_dataset, write_dataset};
 use terrain_data::published::{borealtc, putany, qcat};
 use terrain_data::synthetic::SyntheticConfig;
@@ -84,7 +84,7 @@ fn putany_pickle() {
         .map(|p| read(&p))
         .collect();
     seeds.sort();
-    let work = scratch("putany");
+    let work = Scratch::new("putany");
     let path = work.join("input.pkl");
     fuzz("putany_pickle", seeds, |input| {
         write(&path, input);
@@ -109,7 +109,7 @@ fn small_dataset(dir: &Path) -> Vec<PathBuf> {
 
 #[test]
 fn npz_and_manifest() {
-    let seed_dir = scratch("npz-seed");
+    let seed_dir = Scratch::new("npz-seed");
     let files = small_dataset(&seed_dir);
     let originals: Vec<Vec<u8>> = files.iter().map(|f| read(f)).collect();
     let seeds = originals
@@ -117,7 +117,7 @@ fn npz_and_manifest() {
         .enumerate()
         .map(|(i, bytes)| tagged(i as u8, bytes.clone()))
         .collect();
-    let work = scratch("npz");
+    let work = Scratch::new("npz");
     let spec = work.display().to_string();
     fuzz("npz_and_manifest", seeds, |input| {
         let (which, bytes) = untag(input, files.len());
@@ -140,7 +140,7 @@ fn borealtc_csv() {
         tagged(1, head(&class_dir.join("pro_00.csv"), 41)),
     ];
     let originals: Vec<Vec<u8>> = seeds.iter().map(|s| s[1..].to_vec()).collect();
-    let work = scratch("borealtc");
+    let work = Scratch::new("borealtc");
     let names = ["imu_00.csv", "pro_00.csv"];
     for (name, original) in names.iter().zip(&originals) {
         write(&work.join(name), original);
@@ -167,7 +167,7 @@ fn qcat_csv() {
         tagged(0, read(&fixture("qcat/0_1_legSensors_raw.csv"))),
         tagged(1, read(&fixture("qcat/0_1_legSensors_imu.csv"))),
     ];
-    let work = scratch("qcat");
+    let work = Scratch::new("qcat");
     let path = work.join("input.csv");
     fuzz("qcat_csv", seeds, |input| {
         let (which, bytes) = untag(input, 2);
@@ -203,7 +203,7 @@ fn load_and_run(path: &Path) {
 #[test]
 fn classical_model_file() {
     let seeds: Vec<Vec<u8>> = fuzz::corpus("classical_model").iter().map(|p| read(p)).collect();
-    let work = scratch("classical");
+    let work = Scratch::new("classical");
     let path = work.join("model.safetensors");
     fuzz("classical_model", seeds, |input| {
         write(&path, input);
@@ -214,7 +214,7 @@ fn classical_model_file() {
 #[test]
 fn onnx_model() {
     let seeds = vec![read(&repository().join("models/haptr2-light.onnx"))];
-    let work = scratch("onnx");
+    let work = Scratch::new("onnx");
     let path = work.join("model.onnx");
     fuzz("onnx_model", seeds, |input| {
         write(&path, input);
@@ -225,7 +225,7 @@ fn onnx_model() {
 #[test]
 fn launcher_toml() {
     let seeds = vec![read(&repository().join("pipeline/example.toml"))];
-    let work = scratch("toml");
+    let work = Scratch::new("toml");
     let path = work.join("run.toml");
     fuzz("launcher_toml", seeds, |input| {
         write(&path, input);

@@ -239,14 +239,40 @@ pub fn fuzz(target: &str, seeds: Vec<Vec<u8>>, run: impl Fn(&[u8]) + std::panic:
     );
 }
 
-/// A scratch directory of this process for `target`'s files.
-pub fn scratch(target: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("terrain-fuzz-{target}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    if let Err(e) = std::fs::create_dir_all(&dir) {
-        panic!("{}: {e}", dir.display());
+/// A scratch directory of this process for `target`'s files, removed when dropped. It is in
+/// memory (`/dev/shm`) where the machine has it: a target rewrites its files for every input,
+/// and on a disk the writeback, not the parser, would set the pace.
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    pub fn new(target: &str) -> Self {
+        let memory = Path::new("/dev/shm");
+        let base = if memory.is_dir() {
+            memory.to_owned()
+        } else {
+            std::env::temp_dir()
+        };
+        let dir = base.join(format!("terrain-fuzz-{target}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        if let Err(e) = std::fs::create_dir_all(&dir) {
+            panic!("{}: {e}", dir.display());
+        }
+        Self(dir)
     }
-    dir
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 /// The repository's root (the fixtures and model files are found from it).

@@ -1,0 +1,390 @@
+//! `pipeline stress --kills N`: a kill storm. Each round starts a run of this launcher with a
+//! prefix of its own, SIGKILLs one of its processes (publisher, classifier, recorder, or the
+//! launcher itself) at a random moment, start-up included, and checks what a robot needs after
+//! a crash: the death named within [`NAMED_WITHIN`] (for the launcher: every process of the run
+//! gone within it), a non-zero exit, no process of the run left, no shared-memory file of its
+//! prefix left, every line of the predictions log whole JSON, and every prediction the
+//! recorder counted in its log.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::random::Noise;
+use common::transport::{self, PREFIX_ENV};
+
+use crate::supervisor::{describe_exit, launcher_executable};
+
+/// How soon a death must be named.
+pub const NAMED_WITHIN: Duration = Duration::from_secs(3);
+/// A run that has not ended this long after the kill counts as hung.
+const HUNG_AFTER: Duration = Duration::from_secs(30);
+
+#[derive(Debug, Clone)]
+pub struct StressSettings {
+    pub kills: usize,
+    pub seed: u64,
+    /// Seconds of replay per run (at `speed` times real time).
+    pub duration_s: f64,
+    pub speed: f64,
+    /// Each round's report directory goes under it.
+    pub out: PathBuf,
+}
+
+/// Whom a round kills.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Victim {
+    Publisher,
+    Classifier,
+    Recorder,
+    Launcher,
+}
+
+impl Victim {
+    const ALL: [Victim; 4] = [Self::Publisher, Self::Classifier, Self::Recorder, Self::Launcher];
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::Publisher => "publisher",
+            Self::Classifier => "classifier",
+            Self::Recorder => "recorder",
+            Self::Launcher => "launcher",
+        }
+    }
+}
+
+/// What one round saw.
+#[derive(Debug, Clone)]
+pub struct Round {
+    pub victim: Victim,
+    /// When the kill was sent, from the launcher's start.
+    pub killed_at: Duration,
+    /// Kill -> the launcher named the death (for the launcher: its processes were all gone).
+    pub named_after: Option<Duration>,
+    pub exit: String,
+    pub exit_nonzero: bool,
+    pub processes_left: usize,
+    pub files_left: usize,
+    pub log_lines: usize,
+    pub torn_lines: usize,
+    /// The report's `predictions_received`, when the recorder lived to write it.
+    pub reported: Option<u64>,
+}
+
+impl Round {
+    pub fn survived(&self) -> bool {
+        self.named_after.is_some_and(|t| t <= NAMED_WITHIN)
+            && self.exit_nonzero
+            && self.processes_left == 0
+            && self.files_left == 0
+            && self.torn_lines == 0
+            && self.reported.is_none_or(|n| n == self.log_lines as u64)
+    }
+}
+
+/// The launcher's stderr lines as they came, with when.
+type Lines = Arc<Mutex<Vec<(Instant, String)>>>;
+
+fn read_lines(child: &mut Child) -> Result<Lines, String> {
+    let stderr = child.stderr.take().ok_or("the launcher's stderr is not piped")?;
+    let lines: Lines = Arc::default();
+    let sink = Arc::clone(&lines);
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if let Ok(mut lines) = sink.lock() {
+                lines.push((Instant::now(), line));
+            }
+        }
+    });
+    Ok(lines)
+}
+
+fn find_line(lines: &Lines, what: impl Fn(&str) -> bool) -> Option<(Instant, String)> {
+    lines.lock().ok()?.iter().find(|(_, l)| what(l)).cloned()
+}
+
+/// The pid the launcher gave when it started `name` (`pipeline: started NAME (pid N)`).
+fn started_pid(lines: &Lines, name: &str) -> Option<i32> {
+    let needle = format!("pipeline: started {name} (pid ");
+    let (_, line) = find_line(lines, |l| l.starts_with(&needle))?;
+    line[needle.len()..].trim_end_matches(')').parse().ok()
+}
+
+/// Live processes whose environment names the run's prefix (the launcher's children; a
+/// zombie's environment reads empty).
+fn processes_of(prefix: &str) -> Vec<u32> {
+    let needle = format!("{PREFIX_ENV}={prefix}");
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(Result::ok)
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/environ"))
+                .is_ok_and(|env| env.split(|&b| b == 0).any(|var| var == needle.as_bytes()))
+        })
+        .collect()
+}
+
+fn kill(pid: i32) {
+    if let Some(pid) = rustix::process::Pid::from_raw(pid) {
+        // The process may be gone already: then there is nothing to kill.
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::KILL);
+    }
+}
+
+/// Lines of the log, and how many of them are not whole JSON.
+fn check_log(path: &Path) -> (usize, usize) {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines = text.lines().count();
+    let torn = text
+        .lines()
+        .filter(|l| serde_json::from_str::<serde_json::Value>(l).is_err())
+        .count();
+    (
+        lines,
+        torn + usize::from(!text.is_empty() && !text.ends_with('\n')),
+    )
+}
+
+/// Whether `pid` is a live process of the run (not one that ended, nor a stranger that got
+/// its pid since).
+fn is_of_run(pid: i32, prefix: &str) -> bool {
+    u32::try_from(pid).is_ok_and(|pid| processes_of(prefix).contains(&pid))
+}
+
+/// One round: a run, one kill at `at` after its start, the checks; `None` when the victim had
+/// already ended at that moment (the publisher at the end of its replay).
+fn round(
+    settings: &StressSettings,
+    index: usize,
+    victim: Victim,
+    at: Duration,
+) -> Result<Option<Round>, String> {
+    let prefix = format!("trnstress{}_{index}_", std::process::id());
+    let out = settings.out.join(format!("round-{index}"));
+    let _ = std::fs::remove_dir_all(&out);
+    let started = Instant::now();
+    let mut launcher = Command::new(launcher_executable().map_err(|e| e.to_string())?)
+        .args(["run", "--split", "test", "--prefix", &prefix])
+        .arg(format!("--duration={}", settings.duration_s))
+        .arg(format!("--speed={}", settings.speed))
+        .arg("--out")
+        .arg(&out)
+        .env(PREFIX_ENV, &prefix)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start the launcher: {e}"))?;
+    let lines = read_lines(&mut launcher)?;
+    // The moment, or the victim's start if it comes later (a kill during start-up).
+    let pid = loop {
+        let pid = match victim {
+            Victim::Launcher => launcher.id() as i32,
+            other => started_pid(&lines, other.name()).unwrap_or(0),
+        };
+        if pid != 0 && started.elapsed() >= at {
+            break Some(pid);
+        }
+        if launcher.try_wait().ok().flatten().is_some() || started.elapsed() > HUNG_AFTER {
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let alive = pid.is_some_and(|pid| victim == Victim::Launcher || is_of_run(pid, &prefix));
+    let (Some(pid), true) = (pid, alive) else {
+        // A miss: let the run end by itself, then leave nothing behind.
+        let _ = launcher.wait();
+        let config = transport::config(&prefix).map_err(|e| e.to_string())?;
+        transport::remove_run_files(&config).map_err(|e| e.to_string())?;
+        return Ok(None);
+    };
+    kill(pid);
+    let killed = Instant::now();
+    let killed_at = killed - started;
+    let named = format!("{} (pid {pid}) killed by signal 9", victim.name());
+    let mut named_after = None;
+    let exit = loop {
+        if named_after.is_none() {
+            named_after = match victim {
+                Victim::Launcher => processes_of(&prefix).is_empty().then(|| killed.elapsed()),
+                _ => find_line(&lines, |l| l.contains(&named)).map(|(t, _)| t - killed),
+            };
+        }
+        if let Some(status) = launcher.try_wait().map_err(|e| e.to_string())?
+            && (named_after.is_some() || killed.elapsed() > HUNG_AFTER)
+        {
+            break status;
+        }
+        if killed.elapsed() > HUNG_AFTER {
+            let _ = launcher.kill();
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    // What the run left: processes (after their own grace to stop) and files.
+    let deadline = Instant::now() + NAMED_WITHIN;
+    while !processes_of(&prefix).is_empty() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let left = processes_of(&prefix);
+    for &pid in &left {
+        kill(pid as i32);
+    }
+    let config = transport::config(&prefix).map_err(|e| e.to_string())?;
+    let files = transport::run_files(&config).map_err(|e| e.to_string())?;
+    // A round leaves nothing behind for the next one, whatever it found.
+    transport::remove_run_files(&config).map_err(|e| e.to_string())?;
+    let (log_lines, torn_lines) = check_log(&out.join("predictions.jsonl"));
+    let reported = std::fs::read_to_string(out.join("report.json"))
+        .ok()
+        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+        .and_then(|report| report["predictions_received"].as_u64());
+    Ok(Some(Round {
+        victim,
+        killed_at,
+        named_after,
+        exit: describe_exit(exit),
+        exit_nonzero: !exit.success(),
+        processes_left: left.len(),
+        files_left: files.len(),
+        log_lines,
+        torn_lines,
+        reported,
+    }))
+}
+
+/// The storm: `settings.kills` rounds, one table row each as it ends.
+pub fn stress(settings: &StressSettings) -> Result<Vec<Round>, String> {
+    let mut noise = Noise::new(settings.seed, 0);
+    // A run lasts about a second of start-up and its replay; the kills spread over that.
+    let span_s = 1.0 + settings.duration_s / settings.speed;
+    println!(
+        "pipeline stress: {} kills, seed {}, runs of {} s at speed {} (kills within {span_s:.1} s of a run's start)\n",
+        settings.kills, settings.seed, settings.duration_s, settings.speed
+    );
+    println!(
+        "| round | victim | killed at s | named after s | exit | processes left | files left | log lines | torn | reported | survived |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let mut rounds = Vec::new();
+    for index in 0..settings.kills {
+        let victim = Victim::ALL[((noise.unit() * 4.0) as usize).min(3)];
+        let mut at = Duration::from_secs_f64(noise.uniform(0.0, span_s));
+        // A victim that had ended by then is tried again earlier in a new run.
+        let r = loop {
+            if let Some(r) = round(settings, index, victim, at)? {
+                break r;
+            }
+            at /= 2;
+        };
+        println!(
+            "| {index} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.victim.name(),
+            r.killed_at.as_secs_f64(),
+            r.named_after
+                .map_or("never".to_owned(), |t| format!("{:.3}", t.as_secs_f64())),
+            r.exit,
+            r.processes_left,
+            r.files_left,
+            r.log_lines,
+            r.torn_lines,
+            r.reported.map_or("-".to_owned(), |n| n.to_string()),
+            if r.survived() { "yes" } else { "NO" }
+        );
+        rounds.push(r);
+    }
+    let survived = rounds.iter().filter(|r| r.survived()).count();
+    println!("\nsurvived {survived}/{}", rounds.len());
+    Ok(rounds)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn round() -> Round {
+        Round {
+            victim: Victim::Classifier,
+            killed_at: Duration::from_millis(700),
+            named_after: Some(Duration::from_millis(20)),
+            exit: "exited with status 1".into(),
+            exit_nonzero: true,
+            processes_left: 0,
+            files_left: 0,
+            log_lines: 12,
+            torn_lines: 0,
+            reported: Some(12),
+        }
+    }
+
+    #[test]
+    fn a_round_survives_only_when_every_check_holds() {
+        assert!(round().survived());
+        assert!(
+            Round {
+                reported: None,
+                ..round()
+            }
+            .survived()
+        );
+        for failed in [
+            Round {
+                named_after: None,
+                ..round()
+            },
+            Round {
+                named_after: Some(Duration::from_millis(3001)),
+                ..round()
+            },
+            Round {
+                exit_nonzero: false,
+                ..round()
+            },
+            Round {
+                processes_left: 1,
+                ..round()
+            },
+            Round {
+                files_left: 1,
+                ..round()
+            },
+            Round {
+                torn_lines: 1,
+                ..round()
+            },
+            Round {
+                reported: Some(13),
+                ..round()
+            },
+        ] {
+            assert!(!failed.survived(), "{failed:?}");
+        }
+    }
+
+    #[test]
+    fn the_log_check_counts_torn_and_unterminated_lines() {
+        let dir = std::env::temp_dir().join(format!("stress-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("predictions.jsonl");
+        std::fs::write(&path, "{\"a\":1}\n{\"a\":2}\n").unwrap();
+        assert_eq!(check_log(&path), (2, 0));
+        std::fs::write(&path, "{\"a\":1}\n{\"a\":").unwrap();
+        assert_eq!(check_log(&path), (2, 2));
+        assert_eq!(check_log(&dir.join("missing.jsonl")), (0, 0));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn pids_are_read_from_the_launchers_start_lines() {
+        let lines: Lines = Arc::default();
+        lines.lock().unwrap().extend([
+            (Instant::now(), "pipeline: started recorder (pid 41)".to_owned()),
+            (Instant::now(), "pipeline: started classifier (pid 42)".to_owned()),
+        ]);
+        assert_eq!(started_pid(&lines, "classifier"), Some(42));
+        assert_eq!(started_pid(&lines, "publisher"), None);
+    }
+}

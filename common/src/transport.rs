@@ -131,6 +131,18 @@ pub fn quiet_iceoryx2_log() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
+/// Installs iceoryx2's handler of SIGINT and SIGTERM now; call it first thing in a process.
+/// iceoryx2 installs it lazily, at a node's first wait, so a termination request that came
+/// while the process was starting (the launcher killed, its parent-death SIGTERM arriving
+/// during a node's creation) took the default action and left the node's files behind. Caught
+/// from the start, the request is seen by that first wait and the process stops cleanly,
+/// removing what it created.
+pub fn handle_termination_requests() {
+    // Asking instantiates the handler, which registers it. Nothing can have been caught
+    // before it existed, so the answer is always no.
+    let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
+}
+
 /// A node of the run. Nodes of crashed processes of the same run are removed first (their
 /// ports would otherwise keep counting against the limits); returns how many were removed.
 pub fn create_node(name: &str, config: &Config) -> Result<(Node<Ipc>, u64), TransportError> {
@@ -141,7 +153,44 @@ pub fn create_node(name: &str, config: &Config) -> Result<(Node<Ipc>, u64), Tran
         .create::<Ipc>()
         .map_err(|e| TransportError::new(format!("could not create the iceoryx2 node {name:?}"), e))?;
     let cleaned = node.try_cleanup_dead_nodes().cleanups;
+    keep_to_owner(config)?;
     Ok((node, cleaned))
+}
+
+/// The run's shared memory belongs to the user who started it: every file of the prefix must
+/// be this user's (another user's file there is another user's run, or a squatter), and
+/// iceoryx2's management segment, which it makes readable and writable by every user (it
+/// holds the domain's node counter), is narrowed to the owner.
+fn keep_to_owner(config: &Config) -> Result<(), TransportError> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let prefix = config.global.prefix.to_string();
+    let uid = rustix::process::getuid().as_raw();
+    let failure = |file: &std::path::Path, e: std::io::Error| {
+        TransportError::new(format!("could not check {}", file.display()), e)
+    };
+    let files = run_files(config)
+        .map_err(|e| TransportError::new(format!("could not list the files of prefix {prefix:?}"), e))?;
+    for file in files {
+        let metadata = match std::fs::symlink_metadata(&file) {
+            Ok(metadata) => metadata,
+            // Removed since it was listed: a process of the run stopped.
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(failure(&file, e)),
+        };
+        if metadata.uid() != uid {
+            return Err(TransportError::refused(format!(
+                "{} belongs to user {}, not to this user ({uid}): another user's files use the iceoryx2 prefix {prefix:?}; give this run its own --prefix",
+                file.display(),
+                metadata.uid()
+            )));
+        }
+        let open_to_others = metadata.permissions().mode() & 0o077 != 0;
+        if open_to_others && file.to_string_lossy().ends_with(".global_mgmt") {
+            std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o600))
+                .map_err(|e| failure(&file, e))?;
+        }
+    }
+    Ok(())
 }
 
 /// Where iceoryx2 keeps a run's shared memory; its other files live under the config's root path.
@@ -685,6 +734,65 @@ mod tests {
             }
             (received, end)
         })
+    }
+
+    /// Same name as the sensor readings, another size: a stale binary, or a stranger.
+    #[repr(C)]
+    #[derive(Debug, ZeroCopySend)]
+    #[type_name("terrain::SensorSample")]
+    struct Impostor {
+        value: u64,
+    }
+
+    #[test]
+    fn the_runs_files_belong_to_its_user_and_other_payloads_are_refused() {
+        use std::os::unix::fs::{MetadataExt, PermissionsExt};
+        quiet_iceoryx2_log();
+        let config = config(&format!("trn_own{}_", std::process::id())).unwrap();
+        let (node, _) = create_node("owner", &config).unwrap();
+        let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
+        let writer = services.writer(Duration::from_secs(1)).unwrap();
+        let files = run_files(&config).unwrap();
+        assert!(
+            files.iter().any(|f| f.starts_with(SHARED_MEMORY_DIR)),
+            "{files:?}"
+        );
+        let uid = rustix::process::getuid().as_raw();
+        for file in &files {
+            let metadata = std::fs::symlink_metadata(file).unwrap();
+            assert_eq!(metadata.uid(), uid, "{}", file.display());
+            // Read and write for the owner only: no other user maps the run's memory.
+            let mode = metadata.permissions().mode() & 0o777;
+            assert_eq!(mode & 0o077, 0, "{} has mode {mode:o}", file.display());
+        }
+        // Another user's file under our prefix: the run is refused rather than share it.
+        let squatter = std::path::Path::new(SHARED_MEMORY_DIR).join(format!(
+            "{}{}_squat.data",
+            config.global.prefix,
+            "0".repeat(40)
+        ));
+        std::fs::write(&squatter, b"").unwrap();
+        // Only a privileged user can give a file away; elsewhere this part is skipped.
+        if std::os::unix::fs::chown(&squatter, Some(65534), None).is_ok() {
+            let refused = create_node("second", &config).unwrap_err().to_string();
+            assert!(refused.contains("belongs to user 65534"), "{refused}");
+        }
+        std::fs::remove_file(&squatter).unwrap();
+        // Our service names with another payload: refused by iceoryx2, never mapped.
+        let name = service_name(SENSOR_TOPIC.name).unwrap();
+        let other_size = node
+            .service_builder(&name)
+            .publish_subscribe::<Impostor>()
+            .open_or_create();
+        assert!(other_size.is_err());
+        let other_type = node
+            .service_builder(&name)
+            .publish_subscribe::<[u8; core::mem::size_of::<SensorSample>()]>()
+            .open_or_create();
+        assert!(other_type.is_err());
+        drop(writer);
+        drop((services, node));
+        remove_run_files(&config).unwrap();
     }
 
     #[test]

@@ -235,24 +235,34 @@ impl Run {
         self.processes.iter_mut().find(|p| p.name == name)
     }
 
-    /// Stops what still runs, publisher first, and collects the summaries they printed.
-    fn stop_all(&mut self) -> Vec<(&'static str, String)> {
+    /// Stops what still runs, publisher first, and collects the summaries they printed. A
+    /// process that was running and did not end cleanly on the stop request (killed meanwhile,
+    /// or killed after its grace) is named: its death, for the run's error.
+    fn stop_all(&mut self) -> (Vec<(&'static str, String)>, Option<String>) {
+        let mut failure = None;
         for name in ["publisher", "classifier", "recorder"] {
             if let Some(p) = self.get(name) {
+                let was_running = p.poll().is_none();
                 p.stop(Duration::from_secs(3));
+                if let Some(status) = p.exit.filter(|s| was_running && !s.success()) {
+                    let death = announce_death(p.name, p.child.id(), status, "while stopping");
+                    failure.get_or_insert(death);
+                }
                 if let Some(forward) = p.stdout.take() {
                     let _ = forward.join();
                 }
             }
         }
-        self.events
+        let summaries = self
+            .events
             .1
             .try_iter()
             .filter_map(|event| match event {
                 Event::Summary(name, json) => Some((name, json)),
                 Event::Ready(_) => None,
             })
-            .collect()
+            .collect();
+        (summaries, failure)
     }
 }
 
@@ -284,7 +294,7 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
         events: unbounded(),
     };
     let result = supervise(&mut run, &args, ready_timeout, stop);
-    let summaries = run.stop_all();
+    let (summaries, stop_failure) = run.stop_all();
     let classifier_peak_resident_kib = summaries
         .iter()
         .filter(|(name, _)| *name == "classifier")
@@ -292,6 +302,9 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
         .and_then(|summary| summary["peak_resident_kib"].as_u64());
     let removed = transport::remove_run_files(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))?;
     let (streaming, interrupted) = result?;
+    if let Some(death) = stop_failure {
+        return Err(LaunchError::Died(death));
+    }
     let report_path = config.out.join("report.json");
     let report = std::fs::read_to_string(&report_path)
         .map_err(|e| e.to_string())
@@ -379,7 +392,7 @@ mod tests {
             .start("publisher", &[], Duration::from_secs(20))
             .unwrap_err()
             .to_string();
-        run.stop_all();
+        let _ = run.stop_all();
         std::fs::remove_file(&script).unwrap();
         // Named when it died, not blamed on the publisher when its start-up time ran out.
         assert!(err.starts_with("classifier (pid "), "{err}");

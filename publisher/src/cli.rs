@@ -132,6 +132,7 @@ fn run(args: Args) -> Result<(), String> {
 
 /// Parses `args` (the first is the program name) and runs the process.
 pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    transport::handle_termination_requests();
     match run(Args::parse_from(args)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {

@@ -26,6 +26,7 @@ struct Args {
 
 /// Parses `args` (the first is the program name) and runs the process.
 pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    transport::handle_termination_requests();
     transport::quiet_iceoryx2_log();
     let args = Args::parse_from(args);
     let settings = RecorderSettings {

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use common::model_file::ModelFileError;
 
-use crate::load_checks::PARITY_TOLERANCE;
+use crate::load_checks::{MAX_RANK, PARITY_TOLERANCE};
 
 /// Why a model file cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +33,16 @@ pub enum ModelError {
         "{path}: --engine tract runs networks; this is a classical model file, which runs in its own code"
     )]
     ClassicalNotTract { path: PathBuf },
+    #[error(
+        "{path}: node {node} ({op}) has {attribute} = {value}, outside [-{MAX_RANK}, {MAX_RANK}) (no tensor of a terrain model has more than {MAX_RANK} dimensions)"
+    )]
+    AxisOutOfRange {
+        path: PathBuf,
+        node: String,
+        op: String,
+        attribute: String,
+        value: i64,
+    },
     #[error("{path}: initializer {name} holds a non-finite value ({value}) at index {index}")]
     NonFiniteWeight {
         path: PathBuf,

@@ -44,6 +44,36 @@ pub(crate) fn check_weights_finite(
     Ok(())
 }
 
+/// The most dimensions a tensor of a terrain model has (batch, time, channels, and one more
+/// inside the attention); an axis beyond it is a corrupt or hostile file.
+pub const MAX_RANK: i64 = 8;
+
+/// Refuses a network with an axis attribute (`axis`, `axes`, `perm`) outside
+/// [-[`MAX_RANK`], [`MAX_RANK`]): tract's shape inference loops up to such a value, so a
+/// corrupt file could hang the load (the fuzzer found `axis = -2^62` on a LayerNormalization).
+#[expect(clippy::expect_used, reason = "`parse` refuses a model without a graph")]
+pub(crate) fn check_axes(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Result<(), ModelError> {
+    let graph = proto.graph.as_ref().expect("parse checked the graph");
+    for node in &graph.node {
+        for attribute in &node.attribute {
+            if !matches!(attribute.name.as_str(), "axis" | "axes" | "perm") {
+                continue;
+            }
+            let values = std::iter::once(attribute.i).chain(attribute.ints.iter().copied());
+            if let Some(value) = values.into_iter().find(|v| !(-MAX_RANK..MAX_RANK).contains(v)) {
+                return Err(ModelError::AxisOutOfRange {
+                    path: path.to_owned(),
+                    node: node.name.clone(),
+                    op: node.op_type.clone(),
+                    attribute: attribute.name.clone(),
+                    value,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Windows for the load-time check: raw values around the training statistics (each channel
 /// its mean plus up to three standard deviations of a fixed pseudo-random walk), and one window
 /// of the means; at least four windows, a whole number of batches.

@@ -10,7 +10,7 @@ use tract_onnx::prelude::Framework;
 
 use crate::engine::EngineChoice;
 use crate::inference::{Inference, InferenceBuffers};
-use crate::load_checks::{PARITY_TOLERANCE, check_weights_finite, check_windows};
+use crate::load_checks::{PARITY_TOLERANCE, check_axes, check_weights_finite, check_windows};
 use crate::native::{self, NativeNetwork, Scratch};
 use crate::tract_network::TractNetwork;
 use crate::{Engine, ModelError};
@@ -87,6 +87,7 @@ impl TerrainModel {
         }
         let (proto, metadata) = parse(path, &bytes)?;
         check_weights_finite(path, &proto)?;
+        check_axes(path, &proto)?;
         let id = model_id(&metadata, &bytes);
         let tract = TractNetwork::build(path, &proto, &metadata, batch)?;
         let mut model = Self {

@@ -194,6 +194,35 @@ fn a_model_with_a_nan_weight_is_refused_at_load() {
     std::fs::remove_file(&path).unwrap();
 }
 
+/// Found by the fuzzer: a LayerNormalization axis of -2^62 made tract's shape inference loop
+/// for ever; the load now refuses it first, naming the node.
+#[test]
+fn an_axis_beyond_any_tensors_rank_is_refused_before_tract_sees_it() {
+    let path = tampered("axis", |p| {
+        let g = graph(p);
+        let norm = g
+            .node
+            .iter_mut()
+            .find(|n| n.op_type == "LayerNormalization")
+            .unwrap();
+        let axis = norm.attribute.iter_mut().find(|a| a.name == "axis").unwrap();
+        axis.i = -(1 << 62);
+    });
+    for choice in [EngineChoice::Auto, EngineChoice::Tract] {
+        let err = TerrainModel::load_with(&path, 1, choice).unwrap_err();
+        let text = err.to_string();
+        assert!(
+            matches!(err, ModelError::AxisOutOfRange { .. }),
+            "{choice}: {text}"
+        );
+        assert!(
+            text.contains("(LayerNormalization) has axis = -4611686018427387904, outside [-8, 8)"),
+            "{text}"
+        );
+    }
+    std::fs::remove_file(&path).unwrap();
+}
+
 #[test]
 fn a_window_with_a_nan_is_refused_and_names_the_value() {
     let model = TerrainModel::load(&shipped(), 1).unwrap();

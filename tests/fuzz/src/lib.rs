@@ -9,13 +9,15 @@
 //! trip on: boundary integers, tokens such as `NaN`, `1e39` or a lone quote, cut and
 //! duplicated spans. A panic fails the test with the case that caused it; an allocation sized by
 //! the input past [`MEMORY_LIMIT`] fails too, because the harness caps its own address space;
-//! a hang shows as a test that never ends.
+//! an input that runs for [`HANG_AFTER`] aborts the run and is written out.
 //!
 //! Every file under `corpus/TARGET/` is replayed first, as the parser's input itself: the
 //! inputs that once crashed a parser (kept after the fix) and seeds that are not fixtures.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use bolero::TypeGenerator;
 
@@ -226,17 +228,74 @@ pub fn fuzz(target: &str, seeds: Vec<Vec<u8>>, run: impl Fn(&[u8]) + std::panic:
     for seed in &seeds {
         run(seed);
     }
-    let inputs = AtomicU64::new(0);
+    let inputs = Arc::new(AtomicU64::new(0));
+    let current = Arc::new(Mutex::new(Vec::new()));
+    let watchdog = Watchdog::start(target, Arc::clone(&inputs), Arc::clone(&current));
     bolero::check!().with_type::<Case>().for_each(|case: &Case| {
+        let input = case.input(&seeds);
+        if let Ok(mut current) = current.lock() {
+            current.clone_from(&input);
+        }
+        run(&input);
         inputs.fetch_add(1, Ordering::Relaxed);
-        run(&case.input(&seeds));
     });
+    drop(watchdog);
     eprintln!(
-        "fuzz {target}: {} corpus files, {} seeds, {} mutated inputs, no panic",
+        "fuzz {target}: {} corpus files, {} seeds, {} mutated inputs, no panic, no hang",
         corpus.len(),
         seeds.len(),
         inputs.load(Ordering::Relaxed)
     );
+}
+
+/// An input that runs this long is a hang.
+pub const HANG_AFTER: Duration = Duration::from_secs(30);
+
+/// Watches the count of inputs: when it stands still for [`HANG_AFTER`], the input being run
+/// is written out and the process aborts, so that a hang ends the campaign with its input
+/// rather than stall it silently.
+struct Watchdog {
+    done: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Watchdog {
+    fn start(target: &str, inputs: Arc<AtomicU64>, current: Arc<Mutex<Vec<u8>>>) -> Self {
+        let done = Arc::new(AtomicBool::new(false));
+        let stop = Arc::clone(&done);
+        let target = target.to_owned();
+        let thread = std::thread::spawn(move || {
+            let (mut seen, mut since) = (u64::MAX, Instant::now());
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(200));
+                let count = inputs.load(Ordering::Relaxed);
+                if count != seen {
+                    (seen, since) = (count, Instant::now());
+                } else if since.elapsed() >= HANG_AFTER {
+                    let path = std::env::temp_dir().join(format!("terrain-fuzz-hang-{target}.bin"));
+                    let written = current.lock().map(|input| std::fs::write(&path, &*input));
+                    eprintln!(
+                        "fuzz {target}: input {count} has run for {HANG_AFTER:?}: a hang; the input is in {} ({written:?})",
+                        path.display()
+                    );
+                    std::process::abort();
+                }
+            }
+        });
+        Self {
+            done,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Watchdog {
+    fn drop(&mut self) {
+        self.done.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            let _ = thread.join();
+        }
+    }
 }
 
 /// A scratch directory of this process for `target`'s files, removed when dropped. It is in

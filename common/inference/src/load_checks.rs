@@ -74,6 +74,32 @@ pub(crate) fn check_axes(path: &Path, proto: &tract_onnx::pb::ModelProto) -> Res
     Ok(())
 }
 
+/// Refuses a network whose graph names an output that nothing produces (no node's output,
+/// graph input or initializer): tract indexes its map of names with it and panics (found by
+/// the fuzzer).
+#[expect(clippy::expect_used, reason = "`parse` refuses a model without a graph")]
+pub(crate) fn check_outputs_produced(
+    path: &Path,
+    proto: &tract_onnx::pb::ModelProto,
+) -> Result<(), ModelError> {
+    let graph = proto.graph.as_ref().expect("parse checked the graph");
+    let produced = |name: &str| {
+        graph.node.iter().any(|n| n.output.iter().any(|o| o == name))
+            || graph.input.iter().any(|i| i.name == name)
+            || graph.initializer.iter().any(|t| t.name == name)
+    };
+    match graph.output.iter().find(|o| !produced(&o.name)) {
+        Some(output) => Err(ModelError::GraphMismatch {
+            path: path.to_owned(),
+            reason: format!(
+                "the graph's output {:?} is produced by no node, input or initializer",
+                output.name
+            ),
+        }),
+        None => Ok(()),
+    }
+}
+
 /// Windows for the load-time check: raw values around the training statistics (each channel
 /// its mean plus up to three standard deviations of a fixed pseudo-random walk), and one window
 /// of the means; at least four windows, a whole number of batches.

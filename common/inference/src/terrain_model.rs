@@ -10,7 +10,9 @@ use tract_onnx::prelude::Framework;
 
 use crate::engine::EngineChoice;
 use crate::inference::{Inference, InferenceBuffers};
-use crate::load_checks::{PARITY_TOLERANCE, check_axes, check_weights_finite, check_windows};
+use crate::load_checks::{
+    PARITY_TOLERANCE, check_axes, check_outputs_produced, check_weights_finite, check_windows,
+};
 use crate::native::{self, NativeNetwork, Scratch};
 use crate::tract_network::TractNetwork;
 use crate::{Engine, ModelError};
@@ -88,6 +90,7 @@ impl TerrainModel {
         let (proto, metadata) = parse(path, &bytes)?;
         check_weights_finite(path, &proto)?;
         check_axes(path, &proto)?;
+        check_outputs_produced(path, &proto)?;
         let id = model_id(&metadata, &bytes);
         let tract = TractNetwork::build(path, &proto, &metadata, batch)?;
         let mut model = Self {

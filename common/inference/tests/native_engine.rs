@@ -223,6 +223,21 @@ fn an_axis_beyond_any_tensors_rank_is_refused_before_tract_sees_it() {
     std::fs::remove_file(&path).unwrap();
 }
 
+/// Found by the fuzzer: a graph output that no node produces made tract panic ("no entry
+/// found for key") while it parsed the graph.
+#[test]
+fn a_graph_output_that_nothing_produces_is_refused_before_tract_sees_it() {
+    let path = tampered("output", |p| graph(p).output[0].name = "nowhere".into());
+    for choice in [EngineChoice::Auto, EngineChoice::Tract] {
+        let text = TerrainModel::load_with(&path, 1, choice).unwrap_err().to_string();
+        assert!(
+            text.contains("the graph's output \"nowhere\" is produced by no node, input or initializer"),
+            "{choice}: {text}"
+        );
+    }
+    std::fs::remove_file(&path).unwrap();
+}
+
 #[test]
 fn a_window_with_a_nan_is_refused_and_names_the_value() {
     let model = TerrainModel::load(&shipped(), 1).unwrap();

@@ -24,6 +24,11 @@ pub struct LatencyReport {
     pub publish: LatencySummary,
     /// Prediction sent -> received by the recorder.
     pub prediction_transport: LatencySummary,
+    /// Window's last reading published -> inference ended: how far behind the readings the
+    /// classifier ran (it grows without bound when the model cannot keep up and the replay is
+    /// lossy; back-pressure keeps it bounded by slowing the publisher instead).
+    #[serde(default)]
+    pub lag: LatencySummary,
 }
 
 /// How the windows of the run are accounted for.
@@ -206,6 +211,7 @@ impl LatencyReport {
             ("inference", self.inference),
             ("publish", self.publish),
             ("transport (prediction)", self.prediction_transport),
+            ("lag (reading published -> inferred)", self.lag),
         ]
     }
 }

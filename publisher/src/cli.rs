@@ -113,6 +113,13 @@ fn run(args: Args) -> Result<(), String> {
     transport::leave_prefix("publisher", &settings.prefix);
     let summary = summary?;
     let seconds = summary.elapsed.as_secs_f64();
+    // A tenth of a second behind is scheduling noise; more is a reader that cannot keep up.
+    if summary.max_behind > Duration::from_millis(100) {
+        common::status!(
+            "publisher: fell up to {:.2} s behind its pace: the classifier could not keep up, and back-pressure slowed the replay (nothing was dropped)",
+            summary.max_behind.as_secs_f64()
+        );
+    }
     if summary.samples_unheard > 0 {
         common::status!(
             "publisher: warning: {} of the readings were sent while no classifier was connected",

@@ -51,6 +51,9 @@ pub struct ReplaySummary {
     pub elapsed: Duration,
     /// The replay was stopped by a termination request before the source's end.
     pub interrupted: bool,
+    /// How far behind its pace a paced replay fell at worst (readers that cannot keep up
+    /// hold the sends back); zero for `--max`.
+    pub max_behind: Duration,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -121,6 +124,7 @@ pub fn replay(
     let max_ticks = settings.duration_s.map(|s| (s * source.sample_rate_hz()).ceil());
     let started = Instant::now();
     let start_ns = monotonic_ns();
+    let mut max_behind = Duration::ZERO;
     'ticks: while max_ticks.is_none_or(|max| (sequence as f64) < max) && source.next_tick(&mut readings) {
         if let Some(period) = period_ns {
             // A pace so slow that the due time overflows is due never.
@@ -134,6 +138,8 @@ pub fn replay(
                     break 'ticks;
                 }
             }
+            // Back-pressure from a classifier slower than the pace holds the sends back.
+            max_behind = max_behind.max(started.elapsed().saturating_sub(due));
         }
         if node.wait(Duration::ZERO).is_err() {
             interrupted = true;
@@ -198,5 +204,6 @@ pub fn replay(
         ticks: sequence,
         elapsed: started.elapsed(),
         interrupted,
+        max_behind,
     })
 }

@@ -47,6 +47,7 @@ pub struct RunAccumulator {
     inference: Histogram<u64>,
     publish: Histogram<u64>,
     prediction_transport: Histogram<u64>,
+    lag: Histogram<u64>,
     /// The model's modalities when it has a Modality Attention Layer, and the sums of their
     /// weights over the predictions received.
     attention: Vec<(String, f64)>,
@@ -78,6 +79,7 @@ impl RunAccumulator {
             inference: latency_histogram(),
             publish: latency_histogram(),
             prediction_transport: latency_histogram(),
+            lag: latency_histogram(),
             attention: Vec::new(),
             engines: BTreeMap::new(),
         }
@@ -146,6 +148,7 @@ impl RunAccumulator {
         record(&mut self.inference, p.inference_start_ns, p.inference_end_ns);
         record(&mut self.publish, p.inference_end_ns, p.publish_time_ns);
         record(&mut self.prediction_transport, p.publish_time_ns, receive_ns);
+        record(&mut self.lag, p.last_sample_publish_ns, p.inference_end_ns);
         for ((_, sum), weight) in self.attention.iter_mut().zip(p.modality_weights) {
             *sum += f64::from(weight);
         }
@@ -217,6 +220,7 @@ impl RunAccumulator {
                 inference: s(&self.inference),
                 publish: s(&self.publish),
                 prediction_transport: s(&self.prediction_transport),
+                lag: s(&self.lag),
             },
             modality_weights: self
                 .attention
@@ -364,6 +368,8 @@ mod tests {
         // 1 us -> 2 ms, at 3 significant digits.
         assert!((r.latency_us.end_to_end.p50 - 1999.0).abs() < 2.0);
         assert!((r.latency_us.inference.p50 - 1000.0).abs() < 1.0);
+        // Published at 1 us, inferred at 1004 us.
+        assert!((r.latency_us.lag.p50 - 1003.0).abs() < 1.0);
         let json: serde_json::Value = serde_json::to_value(&r).unwrap();
         for key in [
             "accuracy",

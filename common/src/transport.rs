@@ -233,8 +233,8 @@ fn clean_prefix(config: &Config) -> Result<PrefixState, TransportError> {
 }
 
 /// Makes `config`'s prefix ready for a new run: refused while a node of exactly this prefix is
-/// alive (another run uses it), otherwise what crashed runs of it left is removed
-/// ([`clean_prefix`]). Another run whose prefix only starts with this one (`relpx_` and
+/// alive (another run uses it), otherwise the resources of its dead nodes are removed through
+/// iceoryx2 and then the files they leave ([`remove_run_files`]). Another run whose prefix only starts with this one (`relpx_` and
 /// `relpx_a_`) is not touched. Returns the files removed.
 pub fn prepare_prefix(config: &Config) -> Result<Vec<std::path::PathBuf>, TransportError> {
     match clean_prefix(config)? {

@@ -353,6 +353,148 @@ fn a_classifier_restarted_mid_run_leaves_an_incomplete_report_that_says_where_th
     remove_run_files(&prefix);
 }
 
+/// Waits until the predictions log in `out` has `lines` lines.
+fn wait_for_predictions(out: &std::path::Path, lines: usize) {
+    let log = out.join("predictions.jsonl");
+    let started = std::time::Instant::now();
+    while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < lines {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "no predictions in {}",
+            log.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A publisher killed mid-run and a new one: one recorder reports the two runs apart, the
+/// first without its end of stream, the second whole.
+#[test]
+fn a_recorder_reports_a_killed_publisher_and_its_successor_as_two_runs() {
+    let prefix = unique_prefix("republish");
+    let _cleanup = RunFiles(prefix.clone());
+    let model = shipped_model();
+    let model = model.to_str().unwrap();
+    let out = scratch("republish");
+    let mut recorder = Process::start(
+        "recorder",
+        &["--model", model, "--out", out.to_str().unwrap()],
+        &prefix,
+    );
+    recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
+    let mut classifier = Process::start("classifier", &["--model", model, "--status-every", "0"], &prefix);
+    classifier.wait_for_line("waiting for one", Duration::from_secs(30));
+    let replay = ["--speed", "2", "--duration", "8", "--split", "test"];
+    let mut first = Process::start("publisher", &replay, &prefix);
+    wait_for_predictions(&out, 5);
+    first.signal(rustix::process::Signal::KILL);
+    assert!(!first.wait(Duration::from_secs(30)).success());
+    let mut second = Process::start("publisher", &replay, &prefix);
+    assert!(
+        second.wait(Duration::from_secs(60)).success(),
+        "{}",
+        second.stderr_text()
+    );
+    // The latest run ended: the recorder stops, incomplete because the first run did not end.
+    assert_eq!(
+        recorder.wait(Duration::from_secs(30)).code(),
+        Some(3),
+        "{}",
+        recorder.stderr_text()
+    );
+    classifier.signal(rustix::process::Signal::INT);
+    assert!(classifier.wait(Duration::from_secs(30)).success());
+
+    let report = read_report(&out);
+    let runs = report["publisher_runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 2, "{report:#}");
+    let streams = |run: &serde_json::Value| run["streams"].as_array().unwrap().clone();
+    assert!(streams(&runs[0]).iter().all(|s| s["ended"] == false));
+    assert!(
+        streams(&runs[0])
+            .iter()
+            .map(|s| s["predictions_received"].as_u64().unwrap())
+            .sum::<u64>()
+            >= 5
+    );
+    for s in streams(&runs[1]) {
+        assert_eq!(s["ended"], true);
+        assert_eq!(s["samples_sent"], s["samples_received"], "{s:#}");
+        assert_eq!(s["windows_published"], s["predictions_received"], "{s:#}");
+        assert_eq!(s["lost"], 0);
+    }
+    let reasons = report["incomplete"].as_array().unwrap();
+    assert_eq!(reasons.len(), 4, "one per stream of the first run: {reasons:?}");
+    assert!(
+        reasons
+            .iter()
+            .all(|r| r.as_str().unwrap().contains("no end of stream"))
+    );
+    remove_run_files(&prefix);
+}
+
+/// A recorder started while a run goes on gets the following predictions; its report says
+/// from when, and does not call the earlier windows lost.
+#[test]
+fn a_late_recorder_reports_from_when_it_started() {
+    let prefix = unique_prefix("laterec");
+    let _cleanup = RunFiles(prefix.clone());
+    let model = shipped_model();
+    let model = model.to_str().unwrap();
+    let mut classifier = Process::start(
+        "classifier",
+        &["--model", model, "--status-every", "0", "--readers", "0"],
+        &prefix,
+    );
+    classifier.wait_for_line("waiting for one", Duration::from_secs(30));
+    let mut publisher = Process::start(
+        "publisher",
+        &["--speed", "2", "--duration", "8", "--split", "test"],
+        &prefix,
+    );
+    publisher.wait_for_line("waiting for 1 reader", Duration::from_secs(30));
+    std::thread::sleep(Duration::from_secs(1));
+    let out = scratch("laterec");
+    let mut recorder = Process::start(
+        "recorder",
+        &["--model", model, "--out", out.to_str().unwrap()],
+        &prefix,
+    );
+    assert!(
+        publisher.wait(Duration::from_secs(60)).success(),
+        "{}",
+        publisher.stderr_text()
+    );
+    assert_eq!(
+        recorder.wait(Duration::from_secs(30)).code(),
+        Some(3),
+        "{}",
+        recorder.stderr_text()
+    );
+    classifier.signal(rustix::process::Signal::INT);
+    assert!(classifier.wait(Duration::from_secs(30)).success());
+
+    let report = read_report(&out);
+    let n = |key: &str| report[key].as_u64().unwrap();
+    let after = report["publisher_runs"][0]["recorder_started_after_s"]
+        .as_f64()
+        .unwrap();
+    assert!(after >= 1.0, "{report:#}");
+    assert!(n("windows_before_recorder") > 0, "{report:#}");
+    assert!(n("predictions_received") > 0, "{report:#}");
+    assert_eq!(n("lost"), 0, "{report:#}");
+    assert_eq!(
+        n("windows_published"),
+        n("predictions_received") + n("windows_before_recorder")
+    );
+    assert!(
+        std::fs::read_to_string(out.join("report.md"))
+            .unwrap()
+            .contains("The recorder started "),
+    );
+    remove_run_files(&prefix);
+}
+
 #[test]
 fn ctrl_c_on_the_launcher_ends_the_streams_and_leaves_a_complete_report() {
     let prefix = unique_prefix("stop");

@@ -274,6 +274,53 @@ fn the_classifier_survives_a_publisher_restart_and_a_second_publisher_is_refused
     );
 }
 
+/// Starts a recorder of `model` into `out` and waits until it listens.
+fn start_recorder(model: &str, out: &std::path::Path, prefix: &str) -> Process {
+    let mut recorder = Process::start(
+        "recorder",
+        &["--model", model, "--out", out.to_str().unwrap()],
+        prefix,
+    );
+    recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
+    recorder
+}
+
+/// Starts a classifier of `model` (without a status line, with `extra` options) and waits
+/// until it waits for a publisher.
+fn start_classifier(model: &str, extra: &[&str], prefix: &str) -> Process {
+    let args: Vec<&str> = ["--model", model, "--status-every", "0"]
+        .into_iter()
+        .chain(extra.iter().copied())
+        .collect();
+    let mut classifier = Process::start("classifier", &args, prefix);
+    classifier.wait_for_line("waiting for one", Duration::from_secs(30));
+    classifier
+}
+
+/// Stops a process with Ctrl-C and checks that it ended cleanly.
+fn stop_cleanly(mut process: Process) {
+    process.signal(rustix::process::Signal::INT);
+    assert!(
+        process.wait(Duration::from_secs(30)).success(),
+        "{}",
+        process.stderr_text()
+    );
+}
+
+/// Waits until the predictions log in `out` has `lines` lines.
+fn wait_for_predictions(out: &std::path::Path, lines: usize) {
+    let log = out.join("predictions.jsonl");
+    let started = std::time::Instant::now();
+    while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < lines {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "no predictions in {}",
+            log.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// The finding: a classifier restarted mid-run used to leave a report that said
 /// `complete: true, lost 0` while a quarter of the readings were never classified, with more
 /// predictions than windows published.
@@ -284,15 +331,8 @@ fn a_classifier_restarted_mid_run_leaves_an_incomplete_report_that_says_where_th
     let model = shipped_model();
     let model = model.to_str().unwrap();
     let out = scratch("reclassify");
-    let mut recorder = Process::start(
-        "recorder",
-        &["--model", model, "--out", out.to_str().unwrap()],
-        &prefix,
-    );
-    recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
-    let classifier_args = ["--model", model, "--status-every", "0"];
-    let mut first = Process::start("classifier", &classifier_args, &prefix);
-    first.wait_for_line("waiting for one", Duration::from_secs(30));
+    let mut recorder = start_recorder(model, &out, &prefix);
+    let mut first = start_classifier(model, &[], &prefix);
     let mut publisher = Process::start(
         "publisher",
         &["--speed", "1", "--duration", "8", "--split", "test"],
@@ -300,15 +340,11 @@ fn a_classifier_restarted_mid_run_leaves_an_incomplete_report_that_says_where_th
     );
     // Let the first classifier publish a few windows, then kill it and start another: the
     // publisher (or the new classifier) removes what the dead one left, and the replay goes on.
-    let log = out.join("predictions.jsonl");
-    let started = std::time::Instant::now();
-    while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < 5 {
-        assert!(started.elapsed() < Duration::from_secs(30), "no predictions");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_predictions(&out, 5);
     first.signal(rustix::process::Signal::KILL);
     assert!(!first.wait(Duration::from_secs(30)).success());
-    let mut second = Process::start("classifier", &classifier_args, &prefix);
+    // Not waited for: the publisher goes on meanwhile.
+    let second = Process::start("classifier", &["--model", model, "--status-every", "0"], &prefix);
     assert!(
         publisher.wait(Duration::from_secs(60)).success(),
         "{}",
@@ -317,8 +353,7 @@ fn a_classifier_restarted_mid_run_leaves_an_incomplete_report_that_says_where_th
     // Incomplete: the recorder says so in its exit status and in the report.
     let status = recorder.wait(Duration::from_secs(30));
     assert_eq!(status.code(), Some(3), "{}", recorder.stderr_text());
-    second.signal(rustix::process::Signal::INT);
-    assert!(second.wait(Duration::from_secs(30)).success());
+    stop_cleanly(second);
 
     let report = read_report(&out);
     let n = |key: &str| report[key].as_u64().unwrap();
@@ -353,20 +388,6 @@ fn a_classifier_restarted_mid_run_leaves_an_incomplete_report_that_says_where_th
     remove_run_files(&prefix);
 }
 
-/// Waits until the predictions log in `out` has `lines` lines.
-fn wait_for_predictions(out: &std::path::Path, lines: usize) {
-    let log = out.join("predictions.jsonl");
-    let started = std::time::Instant::now();
-    while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < lines {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "no predictions in {}",
-            log.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// A publisher killed mid-run and a new one: one recorder reports the two runs apart, the
 /// first without its end of stream, the second whole.
 #[test]
@@ -376,14 +397,8 @@ fn a_recorder_reports_a_killed_publisher_and_its_successor_as_two_runs() {
     let model = shipped_model();
     let model = model.to_str().unwrap();
     let out = scratch("republish");
-    let mut recorder = Process::start(
-        "recorder",
-        &["--model", model, "--out", out.to_str().unwrap()],
-        &prefix,
-    );
-    recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
-    let mut classifier = Process::start("classifier", &["--model", model, "--status-every", "0"], &prefix);
-    classifier.wait_for_line("waiting for one", Duration::from_secs(30));
+    let mut recorder = start_recorder(model, &out, &prefix);
+    let classifier = start_classifier(model, &[], &prefix);
     let replay = ["--speed", "2", "--duration", "8", "--split", "test"];
     let mut first = Process::start("publisher", &replay, &prefix);
     wait_for_predictions(&out, 5);
@@ -402,8 +417,7 @@ fn a_recorder_reports_a_killed_publisher_and_its_successor_as_two_runs() {
         "{}",
         recorder.stderr_text()
     );
-    classifier.signal(rustix::process::Signal::INT);
-    assert!(classifier.wait(Duration::from_secs(30)).success());
+    stop_cleanly(classifier);
 
     let report = read_report(&out);
     let runs = report["publisher_runs"].as_array().unwrap();
@@ -441,12 +455,7 @@ fn a_late_recorder_reports_from_when_it_started() {
     let _cleanup = RunFiles(prefix.clone());
     let model = shipped_model();
     let model = model.to_str().unwrap();
-    let mut classifier = Process::start(
-        "classifier",
-        &["--model", model, "--status-every", "0", "--readers", "0"],
-        &prefix,
-    );
-    classifier.wait_for_line("waiting for one", Duration::from_secs(30));
+    let classifier = start_classifier(model, &["--readers", "0"], &prefix);
     let mut publisher = Process::start(
         "publisher",
         &["--speed", "2", "--duration", "8", "--split", "test"],
@@ -455,11 +464,7 @@ fn a_late_recorder_reports_from_when_it_started() {
     publisher.wait_for_line("waiting for 1 reader", Duration::from_secs(30));
     std::thread::sleep(Duration::from_secs(1));
     let out = scratch("laterec");
-    let mut recorder = Process::start(
-        "recorder",
-        &["--model", model, "--out", out.to_str().unwrap()],
-        &prefix,
-    );
+    let mut recorder = start_recorder(model, &out, &prefix);
     assert!(
         publisher.wait(Duration::from_secs(60)).success(),
         "{}",
@@ -471,8 +476,7 @@ fn a_late_recorder_reports_from_when_it_started() {
         "{}",
         recorder.stderr_text()
     );
-    classifier.signal(rustix::process::Signal::INT);
-    assert!(classifier.wait(Duration::from_secs(30)).success());
+    stop_cleanly(classifier);
 
     let report = read_report(&out);
     let n = |key: &str| report[key].as_u64().unwrap();

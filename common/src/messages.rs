@@ -31,11 +31,6 @@ impl RunId {
     pub fn now() -> Self {
         Self(crate::clock::monotonic_ns())
     }
-
-    /// The run's start, in seconds of the monotonic clock.
-    pub fn start_s(self) -> f64 {
-        self.0 as f64 / 1e9
-    }
 }
 
 /// Evaluation-only ground truth that travels with the data.

@@ -73,6 +73,7 @@ fn run(args: Args) -> Result<(), String> {
                 walks_per_terrain: options.walks_per_terrain,
                 walk_seconds: options.walk_seconds,
                 duration_s: options.duration,
+                looped: options.r#loop,
             };
             Box::new(SyntheticSource::new(options.seed, selection).map_err(|e| e.to_string())?)
         }

@@ -83,6 +83,10 @@ pub struct ReplayOptions {
     /// Stop after this many seconds of stream time.
     #[arg(long)]
     pub duration: Option<f64>,
+    /// Synthetic: replay the selected walks again and again, the sensor noise fresh on each
+    /// lap, until --duration (a soak longer than the test split's 300 s).
+    #[arg(long = "loop")]
+    pub r#loop: bool,
     /// Synthetic: at most this many walks per terrain.
     #[arg(long)]
     pub walks_per_terrain: Option<usize>,
@@ -153,6 +157,12 @@ impl ReplayOptions {
                 "--split all with --data: a data set directory replays one split (train, validation or test)"
                     .into(),
             );
+        }
+        if self.r#loop && (self.data.is_some() || self.borealtc.is_some()) {
+            return Err("--loop: only the synthetic stream loops (expected no --data or --borealtc)".into());
+        }
+        if self.r#loop && self.duration.is_none() {
+            return Err("--loop needs --duration SECONDS: the looped replay would never end".into());
         }
         if !(self.speed.is_finite() && self.speed > 0.0) {
             return Err(format!("--speed {}: expected a positive factor", self.speed));
@@ -269,6 +279,10 @@ mod tests {
         let strs: Vec<&str> = args.iter().map(String::as_str).collect();
         assert_eq!(parse(&strs).0, options);
         assert!(ReplayOptions::default().to_args().is_empty());
+        // A flag whose name is a Rust keyword: the same name in the file and on the line.
+        let looped: ReplayOptions = toml::from_str("loop = true\nduration = 3600.0").unwrap();
+        assert_eq!(looped.to_args(), ["--duration=3600.0", "--loop"]);
+        assert_eq!(parse(&["--loop", "--duration=3600"]).0, looped);
     }
 
     #[test]
@@ -284,6 +298,11 @@ mod tests {
             ("speed = -1.0", "--speed -1"),
             ("streams = 0", "--streams 0"),
             ("duration = 0.0", "--duration 0"),
+            ("loop = true", "--loop needs --duration"),
+            (
+                "loop = true\nduration = 9.0\ndata = \"a\"",
+                "only the synthetic stream loops",
+            ),
         ] {
             let err = options(toml).unwrap_err();
             assert!(err.contains(named), "{toml}: {err}");

@@ -2,7 +2,6 @@
 //! makes of them at the end of the run.
 
 use std::collections::BTreeMap;
-use std::collections::HashMap;
 
 use common::dataset::Windowing;
 use common::engine::Engine;
@@ -11,6 +10,7 @@ use common::metrics::{ClassificationReport, ConfusionMatrix, LatencySummary, lat
 use common::run_report::{ContactAccount, LatencyReport, ModalityWeight, RunReport, StreamAccount};
 use hdrhistogram::Histogram;
 
+use crate::contact_tally::ContactTally;
 use crate::publisher_runs::PublisherRuns;
 
 /// Why a prediction cannot be scored against this report.
@@ -36,8 +36,7 @@ pub struct RunAccumulator {
     confusion: ConfusionMatrix,
     received: u64,
     unscored: u64,
-    /// Windows per (publisher run, stream, true contact).
-    contact_windows: HashMap<(RunId, u32, u32), u64>,
+    contacts: ContactTally,
     false_windows: u64,
     runs: PublisherRuns,
     windowing: Windowing,
@@ -70,7 +69,7 @@ impl RunAccumulator {
             classes,
             received: 0,
             unscored: 0,
-            contact_windows: HashMap::new(),
+            contacts: ContactTally::default(),
             false_windows: 0,
             runs: PublisherRuns::new(started),
             end_to_end: latency_histogram(),
@@ -131,10 +130,7 @@ impl RunAccumulator {
                 .expect("both classes were checked against the class count");
         }
         if truth.is_stance() {
-            *self
-                .contact_windows
-                .entry((p.publisher_run, p.stream_id, truth.contact))
-                .or_default() += 1;
+            self.contacts.add(p.publisher_run, p.stream_id, truth.contact);
         } else {
             self.false_windows += 1;
         }
@@ -182,8 +178,7 @@ impl RunAccumulator {
         let sum = |f: fn(&StreamAccount) -> u64| streams().map(f).sum::<u64>();
         let windows_expected = sum(|s| s.windows_expected);
         let windows_published = sum(|s| s.windows_published);
-        let found = self.contact_windows.len() as u64;
-        let duplicate_windows = self.contact_windows.values().map(|n| n - 1).sum();
+        let found = self.contacts.found();
         let s = LatencySummary::from_nanos;
         RunReport {
             model: self.model.name().to_owned(),
@@ -203,7 +198,7 @@ impl RunAccumulator {
                 found,
                 missed: windows_expected.saturating_sub(found),
                 false_windows: self.false_windows,
-                duplicate_windows,
+                duplicate_windows: self.contacts.duplicate_windows(),
             },
             samples_sent: sum(|s| s.samples_sent),
             samples_received_by_classifier: sum(|s| s.samples_received),

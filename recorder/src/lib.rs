@@ -5,6 +5,7 @@
 //! - [`log`]: the append-only `predictions.jsonl`;
 //! - [`accumulator`]: the predictions counted and scored as they arrive, and the run report
 //!   (`common::run_report`: Acc, Acc_min, confusion, accounting, latency) made of them;
+//! - [`contact_tally`]: which true contacts had a window, in bounded memory;
 //! - [`publisher_runs`]: the account of every publisher run and stream, and why a report is
 //!   incomplete;
 //! - [`run`]: the process around them.
@@ -14,6 +15,7 @@
 
 pub mod accumulator;
 pub mod cli;
+pub mod contact_tally;
 pub mod log;
 pub mod publisher_runs;
 pub mod run;

@@ -7,7 +7,8 @@
 //! - [`probe`]: a bare iceoryx2 hop between two processes, the yardstick of the overhead;
 //! - [`mod@bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference;
 //! - [`mod@stress`]: the kill storm, a random process of a run SIGKILLed at a random moment and
-//!   what it left checked.
+//!   what it left checked;
+//! - [`mod@soak`]: a long run at real time, its losses, memory and latency drift measured.
 
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
@@ -15,5 +16,7 @@
 pub mod bench;
 pub mod config;
 pub mod probe;
+pub mod soak;
 pub mod stress;
 pub mod supervisor;
+mod watched_run;

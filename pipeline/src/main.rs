@@ -4,10 +4,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use common::transport;
 use pipeline::config::{PipelineConfig, RunArgs};
+use pipeline::soak::SoakSettings;
 use pipeline::stress::StressSettings;
 use pipeline::supervisor::{RunOutcome, run_pipeline};
 use pipeline::{bench, probe};
@@ -56,6 +58,24 @@ enum Commands {
         #[arg(long, default_value_t = 4.0)]
         speed: f64,
         #[arg(long, default_value = "runs/stress")]
+        out: PathBuf,
+    },
+    /// A long run at real time (the held-out walks looped): nothing lost, each process's
+    /// memory flat after the first minute, the last minutes' latency as the first's.
+    Soak {
+        /// Seconds of stream.
+        #[arg(long, default_value_t = 3600.0)]
+        duration: f64,
+        /// Replay speed (times real time).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Seconds between two readings of each process's resident memory.
+        #[arg(long, default_value_t = 5.0)]
+        every: f64,
+        /// Seconds of stream at the start and at the end whose latencies are compared.
+        #[arg(long, default_value_t = 600.0)]
+        window: f64,
+        #[arg(long, default_value = "runs/soak")]
         out: PathBuf,
     },
     /// One side of the bare iceoryx2 probe (used by `bench`).
@@ -113,6 +133,19 @@ fn stress(settings: &StressSettings) -> Result<(), String> {
     Ok(())
 }
 
+/// The soak fails (exit status 1) unless every target was met.
+fn soak(settings: &SoakSettings) -> Result<(), String> {
+    let report = pipeline::soak::soak(settings)?;
+    println!("{}", report.to_markdown());
+    if !report.targets_met() {
+        return Err(format!(
+            "a target was not met (see {})",
+            settings.out.join("soak.md").display()
+        ));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     common::panic::abort_on_panic();
     let mut args = std::env::args_os();
@@ -159,6 +192,25 @@ fn main() -> ExitCode {
             speed,
             out,
         }),
+        Commands::Soak {
+            duration,
+            speed,
+            every,
+            window,
+            out,
+        } => Duration::try_from_secs_f64(every)
+            .ok()
+            .filter(|e| !e.is_zero())
+            .ok_or_else(|| format!("--every {every}: expected a positive number of seconds"))
+            .and_then(|sample_every| {
+                soak(&SoakSettings {
+                    duration_s: duration,
+                    speed,
+                    sample_every,
+                    window_s: window,
+                    out,
+                })
+            }),
         Commands::ProbeSend { prefix, rate, count } => probe::send(&prefix, rate, count),
         Commands::ProbeReceive { prefix } => probe::receive(&prefix).map(|summary| {
             println!("{}", serde_json::to_string(&summary).expect("plain numbers"));

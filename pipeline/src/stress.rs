@@ -6,16 +6,14 @@
 //! prefix left, every line of the predictions log whole JSON, and every prediction the
 //! recorder counted in its log.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use common::random::Noise;
-use common::transport::{self, PREFIX_ENV};
+use common::transport;
 
-use crate::supervisor::{describe_exit, launcher_executable};
+use crate::supervisor::describe_exit;
+use crate::watched_run::{find_line, processes_of, start_run, started_pid};
 
 /// How soon a death must be named.
 pub const NAMED_WITHIN: Duration = Duration::from_secs(3);
@@ -84,56 +82,43 @@ impl Round {
     }
 }
 
-/// The launcher's stderr lines as they came, with when.
-type Lines = Arc<Mutex<Vec<(Instant, String)>>>;
-
-fn read_lines(child: &mut Child) -> Result<Lines, String> {
-    let stderr = child.stderr.take().ok_or("the launcher's stderr is not piped")?;
-    let lines: Lines = Arc::default();
-    let sink = Arc::clone(&lines);
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if let Ok(mut lines) = sink.lock() {
-                lines.push((Instant::now(), line));
-            }
-        }
-    });
-    Ok(lines)
-}
-
-fn find_line(lines: &Lines, what: impl Fn(&str) -> bool) -> Option<(Instant, String)> {
-    lines.lock().ok()?.iter().find(|(_, l)| what(l)).cloned()
-}
-
-/// The pid the launcher gave when it started `name` (`pipeline: started NAME (pid N)`).
-fn started_pid(lines: &Lines, name: &str) -> Option<i32> {
-    let needle = format!("pipeline: started {name} (pid ");
-    let (_, line) = find_line(lines, |l| l.starts_with(&needle))?;
-    line[needle.len()..].trim_end_matches(')').parse().ok()
-}
-
-/// Live processes whose environment names the run's prefix (the launcher's children; a
-/// zombie's environment reads empty).
-fn processes_of(prefix: &str) -> Vec<u32> {
-    let needle = format!("{PREFIX_ENV}={prefix}");
-    let Ok(entries) = std::fs::read_dir("/proc") else {
-        return Vec::new();
-    };
-    entries
-        .filter_map(Result::ok)
-        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
-        .filter(|pid| {
-            std::fs::read(format!("/proc/{pid}/environ"))
-                .is_ok_and(|env| env.split(|&b| b == 0).any(|var| var == needle.as_bytes()))
-        })
-        .collect()
+fn signal(pid: i32, signal: rustix::process::Signal) {
+    if let Some(pid) = rustix::process::Pid::from_raw(pid) {
+        // The process may be gone already: then there is nothing to signal.
+        let _ = rustix::process::kill_process(pid, signal);
+    }
 }
 
 fn kill(pid: i32) {
-    if let Some(pid) = rustix::process::Pid::from_raw(pid) {
-        // The process may be gone already: then there is nothing to kill.
-        let _ = rustix::process::kill_process(pid, rustix::process::Signal::KILL);
+    signal(pid, rustix::process::Signal::KILL);
+}
+
+/// The state letter of `/proc/PID/stat` (`R`, `S`, `T`, `Z`...), `None` once the pid is gone.
+fn process_state(pid: i32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name, in parentheses, may hold spaces and parentheses: the state follows
+    // the last `)`.
+    stat.rsplit_once(')')?.1.trim_start().chars().next()
+}
+
+/// Stops `pid` with SIGSTOP and waits until it is stopped, so that a SIGKILL sent next is
+/// what ends it: a process cannot end on its own while stopped. False when it ended first
+/// (a zombie or gone), which makes the round a miss rather than a kill that raced the
+/// victim's own end (a launcher killed as its replay finished exits 0, and nothing names a
+/// publisher that ended its replay).
+fn freeze(pid: i32) -> bool {
+    signal(pid, rustix::process::Signal::STOP);
+    let deadline = Instant::now() + NAMED_WITHIN;
+    while Instant::now() < deadline {
+        match process_state(pid) {
+            Some('T' | 't') => return true,
+            Some('Z' | 'X') | None => return false,
+            Some(_) => std::thread::sleep(Duration::from_micros(200)),
+        }
     }
+    // Never stopped (stuck in the kernel): let it go on, as a miss.
+    signal(pid, rustix::process::Signal::CONT);
+    false
 }
 
 /// Lines of the log, and how many of them are not whole JSON.
@@ -168,18 +153,15 @@ fn round(
     let out = settings.out.join(format!("round-{index}"));
     let _ = std::fs::remove_dir_all(&out);
     let started = Instant::now();
-    let mut launcher = Command::new(launcher_executable().map_err(|e| e.to_string())?)
-        .args(["run", "--split", "test", "--prefix", &prefix])
-        .arg(format!("--duration={}", settings.duration_s))
-        .arg(format!("--speed={}", settings.speed))
-        .arg("--out")
-        .arg(&out)
-        .env(PREFIX_ENV, &prefix)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot start the launcher: {e}"))?;
-    let lines = read_lines(&mut launcher)?;
+    let (mut launcher, lines) = start_run(
+        &prefix,
+        &[
+            "--split=test".to_owned(),
+            format!("--duration={}", settings.duration_s),
+            format!("--speed={}", settings.speed),
+            format!("--out={}", out.display()),
+        ],
+    )?;
     // The moment, or the victim's start if it comes later (a kill during start-up).
     let pid = loop {
         let pid = match victim {
@@ -194,7 +176,11 @@ fn round(
         }
         std::thread::sleep(Duration::from_millis(1));
     };
-    let alive = pid.is_some_and(|pid| victim == Victim::Launcher || is_of_run(pid, &prefix));
+    let alive = pid.is_some_and(|pid| {
+        (victim == Victim::Launcher || is_of_run(pid, &prefix))
+            && freeze(pid)
+            && (victim == Victim::Launcher || is_of_run(pid, &prefix))
+    });
     let (Some(pid), true) = (pid, alive) else {
         // A miss: let the run end by itself, then leave nothing behind.
         let _ = launcher.wait();
@@ -378,13 +364,22 @@ mod tests {
     }
 
     #[test]
-    fn pids_are_read_from_the_launchers_start_lines() {
-        let lines: Lines = Arc::default();
-        lines.lock().unwrap().extend([
-            (Instant::now(), "pipeline: started recorder (pid 41)".to_owned()),
-            (Instant::now(), "pipeline: started classifier (pid 42)".to_owned()),
-        ]);
-        assert_eq!(started_pid(&lines, "classifier"), Some(42));
-        assert_eq!(started_pid(&lines, "publisher"), None);
+    fn a_frozen_process_is_stopped_and_one_that_ended_is_not_frozen() {
+        use std::os::unix::process::ExitStatusExt;
+        let mut sleeper = std::process::Command::new("sleep").arg("30").spawn().unwrap();
+        let pid = sleeper.id() as i32;
+        assert!(freeze(pid));
+        assert_eq!(process_state(pid), Some('T'));
+        kill(pid);
+        assert_eq!(sleeper.wait().unwrap().signal(), Some(9));
+
+        let mut done = std::process::Command::new("true").spawn().unwrap();
+        let pid = done.id() as i32;
+        while process_state(pid) != Some('Z') {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // A zombie: the race the freeze guards against, the victim ended on its own.
+        assert!(!freeze(pid));
+        assert!(done.wait().unwrap().success());
     }
 }

@@ -92,6 +92,114 @@ fn a_max_replay_of_the_test_walks_delivers_every_window_and_matches_the_model_ca
     );
 }
 
+/// A run's predictions, window for window: what must not change when its readings are
+/// replayed.
+fn predictions_of(out: &std::path::Path) -> Vec<(u64, u64, u64, u64, String, Vec<f64>)> {
+    let text = std::fs::read_to_string(out.join("predictions.jsonl")).unwrap();
+    let mut predictions: Vec<_> = text
+        .lines()
+        .map(|line| {
+            let p: serde_json::Value = serde_json::from_str(line).unwrap();
+            let n = |key: &str| p[key].as_u64().unwrap();
+            let probabilities = p["probabilities"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            (
+                n("stream"),
+                n("window"),
+                n("first_sample"),
+                n("last_sample"),
+                p["class"].as_str().unwrap().to_owned(),
+                probabilities,
+            )
+        })
+        .collect();
+    // Streams interleave in arrival order; each stream's own order is the window order.
+    predictions.sort_by_key(|p| (p.0, p.1));
+    predictions
+}
+
+fn run_to_completion(prefix: &str, args: &[&str]) -> String {
+    let mut run = Process::start(
+        "pipeline",
+        &[&["run", "--prefix", prefix][..], args].concat(),
+        prefix,
+    );
+    let status = run.wait(Duration::from_secs(300));
+    let stderr = run.stderr_text();
+    assert!(status.success(), "{stderr}");
+    stderr
+}
+
+#[test]
+fn a_recorded_runs_readings_replay_from_mcap_to_the_same_predictions_window_for_window() {
+    let prefix = unique_prefix("mcap");
+    let _cleanup = RunFiles(prefix.clone());
+    let (recorded, replayed) = (scratch("mcap-recorded"), scratch("mcap-replayed"));
+    let tour = ["--max", "--walks-per-terrain", "1", "--walk-seconds", "2.5"];
+    run_to_completion(
+        &prefix,
+        &[
+            &tour[..],
+            &["--record-samples", "--out", recorded.to_str().unwrap()][..],
+        ]
+        .concat(),
+    );
+    let mcap_path = recorded.join("run.mcap");
+
+    // The file is whole: its summary counts a channel of predictions and one of readings per
+    // foot, each with a JSON Schema, and every reading (8 walks x 2.5 s x 400 Hz x 4 feet).
+    let bytes = std::fs::read(&mcap_path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    let stats = summary.stats.expect("statistics");
+    let topics: std::collections::BTreeSet<&str> =
+        summary.channels.values().map(|c| c.topic.as_str()).collect();
+    for foot in 0..4 {
+        assert!(
+            topics.contains(format!("/terrain/stream/{foot}/prediction").as_str()),
+            "{topics:?}"
+        );
+        assert!(
+            topics.contains(format!("/terrain/stream/{foot}/sample").as_str()),
+            "{topics:?}"
+        );
+    }
+    assert!(
+        summary
+            .channels
+            .values()
+            .all(|c| c.schema.as_ref().is_some_and(|s| s.encoding == "jsonschema"))
+    );
+    let original = predictions_of(&recorded);
+    assert_eq!(stats.message_count, 8 * 1000 * 4 + original.len() as u64);
+
+    let stderr = run_to_completion(
+        &prefix,
+        &[
+            "--max",
+            "--mcap",
+            mcap_path.to_str().unwrap(),
+            "--out",
+            replayed.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        stderr.contains("32000 readings on 4 streams, 6 channels, 8000 ticks at 400.0 Hz"),
+        "{stderr}"
+    );
+    let again = predictions_of(&replayed);
+    assert!(original.len() > 50, "{} predictions", original.len());
+    assert_eq!(again, original);
+    let report = read_report(&replayed);
+    assert_eq!(
+        (report["complete"].as_bool(), report["lost"].as_u64()),
+        (Some(true), Some(0))
+    );
+}
+
 #[test]
 fn a_classifier_killed_mid_stream_is_named_and_the_run_is_stopped_and_cleaned_up() {
     let prefix = unique_prefix("kill");
@@ -164,14 +272,16 @@ fn the_recorders_log_survives_its_own_sigkill() {
             .unwrap_or(0)
     };
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
-    while lines(&log) < 30 {
+    // Three seconds of predictions: the recorder has finished a chunk of run.mcap since.
+    while lines(&log) < 120 {
         assert!(
             std::time::Instant::now() < deadline,
-            "no 30 predictions within 60 s"
+            "no 120 predictions within 60 s"
         );
         std::thread::sleep(Duration::from_millis(20));
     }
     let before = lines(&log);
+    let killed_ns = common::clock::monotonic_ns();
     recorder.signal(rustix::process::Signal::KILL);
     recorder.wait(Duration::from_secs(10));
     let text = std::fs::read_to_string(&log).unwrap();
@@ -188,6 +298,30 @@ fn the_recorders_log_survives_its_own_sigkill() {
     let streams: std::collections::BTreeSet<u64> =
         after.iter().map(|p| p["stream"].as_u64().unwrap()).collect();
     assert_eq!(streams.len(), 4, "all four feet are in the log");
+    // run.mcap has no summary or footer, but reads up to its last whole chunk: the log's
+    // predictions in the same order, all but those of the last second before the kill.
+    let file = std::io::BufReader::new(std::fs::File::open(out.join("run.mcap")).unwrap());
+    let recorded: Vec<_> = mcap::io::MessageReader::new(file).map_while(Result::ok).collect();
+    assert!(recorded.len() >= 20, "{} predictions in run.mcap", recorded.len());
+    for (message, logged) in recorded.iter().zip(&after) {
+        let json: serde_json::Value = serde_json::from_slice(&message.data).unwrap();
+        assert_eq!(
+            (&json["stream"], &json["window"], &json["class"]),
+            (&logged["stream"], &logged["window"], &logged["class"])
+        );
+    }
+    let last_ns = recorded.last().unwrap().log_time;
+    let unrecorded_s = killed_ns.saturating_sub(last_ns) as f64 / 1e9;
+    // A chunk is finished every second; the rest is the tick's own scheduling.
+    assert!(
+        unrecorded_s < 1.5,
+        "the last recorded prediction came {unrecorded_s:.3} s before the kill"
+    );
+    eprintln!(
+        "run.mcap after SIGKILL: {} of {} predictions, the last {unrecorded_s:.3} s before the kill",
+        recorded.len(),
+        after.len()
+    );
     // The rest of the pipeline carries on without its recorder.
     assert!(
         publisher.wait(Duration::from_secs(60)).success(),

@@ -59,6 +59,9 @@ impl Default for ClassifierConfig {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RecorderConfig {
+    /// Every sensor reading into `run.mcap` too (the recorder then reads the samples as a
+    /// second reader, and the publisher waits for both).
+    pub record_samples: bool,
     pub args: Vec<String>,
 }
 
@@ -129,6 +132,10 @@ impl PipelineConfig {
             "--out".to_owned(),
             self.out.display().to_string(),
         ];
+        if self.recorder.record_samples {
+            recorder.push("--record-samples".to_owned());
+            publisher.push("--readers=2".to_owned());
+        }
         recorder.extend(self.recorder.args.iter().cloned());
         ProcessArgs {
             publisher,
@@ -156,6 +163,9 @@ pub struct RunArgs {
     /// The classifier polls instead of sleeping.
     #[arg(long)]
     pub spin: bool,
+    /// The recorder writes every sensor reading into run.mcap too.
+    #[arg(long)]
+    pub record_samples: bool,
     /// The publisher's options; each one given here replaces the file's.
     #[command(flatten)]
     pub replay: ReplayOptions,
@@ -180,6 +190,7 @@ impl RunArgs {
         }
         config.prefix = self.prefix.or(config.prefix);
         config.classifier.spin |= self.spin;
+        config.recorder.record_samples |= self.record_samples;
         config.publisher.replay = config.publisher.replay.overridden_by(&self.replay, matches)?;
         config.publisher.replay.validate()?;
         if !config.classifier.model.is_file() {

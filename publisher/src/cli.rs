@@ -9,7 +9,8 @@ use crate::options::ReplayOptions;
 use crate::perturbation::{Perturbation, PerturbationSpecs};
 use crate::replay::{Pacing, ReplaySettings, replay};
 use crate::source::{
-    BorealTcRuns, RunSelection, SampleSource, StitchedWindows, SyntheticSelection, SyntheticSource,
+    BorealTcRuns, McapReadings, RunSelection, SampleSource, StitchedWindows, SyntheticSelection,
+    SyntheticSource,
 };
 use clap::Parser;
 use common::transport;
@@ -49,6 +50,11 @@ fn run(args: Args) -> Result<(), String> {
     let options = &args.replay;
     options.validate()?;
     let mut source: Box<dyn SampleSource> = match (&options.data, &options.borealtc) {
+        // `validate` refused more than one source.
+        _ if options.mcap.is_some() => {
+            let path = options.mcap.as_deref().ok_or("--mcap")?;
+            Box::new(McapReadings::open(path).map_err(|e| e.to_string())?)
+        }
         (Some(dir), _) => {
             // `validate` refused --split all with --data.
             let split = options.split.split().ok_or("--split all with --data")?;

@@ -64,6 +64,9 @@ pub struct ReplayOptions {
     /// A BorealTC directory: its runs replayed as IMU + wheel streams, one per run.
     #[arg(long)]
     pub borealtc: Option<PathBuf>,
+    /// An MCAP file the recorder wrote with --record-samples: its readings replayed.
+    #[arg(long)]
+    pub mcap: Option<PathBuf>,
     /// BorealTC: the runs to replay, by name (SNOW/03,ICE/10).
     #[arg(long, value_delimiter = ',')]
     pub runs: Vec<String>,
@@ -140,8 +143,21 @@ impl ReplayOptions {
     /// Refuses options that contradict each other or are out of range, naming them. Checked
     /// here rather than by clap, because a run's options come from a file and a command line.
     pub fn validate(&self) -> Result<(), String> {
-        if self.data.is_some() && self.borealtc.is_some() {
-            return Err("--data and --borealtc: expected one source, not both".into());
+        let sources = [
+            ("--data", self.data.is_some()),
+            ("--borealtc", self.borealtc.is_some()),
+            ("--mcap", self.mcap.is_some()),
+        ];
+        let given: Vec<&str> = sources
+            .iter()
+            .filter(|(_, given)| *given)
+            .map(|(name, _)| *name)
+            .collect();
+        if given.len() > 1 {
+            return Err(format!(
+                "{}: expected one source, not several",
+                given.join(" and ")
+            ));
         }
         if self.borealtc.is_none() && (self.fold.is_some() || !self.runs.is_empty()) {
             return Err("--runs and --fold choose BorealTC runs: expected --borealtc DIR".into());
@@ -158,8 +174,11 @@ impl ReplayOptions {
                     .into(),
             );
         }
-        if self.r#loop && (self.data.is_some() || self.borealtc.is_some()) {
-            return Err("--loop: only the synthetic stream loops (expected no --data or --borealtc)".into());
+        if self.r#loop && !given.is_empty() {
+            return Err(format!(
+                "--loop: only the synthetic stream loops (expected no {})",
+                given.join(" or ")
+            ));
         }
         if self.r#loop && self.duration.is_none() {
             return Err("--loop needs --duration SECONDS: the looped replay would never end".into());

@@ -95,6 +95,7 @@ pub fn replay(
 
     let streams = source.stream_count();
     let channels = source.channel_count();
+    let sample_period_ns = 1e9 / source.sample_rate_hz();
     let period_ns = match settings.pacing {
         Pacing::Speed(speed) => Some(1e9 / (source.sample_rate_hz() * speed)),
         Pacing::Max => None,
@@ -145,7 +146,9 @@ pub fn replay(
             interrupted = true;
             break;
         }
-        let sensor_time_ns = start_ns + period_ns.map_or(0, |p| (sequence as f64 * p) as u64);
+        // The stream's own clock: the source's rate, whatever the pace of the replay (a
+        // recording of a `--max` or `--speed 4` run keeps the data's timing).
+        let sensor_time_ns = start_ns + (sequence as f64 * sample_period_ns) as u64;
         for (stream, reading) in readings.iter_mut().enumerate() {
             if !reading.present {
                 continue;

@@ -16,9 +16,13 @@ struct Args {
     /// The classifier's model file (names the classes; predictions must come from it).
     #[arg(long, default_value = "models/haptr2-light.onnx")]
     model: PathBuf,
-    /// Output directory: predictions.jsonl, report.json, report.md.
+    /// Output directory: predictions.jsonl, run.mcap, report.json, report.md.
     #[arg(long, default_value = "runs/latest")]
     out: PathBuf,
+    /// Every sensor reading into run.mcap too, one channel per stream (the publisher must
+    /// then wait for two readers: `publisher --readers 2`).
+    #[arg(long)]
+    record_samples: bool,
     /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
     #[arg(long)]
     prefix: Option<String>,
@@ -33,6 +37,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         prefix: transport::resolve_prefix(args.prefix.as_deref()),
         model: args.model,
         out: args.out,
+        record_samples: args.record_samples,
     };
     let outcome = run(&settings);
     transport::leave_prefix("recorder", &settings.prefix);

@@ -6,6 +6,8 @@
 //! - [`accumulator`]: the predictions counted and scored as they arrive, and the run report
 //!   (`common::run_report`: Acc, Acc_min, confusion, accounting, latency) made of them;
 //! - [`contact_tally`]: which true contacts had a window, in bounded memory;
+//! - [`mcap_recording`]: `run.mcap`, the predictions (and readings) for Foxglove and rosbag2's
+//!   tools;
 //! - [`publisher_runs`]: the account of every publisher run and stream, and why a report is
 //!   incomplete;
 //! - [`run`]: the process around them.
@@ -17,5 +19,6 @@ pub mod accumulator;
 pub mod cli;
 pub mod contact_tally;
 pub mod log;
+pub mod mcap_recording;
 pub mod publisher_runs;
 pub mod run;

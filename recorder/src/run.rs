@@ -6,20 +6,28 @@ use common::clock::monotonic_ns;
 use common::messages::RunId;
 use common::model_file::{ModelFileError, read_metadata_and_id};
 use common::run_report::RunReport;
-use common::transport::{self, PREDICTION_TOPIC, PredictionServices, TransportError};
+use common::transport::{
+    self, PREDICTION_TOPIC, PredictionServices, SENSOR_TOPIC, SensorServices, TransportError,
+};
 use iceoryx2::prelude::*;
 
 use crate::accumulator::{ReportError, RunAccumulator};
 use crate::log::{LoggedPrediction, PredictionLog};
+use crate::mcap_recording::{McapRecording, RecordingError, RecordingNames};
 
 #[derive(Debug, Clone)]
 pub struct RecorderSettings {
     pub prefix: String,
     /// The classifier's model file: names the classes, and predictions must come from it.
     pub model: PathBuf,
-    /// Where `predictions.jsonl`, `report.json` and `report.md` go.
+    /// Where `predictions.jsonl`, `run.mcap`, `report.json` and `report.md` go.
     pub out: PathBuf,
+    /// Every sensor reading into `run.mcap` too.
+    pub record_samples: bool,
 }
+
+/// How often the MCAP chunk under way is finished: what a SIGKILL can lose of `run.mcap`.
+const MCAP_CHUNK_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecorderError {
@@ -31,6 +39,8 @@ pub enum RecorderError {
     Report(#[from] ReportError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
     #[error("the WaitSet failed: {0}")]
     WaitSet(String),
 }
@@ -52,6 +62,19 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
         metadata.windowing,
         RunId::now(),
     );
+    let mut recording = McapRecording::create(
+        &settings.out.join("run.mcap"),
+        RecordingNames {
+            model: model_id.name().to_owned(),
+            classes: metadata.class_names.clone(),
+            modalities: metadata
+                .modalities
+                .iter()
+                .map(|m| (m.name.clone(), m.channels.clone()))
+                .collect(),
+            attention: metadata.modality_attention,
+        },
+    )?;
     if metadata.modality_attention {
         run = run.with_modality_attention(metadata.modalities.iter().map(|m| m.name.clone()).collect());
     }
@@ -63,6 +86,12 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     }
     let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let predictions = services.reader()?;
+    let sample_services = if settings.record_samples {
+        Some(SensorServices::open(&node, SENSOR_TOPIC)?)
+    } else {
+        None
+    };
+    let samples = sample_services.as_ref().map(|s| s.reader()).transpose()?;
     common::status!(
         "recorder: {} -> {}; waiting for a classifier on {:?}",
         model_id.name(),
@@ -74,29 +103,60 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     let waitset = WaitSetBuilder::new()
         .create::<transport::Ipc>()
         .map_err(|e| RecorderError::WaitSet(format!("{e:?}")))?;
+    let waitset_error = |e| RecorderError::WaitSet(format!("{e:?}"));
     let wakeup = waitset
         .attach_notification(predictions.listener())
-        .map_err(|e| RecorderError::WaitSet(format!("{e:?}")))?;
+        .map_err(waitset_error)?;
+    let sample_wakeup = samples
+        .as_ref()
+        .map(|s| waitset.attach_notification(s.listener()))
+        .transpose()
+        .map_err(waitset_error)?;
+    let chunk_tick = waitset.attach_interval(MCAP_CHUNK_EVERY).map_err(waitset_error)?;
     let mut failure = None;
-    let mut drain = || -> Result<bool, RecorderError> {
+    // Readings first: those of a window reach the recorder before its prediction.
+    let drain_samples = |recording: &mut McapRecording| -> Result<(), RecorderError> {
+        if let Some(samples) = &samples {
+            samples.handle_wakeups()?;
+            while let Some(sample) = samples.receive()? {
+                recording.add_sample(&sample, monotonic_ns())?;
+            }
+            // The recorder's work ends with the predictions' ends, not the readings'.
+            while samples.receive_end()?.is_some() {}
+        }
+        Ok(())
+    };
+    let mut drain = |recording: &mut McapRecording| -> Result<bool, RecorderError> {
+        drain_samples(recording)?;
         predictions.handle_wakeups()?;
         while let Some(prediction) = predictions.receive()? {
             let receive_ns = monotonic_ns();
             run.add(&prediction, receive_ns)?;
             log.append(&LoggedPrediction::new(&prediction, run.classes(), receive_ns))
                 .map_err(io(log.path()))?;
+            recording.add_prediction(&prediction, receive_ns)?;
         }
         let mut complete = false;
         while let Some(end) = predictions.receive_end()? {
             complete = run.end(end);
         }
+        if complete {
+            drain_samples(recording)?;
+        }
         Ok(complete)
     };
     let outcome = waitset.wait_and_process(|id| {
-        if !id.has_event_from(&wakeup) {
+        let step = if id.has_event_from(&chunk_tick) {
+            recording
+                .finish_chunk()
+                .map(|()| false)
+                .map_err(RecorderError::from)
+        } else if id.has_event_from(&wakeup) || sample_wakeup.as_ref().is_some_and(|w| id.has_event_from(w)) {
+            drain(&mut recording)
+        } else {
             return CallbackProgression::Continue;
-        }
-        match drain() {
+        };
+        match step {
             Ok(false) => CallbackProgression::Continue,
             Ok(true) => CallbackProgression::Stop,
             Err(e) => {
@@ -117,9 +177,11 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     report
         .write(&settings.out)
         .map_err(|(path, source)| RecorderError::Io { path, source })?;
+    let finished = recording.finish();
     if let Some(e) = failure {
         return Err(e);
     }
+    finished?;
     outcome.map_err(|e| RecorderError::WaitSet(format!("{e:?}")))?;
     Ok(report)
 }

@@ -236,3 +236,66 @@ fn launcher_toml() {
         }
     });
 }
+
+/// A recording as the recorder writes it with `--record-samples`: three ticks of two streams.
+fn small_recording(path: &Path) {
+    use common::messages::{GroundTruth, MAX_CHANNELS, RunId, SensorSample};
+    use recorder::mcap_recording::{McapRecording, RecordingNames};
+    let names = RecordingNames {
+        model: "seed".into(),
+        classes: vec!["sand".into(), "rocks".into()],
+        modalities: vec![("force".into(), 0..3), ("torque".into(), 3..6)],
+        attention: false,
+    };
+    let mut recording = McapRecording::create(path, names).unwrap();
+    for sequence in 0..3u64 {
+        for stream in 0..2u32 {
+            let mut values = [0.0; MAX_CHANNELS];
+            values[..6].copy_from_slice(&[1.0, -2.5, 80.0 + sequence as f32, 0.1, 0.2, 0.3]);
+            let sample = SensorSample {
+                sequence,
+                sensor_time_ns: 1_000 + sequence * 2_500_000,
+                publish_time_ns: 2_000 + sequence,
+                publisher_run: RunId(7),
+                stream_id: stream,
+                channel_count: 6,
+                values,
+                evaluation_truth: GroundTruth::stance(1, 4),
+            };
+            recording.add_sample(&sample, 3_000 + sequence).unwrap();
+        }
+        recording.finish_chunk().unwrap();
+    }
+    recording.finish().unwrap();
+}
+
+#[test]
+fn mcap_recording() {
+    use publisher::source::{McapReadings, Reading, SampleSource};
+    let work = Scratch::new("mcap");
+    let path = work.join("run.mcap");
+    small_recording(&path);
+    let seeds = vec![read(&path)];
+    fuzz("mcap_recording", seeds, |input| {
+        write(&path, input);
+        if let Ok(mut source) = McapReadings::open(&path) {
+            let mut readings = vec![Reading::default(); source.stream_count()];
+            let mut ticks = 0;
+            while source.next_tick(&mut readings) {
+                ticks += 1;
+                for reading in readings.iter().filter(|r| r.present) {
+                    assert!(
+                        reading.values.iter().all(|v| v.is_finite()),
+                        "a non-finite reading"
+                    );
+                }
+            }
+            assert!(
+                ticks <= source.tick_count(),
+                "{ticks} ticks of {}",
+                source.tick_count()
+            );
+            assert!(source.sample_rate_hz().is_finite() && source.sample_rate_hz() > 0.0);
+        }
+    });
+}

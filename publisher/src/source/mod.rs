@@ -2,13 +2,16 @@
 //!
 //! - [`SyntheticSource`]: the built-in synthetic four-foot stream, or a selection of its walks;
 //! - [`StitchedWindows`]: a data set directory's windows stitched into streams with swing gaps;
-//! - [`BorealTcRuns`]: BorealTC runs at their recorded rate, one stream per run.
+//! - [`BorealTcRuns`]: BorealTC runs at their recorded rate, one stream per run;
+//! - [`McapReadings`]: the readings of an MCAP file the recorder wrote (`--record-samples`).
 
 mod borealtc;
+mod mcap_readings;
 mod stitched;
 mod synthetic;
 
 pub use borealtc::{BorealTcRuns, RunSelection};
+pub use mcap_readings::McapReadings;
 pub use stitched::StitchedWindows;
 pub use synthetic::{SyntheticSelection, SyntheticSource};
 

@@ -1,0 +1,404 @@
+//! `run.mcap`: the run as MCAP, the format rosbag2 records by default and Foxglove opens.
+//!
+//! - One channel per stream and kind: `/terrain/stream/N/prediction` (class, probabilities by
+//!   class name, modality weights, latency stages, ground truth) and, with `--record-samples`,
+//!   `/terrain/stream/N/sample` (every reading: its channels, its time, its ground truth).
+//! - JSON messages with a JSON Schema per channel whose fields are plain numbers, so that
+//!   Foxglove's Plot panel draws `/terrain/stream/0/prediction.probability.sand` or
+//!   `/terrain/stream/0/sample.values[2]` (a normal force) without a plugin.
+//! - `log_time` is the pipeline's clock, `CLOCK_MONOTONIC` in ns (the latencies are differences
+//!   of it); the `clock` metadata record pairs one monotonic instant with the wall-clock time
+//!   (`unix_ns`) to convert.
+//!
+//! A recorder killed by SIGKILL leaves a file without summary or footer, which the `mcap` crate
+//! still reads up to its last whole chunk: a chunk is finished at least once a second
+//! ([`McapRecording::finish_chunk`] on the recorder's one-second tick), so at most the last
+//! second of messages is lost (`predictions.jsonl` keeps every prediction).
+//!
+//! ```
+//! use common::messages::{GroundTruth, ModelId, Prediction, RunId, MAX_CLASSES, MAX_MODALITIES};
+//! use recorder::mcap_recording::{McapRecording, RecordingNames};
+//!
+//! let path = std::env::temp_dir().join(format!("doc-{}.mcap", std::process::id()));
+//! let names = RecordingNames {
+//!     model: "haptr2-light".into(),
+//!     classes: vec!["sand".into(), "rocks".into()],
+//!     modalities: vec![("force".into(), 0..3), ("torque".into(), 3..6)],
+//!     attention: true,
+//! };
+//! let mut recording = McapRecording::create(&path, names).unwrap();
+//! let (mut probabilities, mut modality_weights) = ([0.0; MAX_CLASSES], [0.0; MAX_MODALITIES]);
+//! probabilities[..2].copy_from_slice(&[0.25, 0.75]);
+//! modality_weights[..2].copy_from_slice(&[0.6, 0.4]);
+//! let prediction = Prediction {
+//!     window_sequence: 3,
+//!     first_sample_sequence: 100,
+//!     last_sample_sequence: 259,
+//!     last_sample_publish_ns: 1_000,
+//!     last_sample_receive_ns: 2_000,
+//!     inference_start_ns: 3_000,
+//!     inference_end_ns: 5_500,
+//!     publish_time_ns: 6_000,
+//!     publisher_run: RunId(10),
+//!     classifier_run: RunId(20),
+//!     model: ModelId::new("haptr2-light", 1),
+//!     stream_id: 2,
+//!     class: 1,
+//!     class_count: 2,
+//!     evaluation_truth: GroundTruth::stance(0, 17),
+//!     probabilities,
+//!     modality_weights,
+//!     engine: 0,
+//!     reserved: 0,
+//! };
+//! recording.add_prediction(&prediction, 8_000).unwrap();
+//! recording.finish().unwrap();
+//!
+//! let file = std::io::BufReader::new(std::fs::File::open(&path).unwrap());
+//! let messages: Vec<_> = mcap::io::MessageReader::new(file).collect::<Result<_, _>>().unwrap();
+//! assert_eq!(messages[0].channel.topic, "/terrain/stream/2/prediction");
+//! assert_eq!(messages[0].log_time, 8_000);
+//! let json: serde_json::Value = serde_json::from_slice(&messages[0].data).unwrap();
+//! assert_eq!(json["class"], "rocks");
+//! assert_eq!(json["probability"]["rocks"], 0.75);
+//! assert_eq!(json["latency_us"]["end_to_end"], 7.0);
+//! assert_eq!(json["truth"]["contact"], 17);
+//! std::fs::remove_file(&path).unwrap();
+//! ```
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use common::clock::monotonic_ns;
+use common::messages::{GroundTruth, Prediction, SensorSample};
+use mcap::records::{MessageHeader, Metadata};
+use serde_json::{Map, Value, json};
+
+/// The names a recording gives to the numbers the messages carry.
+#[derive(Debug, Clone)]
+pub struct RecordingNames {
+    pub model: String,
+    pub classes: Vec<String>,
+    /// Each modality with its channels (half-open), for the sample channels' metadata.
+    pub modalities: Vec<(String, std::ops::Range<usize>)>,
+    /// Whether the model weighs its modalities (a Modality Attention Layer): the predictions
+    /// then carry a weight per modality.
+    pub attention: bool,
+}
+
+/// Why the recording cannot go on: the file, and what failed.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {source}")]
+pub struct RecordingError {
+    pub path: PathBuf,
+    #[source]
+    pub source: mcap::McapError,
+}
+
+/// Topic of a stream's predictions.
+pub fn prediction_topic(stream: u32) -> String {
+    format!("/terrain/stream/{stream}/prediction")
+}
+
+/// Topic of a stream's readings.
+pub fn sample_topic(stream: u32) -> String {
+    format!("/terrain/stream/{stream}/sample")
+}
+
+/// The recorder's MCAP file, written as predictions (and readings) arrive.
+pub struct McapRecording {
+    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    names: RecordingNames,
+    prediction_schema: u16,
+    sample_schema: u16,
+    /// Channel ids by stream, created as streams appear.
+    prediction_channels: BTreeMap<u32, u16>,
+    sample_channels: BTreeMap<u32, u16>,
+    /// Messages since the last finished chunk.
+    unchunked: u64,
+}
+
+fn number() -> Value {
+    json!({ "type": "number" })
+}
+
+fn integer() -> Value {
+    json!({ "type": "integer" })
+}
+
+/// An object whose properties are these names, each a number.
+fn numbers_named<'a>(names: impl IntoIterator<Item = &'a String>) -> Value {
+    let properties: Map<String, Value> = names.into_iter().map(|n| (n.clone(), number())).collect();
+    json!({ "type": "object", "properties": properties })
+}
+
+fn truth_schema() -> Value {
+    json!({
+        "type": "object",
+        "description": "Evaluation-only ground truth carried with the data",
+        "properties": {
+            "terrain": { "type": ["string", "null"] },
+            "terrain_index": { "type": ["integer", "null"] },
+            "in_stance": integer(),
+            "contact": { "type": ["integer", "null"] },
+        }
+    })
+}
+
+impl McapRecording {
+    /// Creates (or truncates) `path` and writes the header and the `clock` and `run` metadata.
+    pub fn create(path: &Path, names: RecordingNames) -> Result<Self, RecordingError> {
+        let error = |source| RecordingError {
+            path: path.to_owned(),
+            source,
+        };
+        let file = File::create(path).map_err(|e| error(e.into()))?;
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            // Compression on the recorder's own thread: no threads of its own on the robot.
+            .compression_threads(0);
+        let mut writer = options.create(BufWriter::new(file)).map_err(error)?;
+        let prediction_schema = json!({
+            "title": "terrain prediction",
+            "type": "object",
+            "properties": {
+                "stream": integer(),
+                "window": integer(),
+                "first_sample": integer(),
+                "last_sample": integer(),
+                "class": { "type": "string" },
+                "class_index": integer(),
+                "probability": numbers_named(&names.classes),
+                "modality_weight": numbers_named(names.modalities.iter().filter(|_| names.attention).map(|(n, _)| n)),
+                "latency_us": numbers_named(&[
+                    "end_to_end", "transport", "wait", "inference", "publish", "prediction_transport",
+                ].map(String::from)),
+                "truth": truth_schema(),
+                "publisher_run": integer(),
+                "classifier_run": integer(),
+            }
+        });
+        let sample_schema = json!({
+            "title": "terrain sensor reading",
+            "type": "object",
+            "properties": {
+                "stream": integer(),
+                "sequence": integer(),
+                "sensor_time_ns": integer(),
+                "values": { "type": "array", "items": number() },
+                "truth": truth_schema(),
+                "publisher_run": integer(),
+            }
+        });
+        let schema = |writer: &mut mcap::Writer<_>, name: &str, schema: &Value| {
+            writer.add_schema(name, "jsonschema", schema.to_string().as_bytes())
+        };
+        let prediction_schema =
+            schema(&mut writer, "terrain.Prediction", &prediction_schema).map_err(error)?;
+        let sample_schema = schema(&mut writer, "terrain.SensorReading", &sample_schema).map_err(error)?;
+        // The wall clock of one monotonic instant, read back to back.
+        let unix_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        let clock = Metadata {
+            name: "clock".into(),
+            metadata: BTreeMap::from([
+                ("log_time".into(), "CLOCK_MONOTONIC, ns".into()),
+                ("monotonic_ns".into(), monotonic_ns().to_string()),
+                ("unix_ns".into(), unix_ns.to_string()),
+            ]),
+        };
+        writer.write_metadata(&clock).map_err(error)?;
+        let run = Metadata {
+            name: "run".into(),
+            metadata: BTreeMap::from([
+                ("model".into(), names.model.clone()),
+                ("classes".into(), names.classes.join(",")),
+            ]),
+        };
+        writer.write_metadata(&run).map_err(error)?;
+        Ok(Self {
+            writer,
+            path: path.to_owned(),
+            names,
+            prediction_schema,
+            sample_schema,
+            prediction_channels: BTreeMap::new(),
+            sample_channels: BTreeMap::new(),
+            unchunked: 0,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn error(&self, source: mcap::McapError) -> RecordingError {
+        RecordingError {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    fn truth(&self, truth: GroundTruth) -> Value {
+        let known = truth.terrain != GroundTruth::NO_TERRAIN;
+        json!({
+            "terrain": known.then(|| self.class_name(truth.terrain)),
+            "terrain_index": known.then_some(truth.terrain),
+            "in_stance": truth.in_stance,
+            "contact": truth.is_stance().then_some(truth.contact),
+        })
+    }
+
+    fn class_name(&self, class: u16) -> String {
+        self.names
+            .classes
+            .get(usize::from(class))
+            .cloned()
+            .unwrap_or_else(|| format!("class {class}"))
+    }
+
+    /// The channel of `stream` in `channels`, added on first use.
+    fn channel(&mut self, sample: bool, stream: u32) -> Result<u16, RecordingError> {
+        let channels = if sample {
+            &self.sample_channels
+        } else {
+            &self.prediction_channels
+        };
+        if let Some(&id) = channels.get(&stream) {
+            return Ok(id);
+        }
+        let (schema, topic) = if sample {
+            (self.sample_schema, sample_topic(stream))
+        } else {
+            (self.prediction_schema, prediction_topic(stream))
+        };
+        let mut metadata = BTreeMap::from([("stream".to_owned(), stream.to_string())]);
+        if sample {
+            let modalities: Vec<String> = self
+                .names
+                .modalities
+                .iter()
+                .map(|(name, range)| format!("{name}={}..{}", range.start, range.end))
+                .collect();
+            metadata.insert("modalities".into(), modalities.join(","));
+        }
+        let id = self
+            .writer
+            .add_channel(schema, &topic, "json", &metadata)
+            .map_err(|e| self.error(e))?;
+        let channels = if sample {
+            &mut self.sample_channels
+        } else {
+            &mut self.prediction_channels
+        };
+        channels.insert(stream, id);
+        Ok(id)
+    }
+
+    fn write(
+        &mut self,
+        channel_id: u16,
+        sequence: u64,
+        log_time: u64,
+        publish_time: u64,
+        message: &Value,
+    ) -> Result<(), RecordingError> {
+        let header = MessageHeader {
+            channel_id,
+            // MCAP's sequence is 32 bits; the message's own field keeps the full count.
+            sequence: sequence as u32,
+            log_time,
+            publish_time,
+        };
+        let data = serde_json::to_vec(message).map_err(|e| self.error(mcap::McapError::Io(e.into())))?;
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| self.error(e))?;
+        self.unchunked += 1;
+        Ok(())
+    }
+
+    /// Adds a prediction received at `receive_ns` (its `log_time`).
+    pub fn add_prediction(&mut self, p: &Prediction, receive_ns: u64) -> Result<(), RecordingError> {
+        let channel = self.channel(false, p.stream_id)?;
+        let probability: Map<String, Value> = self
+            .names
+            .classes
+            .iter()
+            .zip(p.probabilities())
+            .map(|(name, &v)| (name.clone(), json!(v)))
+            .collect();
+        let weights: Map<String, Value> = self
+            .names
+            .modalities
+            .iter()
+            .filter(|_| self.names.attention)
+            .zip(p.modality_weights)
+            .map(|((name, _), v)| (name.clone(), json!(v)))
+            .collect();
+        let us = |from: u64, to: u64| to.saturating_sub(from) as f64 / 1e3;
+        let message = json!({
+            "stream": p.stream_id,
+            "window": p.window_sequence,
+            "first_sample": p.first_sample_sequence,
+            "last_sample": p.last_sample_sequence,
+            "class": self.class_name(p.class),
+            "class_index": p.class,
+            "probability": probability,
+            "modality_weight": weights,
+            "latency_us": {
+                "end_to_end": us(p.last_sample_publish_ns, receive_ns),
+                "transport": us(p.last_sample_publish_ns, p.last_sample_receive_ns),
+                "wait": us(p.last_sample_receive_ns, p.inference_start_ns),
+                "inference": us(p.inference_start_ns, p.inference_end_ns),
+                "publish": us(p.inference_end_ns, p.publish_time_ns),
+                "prediction_transport": us(p.publish_time_ns, receive_ns),
+            },
+            "truth": self.truth(p.evaluation_truth),
+            "publisher_run": p.publisher_run.0,
+            "classifier_run": p.classifier_run.0,
+        });
+        self.write(
+            channel,
+            p.window_sequence,
+            receive_ns,
+            p.publish_time_ns,
+            &message,
+        )
+    }
+
+    /// Adds a reading received at `receive_ns` (its `log_time`).
+    pub fn add_sample(&mut self, s: &SensorSample, receive_ns: u64) -> Result<(), RecordingError> {
+        let channel = self.channel(true, s.stream_id)?;
+        let message = json!({
+            "stream": s.stream_id,
+            "sequence": s.sequence,
+            "sensor_time_ns": s.sensor_time_ns,
+            "values": s.channels(),
+            "truth": self.truth(s.evaluation_truth),
+            "publisher_run": s.publisher_run.0,
+        });
+        self.write(channel, s.sequence, receive_ns, s.publish_time_ns, &message)
+    }
+
+    /// Finishes the chunk under way and hands it to the OS, so that a SIGKILL from now on
+    /// loses none of it. Called once a second; a second without a message costs nothing.
+    pub fn finish_chunk(&mut self) -> Result<(), RecordingError> {
+        if self.unchunked == 0 {
+            return Ok(());
+        }
+        self.writer.flush().map_err(|e| self.error(e))?;
+        self.unchunked = 0;
+        Ok(())
+    }
+
+    /// Writes the summary and the footer: the file is whole.
+    pub fn finish(mut self) -> Result<(), RecordingError> {
+        self.writer.finish().map_err(|e| self.error(e))?;
+        Ok(())
+    }
+}

@@ -442,6 +442,29 @@ fn stop_cleanly(mut process: Process) {
 }
 
 /// Waits until the predictions log in `out` has `lines` lines.
+/// The publisher ends its replay, the recorder then stops with an incomplete report (exit
+/// status 3), the classifier is stopped: the report.
+fn end_incomplete_run(
+    mut publisher: Process,
+    mut recorder: Process,
+    classifier: Process,
+    out: &std::path::Path,
+) -> serde_json::Value {
+    assert!(
+        publisher.wait(Duration::from_secs(60)).success(),
+        "{}",
+        publisher.stderr_text()
+    );
+    assert_eq!(
+        recorder.wait(Duration::from_secs(30)).code(),
+        Some(3),
+        "{}",
+        recorder.stderr_text()
+    );
+    stop_cleanly(classifier);
+    read_report(out)
+}
+
 fn wait_for_predictions(out: &std::path::Path, lines: usize) {
     let log = out.join("predictions.jsonl");
     let started = std::time::Instant::now();
@@ -531,29 +554,16 @@ fn a_recorder_reports_a_killed_publisher_and_its_successor_as_two_runs() {
     let model = shipped_model();
     let model = model.to_str().unwrap();
     let out = scratch("republish");
-    let mut recorder = start_recorder(model, &out, &prefix);
+    let recorder = start_recorder(model, &out, &prefix);
     let classifier = start_classifier(model, &[], &prefix);
     let replay = ["--speed", "2", "--duration", "8", "--split", "test"];
     let mut first = Process::start("publisher", &replay, &prefix);
     wait_for_predictions(&out, 5);
     first.signal(rustix::process::Signal::KILL);
     assert!(!first.wait(Duration::from_secs(30)).success());
-    let mut second = Process::start("publisher", &replay, &prefix);
-    assert!(
-        second.wait(Duration::from_secs(60)).success(),
-        "{}",
-        second.stderr_text()
-    );
+    let second = Process::start("publisher", &replay, &prefix);
     // The latest run ended: the recorder stops, incomplete because the first run did not end.
-    assert_eq!(
-        recorder.wait(Duration::from_secs(30)).code(),
-        Some(3),
-        "{}",
-        recorder.stderr_text()
-    );
-    stop_cleanly(classifier);
-
-    let report = read_report(&out);
+    let report = end_incomplete_run(second, recorder, classifier, &out);
     let runs = report["publisher_runs"].as_array().unwrap();
     assert_eq!(runs.len(), 2, "{report:#}");
     let streams = |run: &serde_json::Value| run["streams"].as_array().unwrap().clone();
@@ -598,21 +608,8 @@ fn a_late_recorder_reports_from_when_it_started() {
     publisher.wait_for_line("waiting for 1 reader", Duration::from_secs(30));
     std::thread::sleep(Duration::from_secs(1));
     let out = scratch("laterec");
-    let mut recorder = start_recorder(model, &out, &prefix);
-    assert!(
-        publisher.wait(Duration::from_secs(60)).success(),
-        "{}",
-        publisher.stderr_text()
-    );
-    assert_eq!(
-        recorder.wait(Duration::from_secs(30)).code(),
-        Some(3),
-        "{}",
-        recorder.stderr_text()
-    );
-    stop_cleanly(classifier);
-
-    let report = read_report(&out);
+    let recorder = start_recorder(model, &out, &prefix);
+    let report = end_incomplete_run(publisher, recorder, classifier, &out);
     let n = |key: &str| report[key].as_u64().unwrap();
     let after = report["publisher_runs"][0]["recorder_started_after_s"]
         .as_f64()

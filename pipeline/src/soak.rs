@@ -151,35 +151,29 @@ impl SoakReport {
             "\n## Latency, first and last {:.0} s of stream\n\n",
             self.window_s
         );
-        let rows: Vec<Vec<String>> = self
+        let named: Vec<(String, LatencySummary)> = self
             .latency
             .iter()
             .flat_map(|d| {
-                let row = |which: &str, s: &LatencySummary| {
-                    vec![
-                        format!("{} ({which})", d.stage),
-                        format!("{:.1}", s.p50),
-                        format!("{:.1}", s.p90),
-                        format!("{:.1}", s.p99),
-                        format!("{:.1}", s.max),
-                        s.count.to_string(),
-                    ]
-                };
                 [
-                    row("first", &d.first),
-                    row("last", &d.last),
-                    vec![
-                        format!("{} (last / first)", d.stage),
-                        format!("{:.3}", d.p50_ratio),
-                        format!("{:.3}", d.p90_ratio),
-                        format!("{:.3}", d.p99_ratio),
-                        String::new(),
-                        String::new(),
-                    ],
+                    (format!("{} (first)", d.stage), d.first),
+                    (format!("{} (last)", d.stage), d.last),
                 ]
             })
             .collect();
-        md += &markdown_table(&["stage", "p50 us", "p90 us", "p99 us", "max us", "count"], &rows);
+        let rows: Vec<(&str, LatencySummary)> = named.iter().map(|(n, s)| (n.as_str(), *s)).collect();
+        md += &LatencySummary::markdown(&rows);
+        md += "\nLast / first:\n\n";
+        let ratios: Vec<Vec<String>> = self
+            .latency
+            .iter()
+            .map(|d| {
+                std::iter::once(d.stage.clone())
+                    .chain([d.p50_ratio, d.p90_ratio, d.p99_ratio].map(|r| format!("{r:.3}")))
+                    .collect()
+            })
+            .collect();
+        md += &markdown_table(&["stage", "p50", "p90", "p99"], &ratios);
         md += "\n## Resident memory\n\n";
         let rows: Vec<Vec<String>> = self
             .memory

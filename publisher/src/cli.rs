@@ -49,20 +49,17 @@ fn run(args: Args) -> Result<(), String> {
     transport::quiet_iceoryx2_log();
     let options = &args.replay;
     options.validate()?;
-    let mut source: Box<dyn SampleSource> = match (&options.data, &options.borealtc) {
-        // `validate` refused more than one source.
-        _ if options.mcap.is_some() => {
-            let path = options.mcap.as_deref().ok_or("--mcap")?;
-            Box::new(McapReadings::open(path).map_err(|e| e.to_string())?)
-        }
-        (Some(dir), _) => {
+    // `validate` refused more than one source.
+    let mut source: Box<dyn SampleSource> = match (&options.mcap, &options.data, &options.borealtc) {
+        (Some(path), _, _) => Box::new(McapReadings::open(path).map_err(|e| e.to_string())?),
+        (None, Some(dir), _) => {
             // `validate` refused --split all with --data.
             let split = options.split.split().ok_or("--split all with --data")?;
             Box::new(
                 StitchedWindows::open(dir, split, options.streams, options.gap).map_err(|e| e.to_string())?,
             )
         }
-        (None, Some(dir)) => {
+        (None, None, Some(dir)) => {
             // `validate` asked for one of --fold and --runs.
             let selection = match options.fold {
                 Some(fold) => RunSelection::Fold {
@@ -73,7 +70,7 @@ fn run(args: Args) -> Result<(), String> {
             };
             Box::new(BorealTcRuns::open(dir, &selection).map_err(|e| e.to_string())?)
         }
-        (None, None) => {
+        (None, None, None) => {
             let selection = SyntheticSelection {
                 split: options.split.split(),
                 walks_per_terrain: options.walks_per_terrain,

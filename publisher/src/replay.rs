@@ -97,7 +97,7 @@ pub fn replay(
     let channels = source.channel_count();
     let sample_period_ns = 1e9 / source.sample_rate_hz();
     let period_ns = match settings.pacing {
-        Pacing::Speed(speed) => Some(1e9 / (source.sample_rate_hz() * speed)),
+        Pacing::Speed(speed) => Some(sample_period_ns / speed),
         Pacing::Max => None,
     };
     let bar = if settings.progress {

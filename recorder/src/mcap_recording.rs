@@ -66,6 +66,7 @@
 //! std::fs::remove_file(&path).unwrap();
 //! ```
 
+use std::borrow::Cow;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -74,6 +75,7 @@ use std::path::{Path, PathBuf};
 use common::clock::monotonic_ns;
 use common::messages::{GroundTruth, Prediction, SensorSample};
 use mcap::records::{MessageHeader, Metadata};
+use serde::Serialize;
 use serde_json::{Map, Value, json};
 
 /// The names a recording gives to the numbers the messages carry.
@@ -109,16 +111,86 @@ pub fn sample_topic(stream: u32) -> String {
 
 /// The recorder's MCAP file, written as predictions (and readings) arrive.
 pub struct McapRecording {
+    file: McapFile,
+    classes: Vec<String>,
+    /// The modalities a prediction weighs (none without a Modality Attention Layer).
+    weights: Vec<String>,
+}
+
+/// The writer and what it has written, apart from the names, so that a message can borrow
+/// the names while the file is written.
+struct McapFile {
     writer: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
-    names: RecordingNames,
     prediction_schema: u16,
     sample_schema: u16,
-    /// Channel ids by stream, created as streams appear.
-    prediction_channels: BTreeMap<u32, u16>,
-    sample_channels: BTreeMap<u32, u16>,
+    /// The sample channels' `modalities` metadata: `force=0..3,torque=3..6`.
+    modalities: String,
+    /// Channel ids by kind and stream, created as streams appear.
+    channels: BTreeMap<(Kind, u32), u16>,
+    /// Reused for every message's JSON: a reading is written 1600 times a second.
+    buffer: Vec<u8>,
     /// Messages since the last finished chunk.
     unchunked: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Kind {
+    Prediction,
+    Sample,
+}
+
+/// Numbers by name: a JSON object, serialised straight from the two lists.
+struct NamedNumbers<'a>(&'a [String], &'a [f32]);
+
+impl Serialize for NamedNumbers<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.collect_map(self.0.iter().zip(self.1))
+    }
+}
+
+#[derive(Serialize)]
+struct TruthMessage<'a> {
+    terrain: Option<&'a str>,
+    terrain_index: Option<u16>,
+    in_stance: u8,
+    contact: Option<u32>,
+}
+
+#[derive(Serialize)]
+struct LatencyMessage {
+    end_to_end: f64,
+    transport: f64,
+    wait: f64,
+    inference: f64,
+    publish: f64,
+    prediction_transport: f64,
+}
+
+#[derive(Serialize)]
+struct PredictionMessage<'a> {
+    stream: u32,
+    window: u64,
+    first_sample: u64,
+    last_sample: u64,
+    class: &'a str,
+    class_index: u16,
+    probability: NamedNumbers<'a>,
+    modality_weight: NamedNumbers<'a>,
+    latency_us: LatencyMessage,
+    truth: TruthMessage<'a>,
+    publisher_run: u64,
+    classifier_run: u64,
+}
+
+#[derive(Serialize)]
+struct SampleMessage<'a> {
+    stream: u32,
+    sequence: u64,
+    sensor_time_ns: u64,
+    values: &'a [f32],
+    truth: TruthMessage<'a>,
+    publisher_run: u64,
 }
 
 fn number() -> Value {
@@ -148,6 +220,61 @@ fn truth_schema() -> Value {
     })
 }
 
+impl McapFile {
+    fn error(&self, source: mcap::McapError) -> RecordingError {
+        RecordingError {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// The channel of `stream`'s messages of `kind`, added on first use.
+    fn channel(&mut self, kind: Kind, stream: u32) -> Result<u16, RecordingError> {
+        if let Some(&id) = self.channels.get(&(kind, stream)) {
+            return Ok(id);
+        }
+        let mut metadata = BTreeMap::from([("stream".to_owned(), stream.to_string())]);
+        let (schema, topic) = match kind {
+            Kind::Prediction => (self.prediction_schema, prediction_topic(stream)),
+            Kind::Sample => {
+                metadata.insert("modalities".into(), self.modalities.clone());
+                (self.sample_schema, sample_topic(stream))
+            }
+        };
+        let id = self
+            .writer
+            .add_channel(schema, &topic, "json", &metadata)
+            .map_err(|e| self.error(e))?;
+        self.channels.insert((kind, stream), id);
+        Ok(id)
+    }
+
+    /// Writes `message` as JSON on `stream`'s channel of `kind`. `sequence` is cut to MCAP's
+    /// 32 bits; the message's own field keeps the full count.
+    fn write(
+        &mut self,
+        kind: Kind,
+        stream: u32,
+        sequence: u64,
+        (log_time, publish_time): (u64, u64),
+        message: &impl Serialize,
+    ) -> Result<(), RecordingError> {
+        let header = MessageHeader {
+            channel_id: self.channel(kind, stream)?,
+            sequence: sequence as u32,
+            log_time,
+            publish_time,
+        };
+        self.buffer.clear();
+        serde_json::to_writer(&mut self.buffer, message)
+            .map_err(|e| mcap::McapError::Io(e.into()))
+            .and_then(|()| self.writer.write_to_known_channel(&header, &self.buffer))
+            .map_err(|e| self.error(e))?;
+        self.unchunked += 1;
+        Ok(())
+    }
+}
+
 impl McapRecording {
     /// Creates (or truncates) `path` and writes the header and the `clock` and `run` metadata.
     pub fn create(path: &Path, names: RecordingNames) -> Result<Self, RecordingError> {
@@ -161,6 +288,10 @@ impl McapRecording {
             // Compression on the recorder's own thread: no threads of its own on the robot.
             .compression_threads(0);
         let mut writer = options.create(BufWriter::new(file)).map_err(error)?;
+        let weights: Vec<String> = match names.attention {
+            true => names.modalities.iter().map(|(name, _)| name.clone()).collect(),
+            false => Vec::new(),
+        };
         let prediction_schema = json!({
             "title": "terrain prediction",
             "type": "object",
@@ -172,7 +303,7 @@ impl McapRecording {
                 "class": { "type": "string" },
                 "class_index": integer(),
                 "probability": numbers_named(&names.classes),
-                "modality_weight": numbers_named(names.modalities.iter().filter(|_| names.attention).map(|(n, _)| n)),
+                "modality_weight": numbers_named(&weights),
                 "latency_us": numbers_named(&[
                     "end_to_end", "transport", "wait", "inference", "publish", "prediction_transport",
                 ].map(String::from)),
@@ -220,185 +351,109 @@ impl McapRecording {
             ]),
         };
         writer.write_metadata(&run).map_err(error)?;
+        let modalities: Vec<String> = names
+            .modalities
+            .iter()
+            .map(|(name, range)| format!("{name}={}..{}", range.start, range.end))
+            .collect();
         Ok(Self {
-            writer,
-            path: path.to_owned(),
-            names,
-            prediction_schema,
-            sample_schema,
-            prediction_channels: BTreeMap::new(),
-            sample_channels: BTreeMap::new(),
-            unchunked: 0,
+            file: McapFile {
+                writer,
+                path: path.to_owned(),
+                prediction_schema,
+                sample_schema,
+                modalities: modalities.join(","),
+                channels: BTreeMap::new(),
+                buffer: Vec::new(),
+                unchunked: 0,
+            },
+            classes: names.classes,
+            weights,
         })
-    }
-
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    fn error(&self, source: mcap::McapError) -> RecordingError {
-        RecordingError {
-            path: self.path.clone(),
-            source,
-        }
-    }
-
-    fn truth(&self, truth: GroundTruth) -> Value {
-        let known = truth.terrain != GroundTruth::NO_TERRAIN;
-        json!({
-            "terrain": known.then(|| self.class_name(truth.terrain)),
-            "terrain_index": known.then_some(truth.terrain),
-            "in_stance": truth.in_stance,
-            "contact": truth.is_stance().then_some(truth.contact),
-        })
-    }
-
-    fn class_name(&self, class: u16) -> String {
-        self.names
-            .classes
-            .get(usize::from(class))
-            .cloned()
-            .unwrap_or_else(|| format!("class {class}"))
-    }
-
-    /// The channel of `stream` in `channels`, added on first use.
-    fn channel(&mut self, sample: bool, stream: u32) -> Result<u16, RecordingError> {
-        let channels = if sample {
-            &self.sample_channels
-        } else {
-            &self.prediction_channels
-        };
-        if let Some(&id) = channels.get(&stream) {
-            return Ok(id);
-        }
-        let (schema, topic) = if sample {
-            (self.sample_schema, sample_topic(stream))
-        } else {
-            (self.prediction_schema, prediction_topic(stream))
-        };
-        let mut metadata = BTreeMap::from([("stream".to_owned(), stream.to_string())]);
-        if sample {
-            let modalities: Vec<String> = self
-                .names
-                .modalities
-                .iter()
-                .map(|(name, range)| format!("{name}={}..{}", range.start, range.end))
-                .collect();
-            metadata.insert("modalities".into(), modalities.join(","));
-        }
-        let id = self
-            .writer
-            .add_channel(schema, &topic, "json", &metadata)
-            .map_err(|e| self.error(e))?;
-        let channels = if sample {
-            &mut self.sample_channels
-        } else {
-            &mut self.prediction_channels
-        };
-        channels.insert(stream, id);
-        Ok(id)
-    }
-
-    fn write(
-        &mut self,
-        channel_id: u16,
-        sequence: u64,
-        log_time: u64,
-        publish_time: u64,
-        message: &Value,
-    ) -> Result<(), RecordingError> {
-        let header = MessageHeader {
-            channel_id,
-            // MCAP's sequence is 32 bits; the message's own field keeps the full count.
-            sequence: sequence as u32,
-            log_time,
-            publish_time,
-        };
-        let data = serde_json::to_vec(message).map_err(|e| self.error(mcap::McapError::Io(e.into())))?;
-        self.writer
-            .write_to_known_channel(&header, &data)
-            .map_err(|e| self.error(e))?;
-        self.unchunked += 1;
-        Ok(())
     }
 
     /// Adds a prediction received at `receive_ns` (its `log_time`).
     pub fn add_prediction(&mut self, p: &Prediction, receive_ns: u64) -> Result<(), RecordingError> {
-        let channel = self.channel(false, p.stream_id)?;
-        let probability: Map<String, Value> = self
-            .names
-            .classes
-            .iter()
-            .zip(p.probabilities())
-            .map(|(name, &v)| (name.clone(), json!(v)))
-            .collect();
-        let weights: Map<String, Value> = self
-            .names
-            .modalities
-            .iter()
-            .filter(|_| self.names.attention)
-            .zip(p.modality_weights)
-            .map(|((name, _), v)| (name.clone(), json!(v)))
-            .collect();
         let us = |from: u64, to: u64| to.saturating_sub(from) as f64 / 1e3;
-        let message = json!({
-            "stream": p.stream_id,
-            "window": p.window_sequence,
-            "first_sample": p.first_sample_sequence,
-            "last_sample": p.last_sample_sequence,
-            "class": self.class_name(p.class),
-            "class_index": p.class,
-            "probability": probability,
-            "modality_weight": weights,
-            "latency_us": {
-                "end_to_end": us(p.last_sample_publish_ns, receive_ns),
-                "transport": us(p.last_sample_publish_ns, p.last_sample_receive_ns),
-                "wait": us(p.last_sample_receive_ns, p.inference_start_ns),
-                "inference": us(p.inference_start_ns, p.inference_end_ns),
-                "publish": us(p.inference_end_ns, p.publish_time_ns),
-                "prediction_transport": us(p.publish_time_ns, receive_ns),
+        let class = class_name(&self.classes, p.class);
+        let terrain = truth_terrain(&self.classes, p.evaluation_truth);
+        let message = PredictionMessage {
+            stream: p.stream_id,
+            window: p.window_sequence,
+            first_sample: p.first_sample_sequence,
+            last_sample: p.last_sample_sequence,
+            class: &class,
+            class_index: p.class,
+            probability: NamedNumbers(&self.classes, p.probabilities()),
+            modality_weight: NamedNumbers(&self.weights, &p.modality_weights),
+            latency_us: LatencyMessage {
+                end_to_end: us(p.last_sample_publish_ns, receive_ns),
+                transport: us(p.last_sample_publish_ns, p.last_sample_receive_ns),
+                wait: us(p.last_sample_receive_ns, p.inference_start_ns),
+                inference: us(p.inference_start_ns, p.inference_end_ns),
+                publish: us(p.inference_end_ns, p.publish_time_ns),
+                prediction_transport: us(p.publish_time_ns, receive_ns),
             },
-            "truth": self.truth(p.evaluation_truth),
-            "publisher_run": p.publisher_run.0,
-            "classifier_run": p.classifier_run.0,
-        });
-        self.write(
-            channel,
-            p.window_sequence,
-            receive_ns,
-            p.publish_time_ns,
-            &message,
-        )
+            truth: truth(p.evaluation_truth, terrain.as_deref()),
+            publisher_run: p.publisher_run.0,
+            classifier_run: p.classifier_run.0,
+        };
+        let times = (receive_ns, p.publish_time_ns);
+        self.file
+            .write(Kind::Prediction, p.stream_id, p.window_sequence, times, &message)
     }
 
     /// Adds a reading received at `receive_ns` (its `log_time`).
     pub fn add_sample(&mut self, s: &SensorSample, receive_ns: u64) -> Result<(), RecordingError> {
-        let channel = self.channel(true, s.stream_id)?;
-        let message = json!({
-            "stream": s.stream_id,
-            "sequence": s.sequence,
-            "sensor_time_ns": s.sensor_time_ns,
-            "values": s.channels(),
-            "truth": self.truth(s.evaluation_truth),
-            "publisher_run": s.publisher_run.0,
-        });
-        self.write(channel, s.sequence, receive_ns, s.publish_time_ns, &message)
+        let terrain = truth_terrain(&self.classes, s.evaluation_truth);
+        let message = SampleMessage {
+            stream: s.stream_id,
+            sequence: s.sequence,
+            sensor_time_ns: s.sensor_time_ns,
+            values: s.channels(),
+            truth: truth(s.evaluation_truth, terrain.as_deref()),
+            publisher_run: s.publisher_run.0,
+        };
+        let times = (receive_ns, s.publish_time_ns);
+        self.file
+            .write(Kind::Sample, s.stream_id, s.sequence, times, &message)
     }
 
     /// Finishes the chunk under way and hands it to the OS, so that a SIGKILL from now on
     /// loses none of it. Called once a second; a second without a message costs nothing.
     pub fn finish_chunk(&mut self) -> Result<(), RecordingError> {
-        if self.unchunked == 0 {
+        if self.file.unchunked == 0 {
             return Ok(());
         }
-        self.writer.flush().map_err(|e| self.error(e))?;
-        self.unchunked = 0;
+        self.file.writer.flush().map_err(|e| self.file.error(e))?;
+        self.file.unchunked = 0;
         Ok(())
     }
 
     /// Writes the summary and the footer: the file is whole.
     pub fn finish(mut self) -> Result<(), RecordingError> {
-        self.writer.finish().map_err(|e| self.error(e))?;
+        self.file.writer.finish().map_err(|e| self.file.error(e))?;
         Ok(())
+    }
+}
+
+fn class_name(classes: &[String], class: u16) -> Cow<'_, str> {
+    match classes.get(usize::from(class)) {
+        Some(name) => Cow::Borrowed(name),
+        None => Cow::Owned(format!("class {class}")),
+    }
+}
+
+/// The name of the true terrain, when the data carries one.
+fn truth_terrain(classes: &[String], truth: GroundTruth) -> Option<Cow<'_, str>> {
+    (truth.terrain != GroundTruth::NO_TERRAIN).then(|| class_name(classes, truth.terrain))
+}
+
+fn truth(truth: GroundTruth, terrain: Option<&str>) -> TruthMessage<'_> {
+    TruthMessage {
+        terrain,
+        terrain_index: terrain.is_some().then_some(truth.terrain),
+        in_stance: truth.in_stance,
+        contact: truth.is_stance().then_some(truth.contact),
     }
 }

@@ -9,7 +9,6 @@
 use std::fs::File;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use common::dataset::{ChannelStats, Modality};
 use common::messages::{GroundTruth, MAX_CHANNELS};
@@ -73,6 +72,8 @@ struct Messages {
     index: u64,
     /// Readings this file says it has channels for; the rest of the file is foreign.
     channels: Option<usize>,
+    /// The first reading channel's `modalities` metadata (`force=0..3,torque=3..6`).
+    modalities: Option<String>,
 }
 
 impl Messages {
@@ -84,6 +85,7 @@ impl Messages {
             reader: mcap::io::MessageReader::new_with_options(BufReader::new(file), options),
             index: 0,
             channels: None,
+            modalities: None,
         })
     }
 
@@ -145,6 +147,9 @@ impl Messages {
                     self.channels
                         .map_or(format!("1 to {MAX_CHANNELS}"), |c| c.to_string())
                 )));
+            }
+            if self.channels.is_none() {
+                self.modalities = message.channel.metadata.get("modalities").cloned();
             }
             self.channels = Some(n);
             let mut values = [0f32; MAX_CHANNELS];
@@ -268,7 +273,7 @@ impl McapReadings {
                 ),
             ));
         }
-        let modalities = Self::read_modalities(path, channels)?;
+        let modalities = parse_modalities(path, scan.modalities.as_deref().unwrap_or_default(), channels)?;
         Ok(Self {
             path: path.to_owned(),
             messages: Messages::open(path)?,
@@ -282,37 +287,25 @@ impl McapReadings {
             next: None,
         })
     }
+}
 
-    /// The modalities the recorder wrote in its reading channels' metadata (`force=0..3,...`).
-    fn read_modalities(path: &Path, channels: usize) -> Result<Vec<Modality>, SourceError> {
-        let file = File::open(path).map_err(|e| invalid(path, e))?;
-        let options = LinearReaderOptions::default().with_record_length_limit(RECORD_LIMIT);
-        let reader = mcap::io::MessageReader::new_with_options(BufReader::new(file), options);
-        let channel: Option<Arc<mcap::Channel>> = reader
-            .map_while(Result::ok)
-            .find(|m| stream_of(&m.channel.topic).is_some())
-            .map(|m| Arc::clone(&m.channel));
-        let text = channel
-            .as_ref()
-            .and_then(|c| c.metadata.get("modalities"))
-            .cloned()
-            .unwrap_or_default();
-        let mut modalities = Vec::new();
-        for item in text.split(',').filter(|s| !s.is_empty()) {
-            let parsed = item.split_once('=').and_then(|(name, range)| {
-                let (start, end) = range.split_once("..")?;
-                let (start, end) = (start.parse::<usize>().ok()?, end.parse::<usize>().ok()?);
-                (start < end && end <= channels).then(|| Modality::new(name, start..end))
-            });
-            modalities.push(parsed.ok_or_else(|| {
-                invalid(
-                    path,
-                    format!("channel metadata modalities: {item:?}, expected NAME=START..END within {channels} channels"),
-                )
-            })?);
-        }
-        Ok(modalities)
+/// The modalities the recorder wrote in its reading channels' metadata (`force=0..3,...`).
+fn parse_modalities(path: &Path, text: &str, channels: usize) -> Result<Vec<Modality>, SourceError> {
+    let mut modalities = Vec::new();
+    for item in text.split(',').filter(|s| !s.is_empty()) {
+        let parsed = item.split_once('=').and_then(|(name, range)| {
+            let (start, end) = range.split_once("..")?;
+            let (start, end) = (start.parse::<usize>().ok()?, end.parse::<usize>().ok()?);
+            (start < end && end <= channels).then(|| Modality::new(name, start..end))
+        });
+        modalities.push(parsed.ok_or_else(|| {
+            invalid(
+                path,
+                format!("channel metadata modalities: {item:?}, expected NAME=START..END within {channels} channels"),
+            )
+        })?);
     }
+    Ok(modalities)
 }
 
 impl SampleSource for McapReadings {

@@ -58,43 +58,25 @@ pub fn read_qcat(dir: &Path) -> Result<PooledWindows, DataError> {
     let info = info(dir);
     let mut windows = WindowSet::empty(WINDOW_LENGTH, CHANNELS);
     let mut recording = 0u32;
-    for terrain in 0..TERRAINS {
+    for terrain in 0..TERRAINS as u16 {
         for speed in SPEEDS {
-            let path = |kind: &str| dir.join(format!("{terrain}_{speed}_legSensors_{kind}.csv"));
-            let raw = read_trials(&path("raw"), FORCE_COLUMNS)?;
-            let imu = read_trials(&path("imu"), IMU_COLUMNS)?;
-            if raw.keys().ne(imu.keys()) {
-                return Err(file_error(
-                    &path("imu"),
-                    format!(
-                        "trials {:?}, but {} has trials {:?} (expected the same trials in both)",
-                        imu.keys().collect::<Vec<_>>(),
-                        path("raw").display(),
-                        raw.keys().collect::<Vec<_>>()
-                    ),
-                ));
-            }
-            for (trial, forces) in &raw {
-                let imu_rows = &imu[trial];
-                let rows = (forces.len() / FORCE_COLUMNS.len()).min(imu_rows.len() / IMU_COLUMNS.len());
-                let step = rows / STEPS_PER_TRIAL;
+            for trial in read_terrain_speed(dir, terrain, speed)? {
+                let step = trial.step_length();
                 if step == 0 || step > WINDOW_LENGTH {
                     return Err(file_error(
-                        &path("raw"),
+                        &file_path(dir, terrain, speed, "raw"),
                         format!(
-                            "trial {trial}: {rows} rows, {step} per step (expected 8 steps of 1..={WINDOW_LENGTH} samples)"
+                            "trial {}: {} rows, {step} per step (expected 8 steps of 1..={WINDOW_LENGTH} samples)",
+                            trial.trial,
+                            trial.len()
                         ),
                     ));
                 }
                 for s in 0..STEPS_PER_TRIAL {
                     let mut values = vec![0f32; WINDOW_LENGTH * CHANNELS];
-                    for t in 0..step {
-                        let row = s * step + t;
-                        let out = &mut values[t * CHANNELS..(t + 1) * CHANNELS];
-                        out[..12].copy_from_slice(&forces[row * 12..(row + 1) * 12]);
-                        out[12..].copy_from_slice(&imu_rows[row * 10..(row + 1) * 10]);
-                    }
-                    windows.push(&values, terrain as u16, recording);
+                    let rows = s * step * CHANNELS..(s + 1) * step * CHANNELS;
+                    values[..step * CHANNELS].copy_from_slice(&trial.rows[rows]);
+                    windows.push(&values, terrain, recording);
                 }
                 recording += 1;
             }
@@ -105,6 +87,87 @@ pub fn read_qcat(dir: &Path) -> Result<PooledWindows, DataError> {
         units: (0..windows.len() as u32).collect(),
         windows,
     })
+}
+
+/// One trial as the robot recorded it: every row of the 22 channels (the 12 forces, then the
+/// 10 IMU values), as many rows as the shorter of its two files has.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QcatTrial {
+    pub terrain: u16,
+    pub speed: u32,
+    /// The trial number of the files' column 3.
+    pub trial: i64,
+    /// Row-major, [`CHANNELS`] values a row.
+    pub rows: Vec<f32>,
+}
+
+impl QcatTrial {
+    /// `TERRAIN_SPEED/TRIAL`, as `publisher --runs` names it (`2_3/1`).
+    pub fn name(&self) -> String {
+        format!("{}_{}/{}", self.terrain, self.speed, self.trial)
+    }
+
+    pub fn len(&self) -> usize {
+        self.rows.len() / CHANNELS
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rows.is_empty()
+    }
+
+    /// Row `i`'s 22 values.
+    pub fn sample(&self, i: usize) -> &[f32] {
+        &self.rows[i * CHANNELS..(i + 1) * CHANNELS]
+    }
+
+    /// Rows per step of the published cut: the trial in 8 equal steps, the rest dropped.
+    pub fn step_length(&self) -> usize {
+        self.len() / STEPS_PER_TRIAL
+    }
+}
+
+/// `{terrain}_{speed}_legSensors_{kind}.csv` in `dir`.
+fn file_path(dir: &Path, terrain: u16, speed: u32, kind: &str) -> std::path::PathBuf {
+    dir.join(format!("{terrain}_{speed}_legSensors_{kind}.csv"))
+}
+
+/// Every trial of one terrain and speed, in trial order, its forces and IMU rows side by side.
+/// Refuses a missing file and a trial that is in one file but not the other.
+pub fn read_terrain_speed(dir: &Path, terrain: u16, speed: u32) -> Result<Vec<QcatTrial>, DataError> {
+    let path = |kind: &str| file_path(dir, terrain, speed, kind);
+    let raw = read_trials(&path("raw"), FORCE_COLUMNS)?;
+    let imu = read_trials(&path("imu"), IMU_COLUMNS)?;
+    if raw.keys().ne(imu.keys()) {
+        return Err(file_error(
+            &path("imu"),
+            format!(
+                "trials {:?}, but {} has trials {:?} (expected the same trials in both)",
+                imu.keys().collect::<Vec<_>>(),
+                path("raw").display(),
+                raw.keys().collect::<Vec<_>>()
+            ),
+        ));
+    }
+    let forces_per_row = FORCE_COLUMNS.len();
+    let imu_per_row = IMU_COLUMNS.len();
+    Ok(raw
+        .into_iter()
+        .map(|(trial, forces)| {
+            let imu_rows = &imu[&trial];
+            let len = (forces.len() / forces_per_row).min(imu_rows.len() / imu_per_row);
+            let mut rows = Vec::with_capacity(len * CHANNELS);
+            for r in 0..len {
+                rows.extend_from_slice(&forces[r * forces_per_row..(r + 1) * forces_per_row]);
+                rows.extend_from_slice(&imu_rows[r * imu_per_row..(r + 1) * imu_per_row]);
+            }
+            QcatTrial {
+                terrain,
+                speed,
+                trial,
+                rows,
+            }
+        })
+        .collect())
 }
 
 /// The `columns` of every row of `path` (one QCAT file: [`FORCE_COLUMNS`] of a `raw` file,

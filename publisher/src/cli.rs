@@ -9,11 +9,12 @@ use crate::options::ReplayOptions;
 use crate::perturbation::{Perturbation, PerturbationSpecs};
 use crate::replay::{Pacing, ReplaySettings, replay};
 use crate::source::{
-    BorealTcRuns, McapReadings, RunSelection, SampleSource, StitchedWindows, SyntheticSelection,
-    SyntheticSource,
+    BorealTcRuns, McapReadings, QcatTrials, RunSelection, SampleSource, SourceError, StitchedWindows,
+    SyntheticSelection, SyntheticSource,
 };
 use clap::Parser;
 use common::transport;
+use terrain_data::published::putany::read_putany;
 
 /// Replays a four-foot F/T stream into iceoryx2 shared memory for the classifier.
 #[derive(Debug, Parser)]
@@ -45,42 +46,56 @@ fn positive_seconds(name: &str, value: f64) -> Result<Duration, String> {
         .ok_or_else(|| format!("--{name} {value}: expected a positive number of seconds"))
 }
 
+/// The one source `options` name (`validate` refused several, and --split all with a data set).
+fn open_source(options: &ReplayOptions) -> Result<Box<dyn SampleSource>, SourceError> {
+    let split = || {
+        options
+            .split
+            .split()
+            .ok_or_else(|| SourceError::Empty("--split all: a data set replays one split".into()))
+    };
+    let (streams, gap) = (options.streams, options.gap);
+    Ok(if let Some(path) = &options.mcap {
+        Box::new(McapReadings::open(path)?)
+    } else if let Some(dir) = &options.data {
+        Box::new(StitchedWindows::open(dir, split()?, streams, gap)?)
+    } else if let Some(path) = &options.putany {
+        Box::new(StitchedWindows::new(
+            path,
+            read_putany(path)?,
+            split()?,
+            streams,
+            gap,
+        )?)
+    } else if let Some(dir) = &options.borealtc {
+        // `validate` asked for one of --fold and --runs.
+        let selection = match options.fold {
+            Some(fold) => RunSelection::Fold {
+                fold,
+                folds: options.folds,
+            },
+            None => RunSelection::Named(options.runs.clone()),
+        };
+        Box::new(BorealTcRuns::open(dir, &selection)?)
+    } else if let Some(dir) = &options.qcat {
+        Box::new(QcatTrials::open(dir, &options.runs)?)
+    } else {
+        let selection = SyntheticSelection {
+            split: options.split.split(),
+            walks_per_terrain: options.walks_per_terrain,
+            walk_seconds: options.walk_seconds,
+            duration_s: options.duration,
+            looped: options.r#loop,
+        };
+        Box::new(SyntheticSource::new(options.seed, selection)?)
+    })
+}
+
 fn run(args: Args) -> Result<(), String> {
     transport::quiet_iceoryx2_log();
     let options = &args.replay;
     options.validate()?;
-    // `validate` refused more than one source.
-    let mut source: Box<dyn SampleSource> = match (&options.mcap, &options.data, &options.borealtc) {
-        (Some(path), _, _) => Box::new(McapReadings::open(path).map_err(|e| e.to_string())?),
-        (None, Some(dir), _) => {
-            // `validate` refused --split all with --data.
-            let split = options.split.split().ok_or("--split all with --data")?;
-            Box::new(
-                StitchedWindows::open(dir, split, options.streams, options.gap).map_err(|e| e.to_string())?,
-            )
-        }
-        (None, None, Some(dir)) => {
-            // `validate` asked for one of --fold and --runs.
-            let selection = match options.fold {
-                Some(fold) => RunSelection::Fold {
-                    fold,
-                    folds: options.folds,
-                },
-                None => RunSelection::Named(options.runs.clone()),
-            };
-            Box::new(BorealTcRuns::open(dir, &selection).map_err(|e| e.to_string())?)
-        }
-        (None, None, None) => {
-            let selection = SyntheticSelection {
-                split: options.split.split(),
-                walks_per_terrain: options.walks_per_terrain,
-                walk_seconds: options.walk_seconds,
-                duration_s: options.duration,
-                looped: options.r#loop,
-            };
-            Box::new(SyntheticSource::new(options.seed, selection).map_err(|e| e.to_string())?)
-        }
-    };
+    let mut source = open_source(options).map_err(|e| e.to_string())?;
     let specs = PerturbationSpecs {
         bias: options.bias.clone(),
         load: options.load.clone(),

@@ -61,13 +61,21 @@ pub struct ReplayOptions {
     /// with swing gaps); the built-in synthetic stream when absent.
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// A PUTany pickle: its windows stitched into streams with swing gaps, as --data.
+    #[arg(long)]
+    pub putany: Option<PathBuf>,
     /// A BorealTC directory: its runs replayed as IMU + wheel streams, one per run.
     #[arg(long)]
     pub borealtc: Option<PathBuf>,
+    /// A QCAT directory: its trials replayed as recorded (forces + IMU), one stream per trial,
+    /// for the classifier's contact segmenter to find the steps in.
+    #[arg(long)]
+    pub qcat: Option<PathBuf>,
     /// An MCAP file the recorder wrote with --record-samples: its readings replayed.
     #[arg(long)]
     pub mcap: Option<PathBuf>,
-    /// BorealTC: the runs to replay, by name (SNOW/03,ICE/10).
+    /// The recordings to replay, by name: BorealTC runs (SNOW/03,ICE/10) or QCAT trials as
+    /// TERRAIN_SPEED/TRIAL (2_1/0,5_1/0).
     #[arg(long, value_delimiter = ',')]
     pub runs: Vec<String>,
     /// BorealTC: replay the test runs of this fold of `terrain cv`'s recording-disjoint protocol.
@@ -79,8 +87,8 @@ pub struct ReplayOptions {
     /// Seed of the synthetic stream.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// The walks (synthetic) or windows (data set) to replay; BorealTC runs are chosen by
-    /// --runs or --fold instead.
+    /// The walks (synthetic) or windows (data set, PUTany) to replay; BorealTC runs are chosen
+    /// by --runs or --fold, QCAT trials by --runs instead.
     #[arg(long, value_enum, default_value_t = SplitChoice::Test)]
     pub split: SplitChoice,
     /// Stop after this many seconds of stream time.
@@ -145,7 +153,9 @@ impl ReplayOptions {
     pub fn validate(&self) -> Result<(), String> {
         let sources = [
             ("--data", self.data.is_some()),
+            ("--putany", self.putany.is_some()),
             ("--borealtc", self.borealtc.is_some()),
+            ("--qcat", self.qcat.is_some()),
             ("--mcap", self.mcap.is_some()),
         ];
         let given: Vec<&str> = sources
@@ -159,8 +169,16 @@ impl ReplayOptions {
                 given.join(" and ")
             ));
         }
-        if self.borealtc.is_none() && (self.fold.is_some() || !self.runs.is_empty()) {
-            return Err("--runs and --fold choose BorealTC runs: expected --borealtc DIR".into());
+        if self.borealtc.is_none() && self.fold.is_some() {
+            return Err("--fold chooses BorealTC runs: expected --borealtc DIR".into());
+        }
+        if self.borealtc.is_none() && self.qcat.is_none() && !self.runs.is_empty() {
+            return Err(
+                "--runs chooses BorealTC runs or QCAT trials: expected --borealtc DIR or --qcat DIR".into(),
+            );
+        }
+        if self.qcat.is_some() && self.runs.is_empty() {
+            return Err("--qcat needs --runs TERRAIN_SPEED/TRIAL,...: which trials to replay".into());
         }
         if self.fold.is_some() && !self.runs.is_empty() {
             return Err("--runs and --fold: expected one way to choose the runs, not both".into());
@@ -168,11 +186,15 @@ impl ReplayOptions {
         if self.borealtc.is_some() && self.fold.is_none() && self.runs.is_empty() {
             return Err("--borealtc needs --runs NAMES or --fold K: which runs to replay".into());
         }
-        if self.data.is_some() && self.split == SplitChoice::All {
-            return Err(
-                "--split all with --data: a data set directory replays one split (train, validation or test)"
-                    .into(),
-            );
+        for (name, given) in [
+            ("--data", self.data.is_some()),
+            ("--putany", self.putany.is_some()),
+        ] {
+            if given && self.split == SplitChoice::All {
+                return Err(format!(
+                    "--split all with {name}: a data set replays one split (train, validation or test)"
+                ));
+            }
         }
         if self.r#loop && !given.is_empty() {
             return Err(format!(
@@ -310,7 +332,11 @@ mod tests {
         assert_eq!(options(""), Ok(()));
         for (toml, named) in [
             ("data = \"a\"\nborealtc = \"b\"", "--data and --borealtc"),
-            ("runs = [\"SNOW/03\"]", "expected --borealtc"),
+            ("runs = [\"SNOW/03\"]", "expected --borealtc DIR or --qcat DIR"),
+            ("fold = 1", "--fold chooses BorealTC runs"),
+            ("qcat = \"q\"", "--qcat needs --runs"),
+            ("putany = \"p.pkl\"\nqcat = \"q\"", "--putany and --qcat"),
+            ("putany = \"p.pkl\"\nsplit = \"all\"", "--split all with --putany"),
             ("borealtc = \"b\"\nfold = 1\nruns = [\"SNOW/03\"]", "not both"),
             ("borealtc = \"b\"", "--borealtc needs --runs NAMES or --fold K"),
             ("data = \"a\"\nsplit = \"all\"", "--split all"),

@@ -1,17 +1,21 @@
 //! What the publisher replays: a source of ticks, one reading per stream (foot) per tick.
 //!
 //! - [`SyntheticSource`]: the built-in synthetic four-foot stream, or a selection of its walks;
-//! - [`StitchedWindows`]: a data set directory's windows stitched into streams with swing gaps;
+//! - [`StitchedWindows`]: a data set's windows (a `terrain synth` directory's, a PUTany
+//!   pickle's) stitched into streams with swing gaps;
 //! - [`BorealTcRuns`]: BorealTC runs at their recorded rate, one stream per run;
+//! - [`QcatTrials`]: QCAT trials as recorded, one continuous stream per trial;
 //! - [`McapReadings`]: the readings of an MCAP file the recorder wrote (`--record-samples`).
 
 mod borealtc;
 mod mcap_readings;
+mod qcat;
 mod stitched;
 mod synthetic;
 
 pub use borealtc::{BorealTcRuns, RunSelection};
 pub use mcap_readings::McapReadings;
+pub use qcat::QcatTrials;
 pub use stitched::StitchedWindows;
 pub use synthetic::{SyntheticSelection, SyntheticSource};
 

@@ -1,4 +1,5 @@
-//! A data set directory's windows stitched into continuous streams with swing gaps.
+//! A data set's windows (a `terrain synth` directory's, a PUTany pickle's) stitched into
+//! continuous streams with swing gaps.
 
 use std::path::Path;
 
@@ -8,9 +9,10 @@ use terrain_data::dataset_files::{DataError, LoadedDataset, load_dataset};
 
 use super::{Reading, SampleSource, SourceError};
 
-/// The windows of a data set directory (as `terrain synth` writes) stitched into continuous
-/// streams: window after window, each followed by a swing gap of zero readings, dealt round
-/// robin to the streams, so that the classifier must find every contact itself.
+/// The windows of a data set (a directory as `terrain synth` writes, or a PUTany pickle)
+/// stitched into continuous streams: window after window, each followed by a swing gap of zero
+/// readings, dealt round robin to the streams, so that the classifier must find every contact
+/// itself.
 pub struct StitchedWindows {
     data: LoadedDataset,
     split: Split,
@@ -22,6 +24,7 @@ pub struct StitchedWindows {
 }
 
 impl StitchedWindows {
+    /// The `split` windows of a data set directory written by `terrain synth`.
     pub fn open(dir: &Path, split: Split, streams: usize, gap: usize) -> Result<Self, SourceError> {
         if !dir.is_dir() {
             return Err(SourceError::Data(DataError::File {
@@ -29,24 +32,35 @@ impl StitchedWindows {
                 reason: "expected a data set directory written by `terrain synth`".into(),
             }));
         }
-        let data = load_dataset(&dir.to_string_lossy())?;
+        Self::new(dir, load_dataset(&dir.to_string_lossy())?, split, streams, gap)
+    }
+
+    /// The `split` windows of a data set already read from `origin` (a PUTany pickle, say).
+    pub fn new(
+        origin: &Path,
+        data: LoadedDataset,
+        split: Split,
+        streams: usize,
+        gap: usize,
+    ) -> Result<Self, SourceError> {
+        let info = &data.dataset.info;
         let windows = data.dataset.split(split).len();
         if windows == 0 {
             return Err(SourceError::Empty(format!(
                 "{}: the {} split has no windows",
-                dir.display(),
+                origin.display(),
                 split.name()
             )));
         }
-        if data.dataset.info.channel_count() > MAX_CHANNELS {
+        if info.channel_count() > MAX_CHANNELS {
             return Err(SourceError::Empty(format!(
                 "{}: {} channels, a reading carries at most {MAX_CHANNELS}",
-                dir.display(),
-                data.dataset.info.channel_count()
+                origin.display(),
+                info.channel_count()
             )));
         }
         let per_stream = windows.div_ceil(streams);
-        let length = data.dataset.info.window_length;
+        let length = info.window_length;
         Ok(Self {
             ticks: (per_stream * (length + gap)) as u64,
             data,

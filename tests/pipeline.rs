@@ -201,6 +201,75 @@ fn a_recorded_runs_readings_replay_from_mcap_to_the_same_predictions_window_for_
 }
 
 #[test]
+fn a_model_imported_from_pytorch_runs_through_the_pipeline_on_the_shipped_models_windows() {
+    let dir = scratch("imported");
+    let fixture = repository().join("common/training/tests/fixtures/haptr2-authors");
+    let model = dir.join("haptr2-authors.onnx");
+    let mut import = Process::start(
+        "terrain",
+        &[
+            "import",
+            "--onnx",
+            fixture.join("haptr2-authors.onnx").to_str().unwrap(),
+            "--mapping",
+            fixture.join("mapping.toml").to_str().unwrap(),
+            "--out",
+            model.to_str().unwrap(),
+        ],
+        "unused",
+    );
+    assert!(
+        import.wait(Duration::from_secs(60)).success(),
+        "{}",
+        import.stderr_text()
+    );
+
+    let prefix = unique_prefix("imported");
+    let _cleanup = RunFiles(prefix.clone());
+    let tour = ["--max", "--walks-per-terrain", "1", "--walk-seconds", "2.5"];
+    let (imported, shipped) = (dir.join("imported"), dir.join("shipped"));
+    for (model, out) in [(&model, &imported), (&shipped_model(), &shipped)] {
+        let args = ["--model", model.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        run_to_completion(&prefix, &[&tour[..], &args[..]].concat());
+    }
+    let report = read_report(&imported);
+    assert_eq!(
+        (report["complete"].as_bool(), report["lost"].as_u64()),
+        (Some(true), Some(0))
+    );
+    assert_eq!(
+        (report["model"].as_str(), report["engine"].as_str()),
+        (Some("haptr2-light"), Some("tract"))
+    );
+    // The MAL's weights came through: one mean per modality of the mapping, summing to 1.
+    let weights: Vec<(String, f64)> = report["modality_weights"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| {
+            (
+                w["modality"].as_str().unwrap().to_owned(),
+                w["mean"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        weights.iter().map(|w| w.0.as_str()).collect::<Vec<_>>(),
+        ["force", "torque"]
+    );
+    assert!((weights[0].1 + weights[1].1 - 1.0).abs() < 1e-3, "{weights:?}");
+    // The same contacts cut into the same windows as for the shipped model, whose metadata the
+    // mapping copied: the classifier ran the imported file unchanged.
+    let place = |out: &std::path::Path| -> Vec<(u64, u64, u64)> {
+        predictions_of(out).into_iter().map(|p| (p.0, p.2, p.3)).collect()
+    };
+    let windows = place(&imported);
+    assert!(windows.len() > 50, "{} predictions", windows.len());
+    assert_eq!(windows, place(&shipped));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn a_classifier_killed_mid_stream_is_named_and_the_run_is_stopped_and_cleaned_up() {
     let prefix = unique_prefix("kill");
     let _cleanup = RunFiles(prefix.clone());

@@ -19,6 +19,7 @@ pub mod haptr2;
 pub mod model_args;
 pub mod network;
 pub mod onnx_export;
+pub mod onnx_import;
 pub mod paper;
 pub mod params;
 pub mod plots;

@@ -70,6 +70,20 @@ enum Command {
     /// tested, run live through the pipeline, HAPTR2 with and without MAL swept through the
     /// paper's perturbations; report.json, report.md and PNG figures.
     Paper(terrain_training::paper::PaperArgs),
+    /// Turn an ONNX network exported elsewhere (the HAPTR2 authors' `HAPTR_ModAtt` through
+    /// torch.onnx.export) into a model file the classifier runs: a TOML mapping file names its
+    /// inputs' channels, the normalisation, its outputs, classes, window and windowing.
+    Import {
+        /// The exported ONNX file.
+        #[arg(long)]
+        onnx: PathBuf,
+        /// The mapping file (TOML; see docs/terrain-tool.md).
+        #[arg(long)]
+        mapping: PathBuf,
+        /// The model file to write.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Evaluate a model file (ONNX or classical) on a data set's test split.
     Eval {
         #[arg(long)]
@@ -130,6 +144,25 @@ fn main() -> ExitCode {
             json,
         } => evaluation::eval(&model, engine, &data, json.as_deref()),
         Command::Bench(args) => terrain_training::bench::bench(&args),
+        Command::Import { onnx, mapping, out } => {
+            terrain_training::onnx_import::import(&onnx, &mapping, &out)
+                .map(|model| {
+                    let fallback = model
+                        .fallback()
+                        .map(|why| format!(" (not native: {why})"))
+                        .unwrap_or_default();
+                    println!(
+                        "wrote {}: {}, {} classes, [batch, {}, {}] windows, {} engine{fallback}",
+                        out.display(),
+                        model.metadata().display_name(),
+                        model.metadata().class_count(),
+                        model.metadata().window_length,
+                        model.metadata().channel_count(),
+                        model.engine()
+                    );
+                })
+                .map_err(Into::into)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

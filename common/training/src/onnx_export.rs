@@ -452,10 +452,12 @@ fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
 }
 
 /// Collects nodes and initializers, naming every value uniquely.
+/// Nodes and initializers under fresh names (`sub_3`), for the exporter and for the wrapper
+/// `terrain import` puts around a foreign graph.
 #[derive(Default)]
-struct GraphBuilder {
-    nodes: Vec<NodeProto>,
-    initializers: Vec<TensorProto>,
+pub(crate) struct GraphBuilder {
+    pub(crate) nodes: Vec<NodeProto>,
+    pub(crate) initializers: Vec<TensorProto>,
     next_id: usize,
 }
 
@@ -465,7 +467,7 @@ impl GraphBuilder {
         format!("{prefix}_{}", self.next_id)
     }
 
-    fn constant(&mut self, prefix: &str, dims: &[usize], data: &[f32]) -> String {
+    pub(crate) fn constant(&mut self, prefix: &str, dims: &[usize], data: &[f32]) -> String {
         debug_assert_eq!(dims.iter().product::<usize>(), data.len());
         let name = self.fresh(prefix);
         self.initializers.push(TensorProto {
@@ -478,7 +480,7 @@ impl GraphBuilder {
         name
     }
 
-    fn int_constant(&mut self, prefix: &str, data: &[i64]) -> String {
+    pub(crate) fn int_constant(&mut self, prefix: &str, data: &[i64]) -> String {
         let name = self.fresh(prefix);
         self.initializers.push(TensorProto {
             name: name.clone(),
@@ -491,7 +493,7 @@ impl GraphBuilder {
     }
 
     /// Adds a one-output node; returns the output's name.
-    fn op(&mut self, op_type: &str, inputs: &[&str], attribute: Vec<AttributeProto>) -> String {
+    pub(crate) fn op(&mut self, op_type: &str, inputs: &[&str], attribute: Vec<AttributeProto>) -> String {
         let output = self.fresh(&op_type.to_lowercase());
         self.nodes.push(NodeProto {
             name: output.clone(),
@@ -505,7 +507,7 @@ impl GraphBuilder {
     }
 
     /// Gives the output `from` of the last node that produced it the public name `to`.
-    fn rename(&mut self, from: &str, to: &str) {
+    pub(crate) fn rename(&mut self, from: &str, to: &str) {
         for node in self.nodes.iter_mut().rev() {
             for input in node.input.iter_mut().filter(|i| *i == from) {
                 *input = to.to_owned();
@@ -518,7 +520,7 @@ impl GraphBuilder {
     }
 }
 
-fn value_info(name: &str, trailing_dims: &[usize]) -> ValueInfoProto {
+pub(crate) fn value_info(name: &str, trailing_dims: &[usize]) -> ValueInfoProto {
     use tensor_shape_proto::{Dimension, dimension::Value};
     let mut dim = vec![Dimension {
         value: Some(Value::DimParam("batch".into())),
@@ -541,7 +543,7 @@ fn value_info(name: &str, trailing_dims: &[usize]) -> ValueInfoProto {
     }
 }
 
-fn int(name: &str, value: i64) -> AttributeProto {
+pub(crate) fn int(name: &str, value: i64) -> AttributeProto {
     AttributeProto {
         name: name.into(),
         r#type: AttributeType::Int as i32,

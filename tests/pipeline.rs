@@ -269,6 +269,168 @@ fn a_model_imported_from_pytorch_runs_through_the_pipeline_on_the_shipped_models
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A loopback TCP port free now, for a Zenoh endpoint of one test.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// `bridge receive` as the far machine: a Zenoh peer in its own process, listening on
+/// loopback only (no multicast scouting, so it meets no other test's peers), no shared memory.
+/// Returns it ready, and the run's TOML file whose `[bridge]` connects to it.
+fn far_receiver(dir: &std::path::Path, robot: &str, silence_timeout: &str) -> (Process, std::path::PathBuf) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let far = dir.join("far");
+    let mut receiver = Process::start(
+        "bridge",
+        &[
+            "receive",
+            "--robot",
+            robot,
+            "--listen",
+            &endpoint,
+            "--no-multicast",
+            "--silence-timeout",
+            silence_timeout,
+            "--out",
+            far.to_str().unwrap(),
+        ],
+        "unused",
+    );
+    receiver.wait_for_line("bridge: recording", Duration::from_secs(30));
+    let config = dir.join("run.toml");
+    std::fs::write(
+        &config,
+        format!("[bridge]\nrobot = \"{robot}\"\nargs = [\"--connect={endpoint}\", \"--no-multicast\"]\n"),
+    )
+    .unwrap();
+    (receiver, config)
+}
+
+#[test]
+fn a_zenoh_peer_in_another_process_receives_every_prediction_the_recorder_logged() {
+    let dir = scratch("zenoh");
+    let robot = format!("e2e{}", std::process::id());
+    let (mut receiver, config) = far_receiver(&dir, &robot, "30");
+    let prefix = unique_prefix("zenoh");
+    let _cleanup = RunFiles(prefix.clone());
+    let local = dir.join("local");
+    let tour = ["--max", "--walks-per-terrain", "1", "--walk-seconds", "2.5"];
+    let args = [
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        local.to_str().unwrap(),
+    ];
+    let stderr = run_to_completion(&prefix, &[&tour[..], &args[..]].concat());
+    assert!(stderr.contains("pipeline: started bridge (pid"), "{stderr}");
+    let status = receiver.wait(Duration::from_secs(30));
+    assert!(status.success(), "{}", receiver.stderr_text());
+
+    // The far side's log, line for line, is the local recorder's: every window, its class and
+    // its probabilities.
+    let far = dir.join("far");
+    let (here, there) = (predictions_of(&local), predictions_of(&far));
+    assert!(here.len() > 50, "{} predictions", here.len());
+    assert_eq!(there, here);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(far.join("receive.json")).unwrap()).unwrap();
+    assert_eq!(summary["received"].as_u64(), Some(here.len() as u64), "{summary}");
+    assert_eq!(
+        (
+            &summary["lost"],
+            &summary["last_health"]["dropped"],
+            &summary["ended"]
+        ),
+        (&0.into(), &0.into(), &true.into()),
+        "{summary}"
+    );
+    assert_eq!(summary["hop"]["count"].as_u64(), Some(here.len() as u64));
+    let report = read_report(&local);
+    assert_eq!(
+        (report["complete"].as_bool(), report["lost"].as_u64()),
+        (Some(true), Some(0))
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_bridge_killed_mid_run_leaves_the_local_run_whole_and_the_far_side_its_predictions() {
+    let dir = scratch("zenoh-killed");
+    let robot = format!("e2ekilled{}", std::process::id());
+    let (mut receiver, config) = far_receiver(&dir, &robot, "2");
+    let prefix = unique_prefix("zenohkilled");
+    let _cleanup = RunFiles(prefix.clone());
+    let local = dir.join("local");
+    // 20 s of stream at 4x: about 5 s, 100 contacts.
+    let mut run = Process::start(
+        "pipeline",
+        &[
+            "run",
+            "--prefix",
+            &prefix,
+            "--config",
+            config.to_str().unwrap(),
+            "--speed",
+            "4",
+            "--walks-per-terrain",
+            "1",
+            "--walk-seconds",
+            "2.5",
+            "--out",
+            local.to_str().unwrap(),
+        ],
+        &prefix,
+    );
+    let line = run.wait_for_line("pipeline: started bridge (pid ", Duration::from_secs(60));
+    let pid: u32 = line
+        .split("(pid ")
+        .nth(1)
+        .and_then(|rest| rest.trim_end_matches(')').parse().ok())
+        .unwrap();
+    run.wait_for_line("pipeline: started publisher", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(2));
+    kill(pid);
+    let status = run.wait(Duration::from_secs(60));
+    let stderr = run.stderr_text();
+    assert!(status.success(), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "the bridge (pid {pid}) killed by signal 9 (SIGKILL) while streaming; the run goes on without it"
+        )),
+        "{stderr}"
+    );
+    let report = read_report(&local);
+    assert_eq!(
+        (report["complete"].as_bool(), report["lost"].as_u64()),
+        (Some(true), Some(0))
+    );
+
+    // The far side gives up on the silent robot, naming it, and keeps what it got: the
+    // predictions of the first seconds, each as the recorder logged it.
+    let status = receiver.wait(Duration::from_secs(30));
+    let far_stderr = receiver.stderr_text();
+    assert!(!status.success(), "{far_stderr}");
+    assert!(
+        far_stderr.contains(&format!("nothing from {robot:?} for")),
+        "{far_stderr}"
+    );
+    let (here, there) = (predictions_of(&local), predictions_of(&dir.join("far")));
+    assert!(
+        !there.is_empty() && there.len() < here.len(),
+        "{} of {}",
+        there.len(),
+        here.len()
+    );
+    for p in &there {
+        assert!(here.contains(p), "{p:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn a_classifier_killed_mid_stream_is_named_and_the_run_is_stopped_and_cleaned_up() {
     let prefix = unique_prefix("kill");

@@ -65,6 +65,26 @@ pub struct RecorderConfig {
     pub args: Vec<String>,
 }
 
+/// The `[bridge]` table: with it, the run also starts `bridge forward`, which puts the
+/// predictions on Zenoh for other machines (its own binary, beside the launcher).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BridgeConfig {
+    /// The robot's name in the key expressions (`terrain/<robot>/predictions`).
+    pub robot: String,
+    /// More `bridge forward` arguments, passed as they are (`--connect=tcp/10.0.0.2:7447`).
+    pub args: Vec<String>,
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        Self {
+            robot: "robot".into(),
+            args: Vec::new(),
+        }
+    }
+}
+
 /// A whole run, as in a TOML file (every key optional).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -78,6 +98,8 @@ pub struct PipelineConfig {
     pub publisher: PublisherConfig,
     pub classifier: ClassifierConfig,
     pub recorder: RecorderConfig,
+    /// Absent: no bridge.
+    pub bridge: Option<BridgeConfig>,
 }
 
 impl Default for PipelineConfig {
@@ -89,6 +111,7 @@ impl Default for PipelineConfig {
             publisher: PublisherConfig::default(),
             classifier: ClassifierConfig::default(),
             recorder: RecorderConfig::default(),
+            bridge: None,
         }
     }
 }
@@ -137,10 +160,20 @@ impl PipelineConfig {
             publisher.push("--readers=2".to_owned());
         }
         recorder.extend(self.recorder.args.iter().cloned());
+        let bridge = self.bridge.as_ref().map(|b| {
+            let mut args = vec![
+                "forward".to_owned(),
+                format!("--robot={}", b.robot),
+                format!("--model={}", self.classifier.model.display()),
+            ];
+            args.extend(b.args.iter().cloned());
+            args
+        });
         ProcessArgs {
             publisher,
             classifier,
             recorder,
+            bridge,
         }
     }
 }
@@ -166,6 +199,9 @@ pub struct RunArgs {
     /// The recorder writes every sensor reading into run.mcap too.
     #[arg(long)]
     pub record_samples: bool,
+    /// Also start the Zenoh bridge, under this robot name (the file's [bridge] arguments stay).
+    #[arg(long, value_name = "ROBOT")]
+    pub bridge: Option<String>,
     /// The publisher's options; each one given here replaces the file's.
     #[command(flatten)]
     pub replay: ReplayOptions,
@@ -191,6 +227,9 @@ impl RunArgs {
         config.prefix = self.prefix.or(config.prefix);
         config.classifier.spin |= self.spin;
         config.recorder.record_samples |= self.record_samples;
+        if let Some(robot) = self.bridge {
+            config.bridge.get_or_insert_with(BridgeConfig::default).robot = robot;
+        }
         config.publisher.replay = config.publisher.replay.overridden_by(&self.replay, matches)?;
         config.publisher.replay.validate()?;
         if !config.classifier.model.is_file() {
@@ -208,6 +247,8 @@ pub struct ProcessArgs {
     pub publisher: Vec<String>,
     pub classifier: Vec<String>,
     pub recorder: Vec<String>,
+    /// `bridge` arguments, when the run has a bridge.
+    pub bridge: Option<Vec<String>>,
 }
 
 #[cfg(test)]
@@ -228,6 +269,26 @@ mod tests {
         assert_eq!(args.recorder, ["--model", "m.onnx", "--out", "runs/x"]);
         let err = toml::from_str::<PipelineConfig>("[publisher]\nsped = 2.0\n").unwrap_err();
         assert!(err.to_string().contains("sped"), "{err}");
+    }
+
+    #[test]
+    fn a_bridge_table_starts_bridge_forward_with_the_classifier_s_model() {
+        let config: PipelineConfig = toml::from_str(
+            "[classifier]\nmodel = \"m.onnx\"\n[bridge]\nrobot = \"anymal-1\"\nargs = [\"--connect=tcp/10.0.0.2:7447\"]\n",
+        )
+        .unwrap();
+        assert_eq!(
+            config.commands().bridge.unwrap(),
+            [
+                "forward",
+                "--robot=anymal-1",
+                "--model=m.onnx",
+                "--connect=tcp/10.0.0.2:7447"
+            ]
+        );
+        assert_eq!(PipelineConfig::default().commands().bridge, None);
+        let err = toml::from_str::<PipelineConfig>("[bridge]\nrobto = \"x\"\n").unwrap_err();
+        assert!(err.to_string().contains("robto"), "{err}");
     }
 
     #[test]

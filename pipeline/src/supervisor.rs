@@ -140,18 +140,31 @@ struct Run {
 }
 
 impl Run {
-    #[expect(clippy::expect_used, reason = "the command above pipes stdout")]
+    /// Starts this executable in the role `name` and waits until it is ready.
     fn start(
         &mut self,
         name: &'static str,
         args: &[String],
         ready_timeout: Duration,
     ) -> Result<(), LaunchError> {
-        let program = &self.executable;
+        let role: Vec<String> = std::iter::once(name.to_owned())
+            .chain(args.iter().cloned())
+            .collect();
+        self.start_program(name, &self.executable.clone(), &role, ready_timeout)
+    }
+
+    /// Starts `program` with `args` as the process `name` and waits until it is ready.
+    #[expect(clippy::expect_used, reason = "the command above pipes stdout")]
+    fn start_program(
+        &mut self,
+        name: &'static str,
+        program: &std::path::Path,
+        args: &[String],
+        ready_timeout: Duration,
+    ) -> Result<(), LaunchError> {
         let launcher = rustix::process::getpid();
         let mut command = Command::new(program);
         command
-            .arg(name)
             .args(args)
             .env(PREFIX_ENV, &self.prefix)
             .stdout(Stdio::piped())
@@ -173,7 +186,7 @@ impl Run {
             });
         }
         let mut child = command.spawn().map_err(|e| LaunchError::Binary {
-            path: program.clone(),
+            path: program.to_owned(),
             reason: format!("cannot start it as the {name}: {e}"),
         })?;
         eprintln!("pipeline: started {name} (pid {})", child.id());
@@ -206,9 +219,11 @@ impl Run {
             }
             // Any process of the run, not only this one: a classifier that dies while the
             // publisher waits for it would otherwise be blamed on the publisher's timeout.
+            // A dead bridge is left out (and named by the supervision); only its own start fails.
             if let Some((dead, pid, status)) = self
                 .processes
                 .iter_mut()
+                .filter(|p| p.name != BRIDGE || name == BRIDGE)
                 .find_map(|p| p.poll().map(|status| (p.name, p.child.id(), status)))
             {
                 let when = if dead == name {
@@ -240,11 +255,19 @@ impl Run {
     /// or killed after its grace) is named: its death, for the run's error.
     fn stop_all(&mut self) -> (Vec<(&'static str, String)>, Option<String>) {
         let mut failure = None;
-        for name in ["publisher", "classifier", "recorder"] {
+        // The bridge last: it forwards every prediction the classifier sent.
+        for name in ["publisher", "classifier", "recorder", BRIDGE] {
             if let Some(p) = self.get(name) {
                 let was_running = p.poll().is_none();
                 p.stop(Duration::from_secs(3));
-                if let Some(status) = p.exit.filter(|s| was_running && !s.success()) {
+                let failed = p.exit.filter(|s| was_running && !s.success());
+                if let Some(status) = failed.filter(|_| name == BRIDGE) {
+                    eprintln!(
+                        "pipeline: warning: the bridge (pid {}) {} while stopping; the local run is not affected",
+                        p.child.id(),
+                        describe_exit(status)
+                    );
+                } else if let Some(status) = failed {
                     let death = announce_death(p.name, p.child.id(), status, "while stopping");
                     failure.get_or_insert(death);
                 }
@@ -321,6 +344,30 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
     })
 }
 
+/// The name of the bridge process, and of its binary beside the launcher's.
+const BRIDGE: &str = "bridge";
+
+/// Starts the bridge; a bridge that cannot start is named and left out, and the run goes on
+/// (only the death of one of the run's own processes meanwhile fails it).
+fn start_bridge(run: &mut Run, args: &[String], ready_timeout: Duration) -> Result<(), LaunchError> {
+    let program = run.executable.with_file_name(BRIDGE);
+    let Err(err) = run.start_program(BRIDGE, &program, args, ready_timeout) else {
+        return Ok(());
+    };
+    let own_died = run
+        .processes
+        .iter_mut()
+        .any(|p| p.name != BRIDGE && p.poll().is_some());
+    if own_died {
+        return Err(err);
+    }
+    if let Some(bridge) = run.get(BRIDGE) {
+        bridge.stop(Duration::from_secs(1));
+    }
+    eprintln!("pipeline: warning: the bridge did not start ({err}); the run goes on without it");
+    Ok(())
+}
+
 fn supervise(
     run: &mut Run,
     args: &crate::config::ProcessArgs,
@@ -330,12 +377,28 @@ fn supervise(
     // Readers before writers: each waits for its reader, so no reading is lost.
     run.start("recorder", &args.recorder, ready_timeout)?;
     run.start("classifier", &args.classifier, ready_timeout)?;
+    // A reader of the predictions too, ready before the first one is sent.
+    if let Some(bridge) = &args.bridge {
+        start_bridge(run, bridge, ready_timeout)?;
+    }
     run.start("publisher", &args.publisher, ready_timeout)?;
     let streaming = Instant::now();
     let mut stopping: Option<Instant> = None;
+    let mut bridge_gone = false;
     loop {
         for p in &mut run.processes {
             if let Some(status) = p.poll() {
+                if p.name == BRIDGE {
+                    if !bridge_gone {
+                        bridge_gone = true;
+                        eprintln!(
+                            "pipeline: warning: the bridge (pid {}) {} while streaming; the run goes on without it",
+                            p.child.id(),
+                            describe_exit(status)
+                        );
+                    }
+                    continue;
+                }
                 let expected_end = status.success() && (p.name == "publisher" || p.name == "recorder");
                 if !expected_end {
                     return Err(LaunchError::Died(announce_death(

@@ -1,0 +1,204 @@
+//! The robot's end: predictions from shared memory to Zenoh, without holding up the classifier.
+//!
+//! Two threads. The reader takes every prediction from the `terrain/predictions` service as
+//! soon as it is woken (a reader the classifier must never wait for: a reader that stops taking
+//! messages stops the classifier) and hands it to a bounded queue; when the queue is full it
+//! drops the prediction and counts it. The sender takes from the queue and puts on Zenoh with
+//! blocking congestion control, so that what Zenoh cannot take backs up into the queue, where
+//! it is counted, rather than vanishing uncounted inside Zenoh.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use common::clock::monotonic_ns;
+use common::model_file::read_metadata_and_id;
+use common::transport::{self, PREDICTION_TOPIC, PredictionServices};
+use crossbeam::channel::{Receiver, TrySendError, bounded};
+use iceoryx2::prelude::*;
+use recorder::log::LoggedPrediction;
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+use crate::message::{BridgedPrediction, Health, health_key, predictions_key};
+use crate::session::ZenohOptions;
+
+#[derive(Debug, Clone)]
+pub struct ForwardSettings {
+    pub prefix: String,
+    /// The classifier's model file: names the classes.
+    pub model: PathBuf,
+    pub zenoh: ZenohOptions,
+    /// Predictions held for Zenoh before the next one is dropped.
+    pub queue: usize,
+    pub health_every: Duration,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ForwardError {
+    #[error(transparent)]
+    Model(#[from] common::model_file::ModelFileError),
+    #[error(transparent)]
+    Transport(#[from] transport::TransportError),
+    #[error("{0}")]
+    Zenoh(String),
+    #[error("the WaitSet failed: {0}")]
+    WaitSet(String),
+}
+
+/// What goes from the reader to the sender.
+enum Outgoing {
+    Prediction(Vec<u8>),
+    Health(Vec<u8>),
+}
+
+/// Forwards until SIGINT or SIGTERM; returns the last health, which it also put on Zenoh.
+pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
+    let (metadata, model_id) = read_metadata_and_id(&settings.model)?;
+    let zenoh_error = |what: &str| {
+        let what = what.to_owned();
+        move |e: zenoh::Error| ForwardError::Zenoh(format!("{what}: {e}"))
+    };
+    let session = settings.zenoh.open().map_err(ForwardError::Zenoh)?;
+    let robot = &settings.zenoh.robot;
+    let predictions_publisher = session
+        .declare_publisher(predictions_key(robot))
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(zenoh_error("cannot declare the predictions publisher"))?;
+    // A health message late or lost is replaced by the next one.
+    let health_publisher = session
+        .declare_publisher(health_key(robot))
+        .congestion_control(CongestionControl::Drop)
+        .wait()
+        .map_err(zenoh_error("cannot declare the health publisher"))?;
+
+    let config = transport::config(&settings.prefix)?;
+    let (node, cleaned) = transport::create_node("bridge", &config)?;
+    if cleaned > 0 {
+        common::status!("bridge: removed {cleaned} dead node(s) left by a crashed run");
+    }
+    let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
+    let reader = services.reader()?;
+    common::status!(
+        "bridge: {} predictions of {:?} -> {} and {} over Zenoh ({})",
+        model_id.name(),
+        PREDICTION_TOPIC.name,
+        predictions_key(robot),
+        health_key(robot),
+        settings.zenoh.describe()
+    );
+    common::output!("ready");
+
+    let started = Instant::now();
+    let forwarded = AtomicU64::new(0);
+    let mut health = Health::default();
+    let (queue, taken) = bounded::<Outgoing>(settings.queue.max(1));
+    let outcome = std::thread::scope(|scope| {
+        let sender = scope.spawn(|| send(&taken, &predictions_publisher, &health_publisher, &forwarded));
+        let waitset = WaitSetBuilder::new()
+            .create::<transport::Ipc>()
+            .map_err(|e| ForwardError::WaitSet(format!("{e:?}")))?;
+        let waitset_error = |e| ForwardError::WaitSet(format!("{e:?}"));
+        let wakeup = waitset
+            .attach_notification(reader.listener())
+            .map_err(waitset_error)?;
+        let tick = waitset
+            .attach_interval(settings.health_every)
+            .map_err(waitset_error)?;
+        let mut failure = None;
+        let take = |health: &mut Health| -> Result<(), ForwardError> {
+            reader.handle_wakeups()?;
+            while let Some(prediction) = reader.receive()? {
+                let receive_ns = monotonic_ns();
+                health.received += 1;
+                let message = BridgedPrediction {
+                    logged: LoggedPrediction::new(&prediction, &metadata.class_names, receive_ns),
+                    classifier_publish_ns: prediction.publish_time_ns,
+                    bridge_receive_ns: receive_ns,
+                    modality_weights: prediction.modality_weights[..metadata.modalities.len()].to_vec(),
+                };
+                let bytes = serde_json::to_vec(&message).unwrap_or_default();
+                if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::Prediction(bytes)) {
+                    health.dropped += 1;
+                }
+            }
+            // The ends concern the recorder's accounting; the bridge forwards predictions.
+            while reader.receive_end()?.is_some() {}
+            Ok(())
+        };
+        let outcome = waitset.wait_and_process(|id| {
+            let step = if id.has_event_from(&wakeup) {
+                take(&mut health)
+            } else if id.has_event_from(&tick) {
+                let now = snapshot(&health, started, &forwarded, services.writer_count() > 0);
+                // A full queue drops a health message too, which the next one replaces.
+                let _ = queue.try_send(Outgoing::Health(serde_json::to_vec(&now).unwrap_or_default()));
+                Ok(())
+            } else {
+                return CallbackProgression::Continue;
+            };
+            match step {
+                Ok(()) => CallbackProgression::Continue,
+                Err(e) => {
+                    failure = Some(e);
+                    CallbackProgression::Stop
+                }
+            }
+        });
+        // What arrived before the stop request is still forwarded.
+        let last_take = take(&mut health);
+        drop(queue);
+        let _ = sender.join();
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        last_take?;
+        outcome.map_err(|e| ForwardError::WaitSet(format!("{e:?}")))?;
+        Ok(())
+    });
+    let mut last = snapshot(&health, started, &forwarded, services.writer_count() > 0);
+    last.last = true;
+    let bytes = serde_json::to_vec(&last).unwrap_or_default();
+    session
+        .put(health_key(robot), bytes)
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(zenoh_error("cannot put the last health message"))?;
+    // Zenoh writes from its own tasks: the last messages get a moment on the wire before the
+    // session closes and takes its queues with it.
+    std::thread::sleep(Duration::from_millis(200));
+    let closed = session.close().wait();
+    outcome?;
+    closed.map_err(zenoh_error("cannot close the Zenoh session"))?;
+    Ok(last)
+}
+
+fn snapshot(health: &Health, started: Instant, forwarded: &AtomicU64, classifier_connected: bool) -> Health {
+    Health {
+        uptime_s: started.elapsed().as_secs(),
+        forwarded: forwarded.load(Ordering::Relaxed),
+        classifier_connected,
+        ..*health
+    }
+}
+
+/// The sender thread: until the reader closes the queue.
+fn send(
+    taken: &Receiver<Outgoing>,
+    predictions: &zenoh::pubsub::Publisher<'_>,
+    health: &zenoh::pubsub::Publisher<'_>,
+    forwarded: &AtomicU64,
+) {
+    for message in taken {
+        let put = match message {
+            Outgoing::Prediction(bytes) => predictions.put(bytes).wait().map(|()| {
+                forwarded.fetch_add(1, Ordering::Relaxed);
+            }),
+            Outgoing::Health(bytes) => health.put(bytes).wait(),
+        };
+        if let Err(e) = put {
+            common::status!("bridge: warning: a Zenoh put failed: {e}");
+        }
+    }
+}

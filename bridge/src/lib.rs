@@ -1,0 +1,24 @@
+//! The robot's predictions on other machines, over Zenoh (the layer under ROS 2's rmw_zenoh,
+//! dora and copper's bridges):
+//!
+//! - [`forward`]: on the robot, a reader of the `terrain/predictions` service like any other,
+//!   which puts each prediction on `terrain/<robot>/predictions` and the bridge's own counts on
+//!   `terrain/<robot>/health`. It never holds up the classifier: a queue between the shared
+//!   memory and the network drops, and counts, what Zenoh cannot take;
+//! - [`receive`]: on another machine, a Zenoh subscriber that records those predictions as the
+//!   recorder logs them, with the hop's latency;
+//! - [`message`]: the key expressions and the JSON messages, readable by any Zenoh subscriber;
+//! - [`session`]: the Zenoh options both share and the session they open.
+//!
+//! The bridge is its own binary, started by `pipeline run` when the run's configuration has a
+//! `[bridge]` table: no other process links Zenoh, and a bridge that fails or dies leaves the
+//! local pipeline running.
+
+// A robot-side crate (see [workspace.lints] in Cargo.toml).
+#![warn(clippy::unwrap_used, clippy::expect_used)]
+
+pub mod cli;
+pub mod forward;
+pub mod message;
+pub mod receive;
+pub mod session;

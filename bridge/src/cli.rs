@@ -3,9 +3,9 @@
 use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::time::Duration;
 
 use clap::{Parser, Subcommand};
+use common::error::positive_seconds;
 use common::transport;
 
 use crate::forward::{ForwardSettings, forward};
@@ -53,13 +53,6 @@ enum Command {
     },
 }
 
-fn seconds(name: &str, value: f64) -> Result<Duration, String> {
-    Duration::try_from_secs_f64(value)
-        .ok()
-        .filter(|d| !d.is_zero())
-        .ok_or_else(|| format!("--{name} {value}: expected a positive number of seconds"))
-}
-
 fn run(args: Args) -> Result<(), String> {
     match args.command {
         Command::Forward {
@@ -74,7 +67,7 @@ fn run(args: Args) -> Result<(), String> {
                 model,
                 zenoh,
                 queue,
-                health_every: seconds("health-every", health_every)?,
+                health_every: positive_seconds("health-every", health_every)?,
             };
             let outcome = forward(&settings);
             transport::leave_prefix("bridge", &settings.prefix);
@@ -95,7 +88,7 @@ fn run(args: Args) -> Result<(), String> {
             let settings = ReceiveSettings {
                 zenoh,
                 out,
-                silence_timeout: seconds("silence-timeout", silence_timeout)?,
+                silence_timeout: positive_seconds("silence-timeout", silence_timeout)?,
             };
             receive(&settings).map(|_| ()).map_err(|e| e.to_string())
         }

@@ -23,6 +23,15 @@ impl InvalidParameter {
 }
 
 /// Checks that `value` is finite and within `min..=max`.
+/// A command-line option's positive number of seconds (`--reader-timeout 2.5`), its error
+/// naming the option.
+pub fn positive_seconds(option: &str, value: f64) -> Result<std::time::Duration, String> {
+    std::time::Duration::try_from_secs_f64(value)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| format!("--{option} {value}: expected a positive number of seconds"))
+}
+
 pub fn check_range(parameter: &'static str, value: f64, min: f64, max: f64) -> Result<(), InvalidParameter> {
     if value.is_finite() && (min..=max).contains(&value) {
         Ok(())

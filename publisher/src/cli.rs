@@ -13,6 +13,7 @@ use crate::source::{
     SyntheticSelection, SyntheticSource,
 };
 use clap::Parser;
+use common::error::positive_seconds;
 use common::transport;
 use terrain_data::published::putany::read_putany;
 
@@ -37,13 +38,6 @@ struct Args {
     /// Show a progress bar (default: when stderr is a terminal).
     #[arg(long)]
     progress: bool,
-}
-
-fn positive_seconds(name: &str, value: f64) -> Result<Duration, String> {
-    Duration::try_from_secs_f64(value)
-        .ok()
-        .filter(|d| !d.is_zero())
-        .ok_or_else(|| format!("--{name} {value}: expected a positive number of seconds"))
 }
 
 /// The one source `options` name (`validate` refused several, and --split all with a data set).

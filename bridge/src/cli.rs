@@ -23,7 +23,7 @@ struct Args {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// On the robot: the classifier's predictions and this bridge's health, from shared memory
-    /// to terrain/<robot>/predictions and terrain/<robot>/health, until SIGINT or SIGTERM.
+    /// to `terrain/<robot>/predictions` and `terrain/<robot>/health`, until SIGINT or SIGTERM.
     Forward {
         #[command(flatten)]
         zenoh: ZenohOptions,

@@ -8,7 +8,7 @@ use zenoh::{Config, Session, Wait};
 /// How this end joins the Zenoh network.
 #[derive(Debug, Clone, Default, PartialEq, Args)]
 pub struct ZenohOptions {
-    /// The robot's name: the key expressions are terrain/<robot>/predictions and .../health.
+    /// The robot's name: the key expressions are `terrain/<robot>/predictions` and `.../health`.
     #[arg(long, default_value = "robot")]
     pub robot: String,
     /// A Zenoh configuration file (JSON5, Zenoh's own format); the options below apply on top.

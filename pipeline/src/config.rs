@@ -199,7 +199,7 @@ pub struct RunArgs {
     /// The recorder writes every sensor reading into run.mcap too.
     #[arg(long)]
     pub record_samples: bool,
-    /// Also start the Zenoh bridge, under this robot name (the file's [bridge] arguments stay).
+    /// Also start the Zenoh bridge, under this robot name (the file's `[bridge]` arguments stay).
     #[arg(long, value_name = "ROBOT")]
     pub bridge: Option<String>,
     /// The publisher's options; each one given here replaces the file's.

@@ -132,10 +132,11 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
         let path = path.to_owned();
         move |source| ReceiveError::Io { path, source }
     };
+    // The session first: options that do not parse leave nothing behind.
+    let session = settings.zenoh.open().map_err(ReceiveError::Zenoh)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let log_path = out.join("predictions.jsonl");
     let mut log = PredictionLog::create(&log_path).map_err(io(&log_path))?;
-    let session = settings.zenoh.open().map_err(ReceiveError::Zenoh)?;
     let robot = &settings.zenoh.robot;
     let zenoh_error = |e: zenoh::Error| ReceiveError::Zenoh(format!("cannot subscribe: {e}"));
     let predictions = session

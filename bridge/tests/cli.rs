@@ -1,0 +1,44 @@
+//! Bad input reaches the user as a message naming it and a non-zero exit, before any Zenoh
+//! session or shared memory is opened.
+
+use std::process::Command;
+
+fn bridge(args: &[&str]) -> (bool, String) {
+    let output = Command::new(env!("CARGO_BIN_EXE_bridge"))
+        .args(args)
+        .env(
+            "TERRAIN_IOX2_PREFIX",
+            format!("trn_cli_brg{}_", std::process::id()),
+        )
+        .output()
+        .unwrap();
+    (
+        output.status.success(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn bad_options_and_a_missing_model_are_named() {
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/haptr2-light.onnx");
+    let (ok, stderr) = bridge(&["forward", "--model", shipped, "--robot", "a/b", "--no-multicast"]);
+    assert!(!ok && stderr.contains("--robot \"a/b\""), "{stderr}");
+    let (ok, stderr) = bridge(&["forward", "--model", "/nonexistent/model.onnx", "--no-multicast"]);
+    assert!(!ok && stderr.contains("/nonexistent/model.onnx"), "{stderr}");
+    let (ok, stderr) = bridge(&["receive", "--silence-timeout", "0", "--no-multicast"]);
+    assert!(
+        !ok && stderr.contains("--silence-timeout 0: expected a positive number of seconds"),
+        "{stderr}"
+    );
+    let out = std::env::temp_dir().join(format!("bridge-cli-{}", std::process::id()));
+    let (ok, stderr) = bridge(&[
+        "receive",
+        "--connect",
+        "nowhere",
+        "--no-multicast",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok && stderr.contains("--connect [\"nowhere\"]"), "{stderr}");
+    assert!(!out.exists(), "nothing written for options that do not parse");
+}

@@ -231,12 +231,14 @@ impl Run {
                 } else {
                     format!("while the {name} was starting")
                 };
-                return Err(LaunchError::Start(announce_death(
-                    dead,
-                    pid,
-                    status,
-                    &format!("{when} (its message is above)"),
-                )));
+                let when = format!("{when} (its message is above)");
+                // The bridge's failure stops nothing: its caller names it, once.
+                let message = if dead == BRIDGE {
+                    format!("{dead} (pid {pid}) {} {when}", describe_exit(status))
+                } else {
+                    announce_death(dead, pid, status, &when)
+                };
+                return Err(LaunchError::Start(message));
             }
             if started.elapsed() > ready_timeout {
                 return Err(LaunchError::Start(format!(
@@ -347,12 +349,13 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
 /// The name of the bridge process, and of its binary beside the launcher's.
 const BRIDGE: &str = "bridge";
 
-/// Starts the bridge; a bridge that cannot start is named and left out, and the run goes on
-/// (only the death of one of the run's own processes meanwhile fails it).
-fn start_bridge(run: &mut Run, args: &[String], ready_timeout: Duration) -> Result<(), LaunchError> {
+/// Starts the bridge; returns whether it runs. A bridge that cannot start is named and left
+/// out, and the run goes on (only the death of one of the run's own processes meanwhile fails
+/// it).
+fn start_bridge(run: &mut Run, args: &[String], ready_timeout: Duration) -> Result<bool, LaunchError> {
     let program = run.executable.with_file_name(BRIDGE);
     let Err(err) = run.start_program(BRIDGE, &program, args, ready_timeout) else {
-        return Ok(());
+        return Ok(true);
     };
     let own_died = run
         .processes
@@ -365,7 +368,7 @@ fn start_bridge(run: &mut Run, args: &[String], ready_timeout: Duration) -> Resu
         bridge.stop(Duration::from_secs(1));
     }
     eprintln!("pipeline: warning: the bridge did not start ({err}); the run goes on without it");
-    Ok(())
+    Ok(false)
 }
 
 fn supervise(
@@ -377,14 +380,15 @@ fn supervise(
     // Readers before writers: each waits for its reader, so no reading is lost.
     run.start("recorder", &args.recorder, ready_timeout)?;
     run.start("classifier", &args.classifier, ready_timeout)?;
-    // A reader of the predictions too, ready before the first one is sent.
-    if let Some(bridge) = &args.bridge {
-        start_bridge(run, bridge, ready_timeout)?;
-    }
+    // A reader of the predictions too, ready before the first one is sent. One that did not
+    // start was named already: its exit is not news.
+    let mut bridge_gone = match &args.bridge {
+        Some(bridge) => !start_bridge(run, bridge, ready_timeout)?,
+        None => true,
+    };
     run.start("publisher", &args.publisher, ready_timeout)?;
     let streaming = Instant::now();
     let mut stopping: Option<Instant> = None;
-    let mut bridge_gone = false;
     loop {
         for p in &mut run.processes {
             if let Some(status) = p.poll() {

@@ -278,36 +278,46 @@ fn free_port() -> u16 {
         .port()
 }
 
-/// `bridge receive` as the far machine: a Zenoh peer in its own process, listening on
-/// loopback only (no multicast scouting, so it meets no other test's peers), no shared memory.
-/// Returns it ready, and the run's TOML file whose `[bridge]` connects to it.
-fn far_receiver(dir: &std::path::Path, robot: &str, silence_timeout: &str) -> (Process, std::path::PathBuf) {
+/// A `bridge` on the far machine: a Zenoh peer in its own process, listening on loopback
+/// only (no multicast scouting, so it meets no other test's peers), on the far machine's own
+/// iceoryx2 `prefix`. Returns it once it printed `ready`, and the run's TOML file whose
+/// `[bridge]` connects to it.
+fn far_bridge(
+    dir: &std::path::Path,
+    robot: &str,
+    command: &[&str],
+    prefix: &str,
+    ready: &str,
+) -> (Process, std::path::PathBuf) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let far = dir.join("far");
-    let mut receiver = Process::start(
-        "bridge",
-        &[
-            "receive",
-            "--robot",
-            robot,
-            "--listen",
-            &endpoint,
-            "--no-multicast",
-            "--silence-timeout",
-            silence_timeout,
-            "--out",
-            far.to_str().unwrap(),
-        ],
-        "unused",
-    );
-    receiver.wait_for_line("bridge: recording", Duration::from_secs(30));
+    let listen = ["--robot", robot, "--listen", &endpoint, "--no-multicast"];
+    let mut far = Process::start("bridge", &[command, &listen[..]].concat(), prefix);
+    far.wait_for_line(ready, Duration::from_secs(30));
     let config = dir.join("run.toml");
     std::fs::write(
         &config,
         format!("[bridge]\nrobot = \"{robot}\"\nargs = [\"--connect={endpoint}\", \"--no-multicast\"]\n"),
     )
     .unwrap();
-    (receiver, config)
+    (far, config)
+}
+
+/// `bridge receive` as the far machine, with no shared memory, recording into `dir/far`.
+fn far_receiver(dir: &std::path::Path, robot: &str, silence_timeout: &str) -> (Process, std::path::PathBuf) {
+    let far = dir.join("far");
+    far_bridge(
+        dir,
+        robot,
+        &[
+            "receive",
+            "--silence-timeout",
+            silence_timeout,
+            "--out",
+            far.to_str().unwrap(),
+        ],
+        "unused",
+        "bridge: recording",
+    )
 }
 
 #[test]
@@ -985,4 +995,77 @@ fn ten_random_kills_are_each_named_and_leave_nothing_behind() {
     for victim in ["| publisher |", "| classifier |", "| recorder |", "| launcher |"] {
         assert!(output.contains(victim), "{victim}: {output}");
     }
+}
+
+#[test]
+fn a_recorder_on_another_machine_takes_the_robots_predictions_back_through_its_own_shared_memory() {
+    let dir = scratch("zenoh-back");
+    let robot = format!("e2eback{}", std::process::id());
+    let (prefix, far_prefix) = (unique_prefix("zenohrobot"), unique_prefix("zenohfar"));
+    let (_cleanup, _far_cleanup) = (RunFiles(prefix.clone()), RunFiles(far_prefix.clone()));
+    let shipped = shipped_model();
+    let model = shipped.to_str().unwrap();
+    // The far machine: its own recorder on its own shared memory, fed by `bridge republish`.
+    let far = dir.join("far");
+    let mut recorder = Process::start(
+        "pipeline",
+        &["recorder", "--model", model, "--out", far.to_str().unwrap()],
+        &far_prefix,
+    );
+    recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
+    let (mut republisher, config) = far_bridge(
+        &dir,
+        &robot,
+        &["republish", "--model", model, "--silence-timeout", "30"],
+        &far_prefix,
+        "-> \"terrain/predictions\" of this machine",
+    );
+    let local = dir.join("local");
+    let tour = ["--max", "--walks-per-terrain", "1", "--walk-seconds", "2.5"];
+    let args = [
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        local.to_str().unwrap(),
+    ];
+    run_to_completion(&prefix, &[&tour[..], &args[..]].concat());
+    let status = republisher.wait(Duration::from_secs(30));
+    let stderr = republisher.stderr_text();
+    assert!(status.success(), "{stderr}");
+    // The far recorder ends by itself: the robot's ends of stream came through too.
+    let status = recorder.wait(Duration::from_secs(30));
+    assert!(status.success(), "{}", recorder.stderr_text());
+
+    let (here, there) = (predictions_of(&local), predictions_of(&far));
+    assert!(here.len() > 50, "{} predictions", here.len());
+    assert_eq!(there, here);
+    assert!(
+        stderr.contains(&format!(
+            "{n} predictions received of {n} forwarded (0 dropped on the robot); {n} predictions and 4 ends of stream republished",
+            n = here.len()
+        )),
+        "{stderr}"
+    );
+    // The far report is the robot's: complete, every window accounted for, the same scores.
+    let (local_report, far_report) = (read_report(&local), read_report(&far));
+    for field in [
+        "complete",
+        "lost",
+        "predictions_received",
+        "windows_published",
+        "samples_sent",
+        "accuracy",
+        "acc_min",
+        "confusion",
+        "contacts",
+        "model_digest",
+        "engine",
+    ] {
+        assert_eq!(far_report[field], local_report[field], "{field}");
+    }
+    assert_eq!(
+        (far_report["complete"].as_bool(), far_report["lost"].as_u64()),
+        (Some(true), Some(0))
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

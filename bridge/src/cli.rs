@@ -4,15 +4,17 @@ use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{Args as ClapArgs, Parser, Subcommand};
 use common::error::positive_seconds;
 use common::transport;
 
 use crate::forward::{ForwardSettings, forward};
 use crate::receive::{ReceiveSettings, receive};
+use crate::republish::{RepublishSettings, republish};
 use crate::session::ZenohOptions;
 
-/// The robot's predictions over Zenoh: `forward` on the robot, `receive` on another machine.
+/// The robot's predictions over Zenoh: `forward` on the robot; `receive` or `republish` on
+/// another machine.
 #[derive(Debug, Parser)]
 #[command(version)]
 struct Args {
@@ -20,19 +22,41 @@ struct Args {
     command: Command,
 }
 
+/// This machine's side of the pipeline's shared memory.
+#[derive(Debug, ClapArgs)]
+struct SharedMemoryOptions {
+    /// The classifier's model file (names the classes).
+    #[arg(long, default_value = "models/haptr2-light.onnx")]
+    model: PathBuf,
+    /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
+    #[arg(long)]
+    prefix: Option<String>,
+}
+
+/// How the far side waits for the robot.
+#[derive(Debug, ClapArgs)]
+struct SilenceOptions {
+    /// Seconds without a message from the robot after which it is given up on.
+    #[arg(long, default_value_t = 10.0)]
+    silence_timeout: f64,
+}
+
+impl SilenceOptions {
+    fn timeout(&self) -> Result<std::time::Duration, String> {
+        positive_seconds("silence-timeout", self.silence_timeout)
+    }
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// On the robot: the classifier's predictions and this bridge's health, from shared memory
-    /// to `terrain/<robot>/predictions` and `terrain/<robot>/health`, until SIGINT or SIGTERM.
+    /// On the robot: the classifier's predictions, their ends of stream and this bridge's
+    /// health, from shared memory to `terrain/<robot>/predictions`, `.../predictions/end` and
+    /// `.../health`, until SIGINT or SIGTERM.
     Forward {
         #[command(flatten)]
         zenoh: ZenohOptions,
-        /// The classifier's model file (names the classes).
-        #[arg(long, default_value = "models/haptr2-light.onnx")]
-        model: PathBuf,
-        /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
-        #[arg(long)]
-        prefix: Option<String>,
+        #[command(flatten)]
+        shared_memory: SharedMemoryOptions,
         /// Predictions held for Zenoh; beyond, the next one is dropped and counted.
         #[arg(long, default_value_t = 1024)]
         queue: usize,
@@ -47,9 +71,24 @@ enum Command {
         zenoh: ZenohOptions,
         #[arg(long, default_value = "runs/received")]
         out: PathBuf,
-        /// Seconds without a message from the robot after which it is given up on.
-        #[arg(long, default_value_t = 10.0)]
-        silence_timeout: f64,
+        #[command(flatten)]
+        silence: SilenceOptions,
+    },
+    /// On another machine: the robot's predictions and their ends of stream into this
+    /// machine's `terrain/predictions`, as its classifier sent them, for a `recorder` (or any
+    /// reader) here; until its bridge stops.
+    Republish {
+        #[command(flatten)]
+        zenoh: ZenohOptions,
+        /// The robot's model file: a copy of the one its classifier runs.
+        #[command(flatten)]
+        shared_memory: SharedMemoryOptions,
+        /// Readers of `terrain/predictions` (recorders) to wait for before listening to the
+        /// robot: what comes before they attach would be lost.
+        #[arg(long, default_value_t = 1)]
+        readers: usize,
+        #[command(flatten)]
+        silence: SilenceOptions,
     },
 }
 
@@ -57,14 +96,13 @@ fn run(args: Args) -> Result<(), String> {
     match args.command {
         Command::Forward {
             zenoh,
-            model,
-            prefix,
+            shared_memory,
             queue,
             health_every,
         } => {
             let settings = ForwardSettings {
-                prefix: transport::resolve_prefix(prefix.as_deref()),
-                model,
+                prefix: transport::resolve_prefix(shared_memory.prefix.as_deref()),
+                model: shared_memory.model,
                 zenoh,
                 queue,
                 health_every: positive_seconds("health-every", health_every)?,
@@ -80,17 +118,31 @@ fn run(args: Args) -> Result<(), String> {
             );
             Ok(())
         }
-        Command::Receive {
-            zenoh,
-            out,
-            silence_timeout,
-        } => {
+        Command::Receive { zenoh, out, silence } => {
             let settings = ReceiveSettings {
                 zenoh,
                 out,
-                silence_timeout: positive_seconds("silence-timeout", silence_timeout)?,
+                silence_timeout: silence.timeout()?,
             };
             receive(&settings).map(|_| ()).map_err(|e| e.to_string())
+        }
+        Command::Republish {
+            zenoh,
+            shared_memory,
+            readers,
+            silence,
+        } => {
+            let settings = RepublishSettings {
+                prefix: transport::resolve_prefix(shared_memory.prefix.as_deref()),
+                model: shared_memory.model,
+                zenoh,
+                readers,
+                silence_timeout: silence.timeout()?,
+            };
+            let outcome = republish(&settings);
+            transport::leave_prefix("bridge", &settings.prefix);
+            common::status!("bridge: {}", outcome.map_err(|e| e.to_string())?.line());
+            Ok(())
         }
     }
 }

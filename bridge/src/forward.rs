@@ -2,8 +2,8 @@
 //!
 //! Two threads. The reader takes every prediction from the `terrain/predictions` service as
 //! soon as it is woken (a reader the classifier must never wait for: a reader that stops taking
-//! messages stops the classifier) and hands it to a bounded queue; when the queue is full it
-//! drops the prediction and counts it. The sender takes from the queue and puts on Zenoh with
+//! messages stops the classifier), then the ends of stream that followed them, and hands each
+//! to a bounded queue; when the queue is full it drops the message and counts it. The sender takes from the queue and puts on Zenoh with
 //! blocking congestion control, so that what Zenoh cannot take backs up into the queue, where
 //! it is counted, rather than vanishing uncounted inside Zenoh.
 
@@ -16,11 +16,10 @@ use common::model_file::read_metadata_and_id;
 use common::transport::{self, PREDICTION_TOPIC, PredictionServices};
 use crossbeam::channel::{Receiver, TrySendError, bounded};
 use iceoryx2::prelude::*;
-use recorder::log::LoggedPrediction;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
-use crate::message::{BridgedPrediction, Health, health_key, predictions_key};
+use crate::message::{BridgedEnd, BridgedPrediction, Health, ends_key, health_key, predictions_key};
 use crate::session::ZenohOptions;
 
 #[derive(Debug, Clone)]
@@ -49,7 +48,15 @@ pub enum ForwardError {
 /// What goes from the reader to the sender.
 enum Outgoing {
     Prediction(Vec<u8>),
+    End(Vec<u8>),
     Health(Vec<u8>),
+}
+
+/// What the sender put on Zenoh.
+#[derive(Default)]
+struct Sent {
+    predictions: AtomicU64,
+    ends: AtomicU64,
 }
 
 /// Forwards until SIGINT or SIGTERM; returns the last health, which it also put on Zenoh.
@@ -66,6 +73,11 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         .congestion_control(CongestionControl::Block)
         .wait()
         .map_err(zenoh_error("cannot declare the predictions publisher"))?;
+    let ends_publisher = session
+        .declare_publisher(ends_key(robot))
+        .congestion_control(CongestionControl::Block)
+        .wait()
+        .map_err(zenoh_error("cannot declare the ends-of-stream publisher"))?;
     // A health message late or lost is replaced by the next one.
     let health_publisher = session
         .declare_publisher(health_key(robot))
@@ -91,11 +103,16 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     common::output!("ready");
 
     let started = Instant::now();
-    let forwarded = AtomicU64::new(0);
+    let sent = Sent::default();
+    let publishers = Publishers {
+        predictions: predictions_publisher,
+        ends: ends_publisher,
+        health: health_publisher,
+    };
     let mut health = Health::default();
     let (queue, taken) = bounded::<Outgoing>(settings.queue.max(1));
     let outcome = std::thread::scope(|scope| {
-        let sender = scope.spawn(|| send(&taken, &predictions_publisher, &health_publisher, &forwarded));
+        let sender = scope.spawn(|| send(&taken, &publishers, &sent));
         let waitset = WaitSetBuilder::new()
             .create::<transport::Ipc>()
             .map_err(|e| ForwardError::WaitSet(format!("{e:?}")))?;
@@ -112,26 +129,32 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
             while let Some(prediction) = reader.receive()? {
                 let receive_ns = monotonic_ns();
                 health.received += 1;
-                let message = BridgedPrediction {
-                    logged: LoggedPrediction::new(&prediction, &metadata.class_names, receive_ns),
-                    classifier_publish_ns: prediction.publish_time_ns,
-                    bridge_receive_ns: receive_ns,
-                    modality_weights: prediction.modality_weights[..metadata.modalities.len()].to_vec(),
-                };
+                let message = BridgedPrediction::new(
+                    &prediction,
+                    &metadata.class_names,
+                    metadata.modalities.len(),
+                    receive_ns,
+                );
                 let bytes = serde_json::to_vec(&message).unwrap_or_default();
                 if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::Prediction(bytes)) {
                     health.dropped += 1;
                 }
             }
-            // The ends concern the recorder's accounting; the bridge forwards predictions.
-            while reader.receive_end()?.is_some() {}
+            // After the predictions, as the classifier sent them: a far recorder accounts for
+            // every window with them.
+            while let Some(end) = reader.receive_end()? {
+                let bytes = serde_json::to_vec(&BridgedEnd::from(&end)).unwrap_or_default();
+                if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::End(bytes)) {
+                    health.ends_dropped += 1;
+                }
+            }
             Ok(())
         };
         let outcome = waitset.wait_and_process(|id| {
             let step = if id.has_event_from(&wakeup) {
                 take(&mut health)
             } else if id.has_event_from(&tick) {
-                let now = snapshot(&health, started, &forwarded, services.writer_count() > 0);
+                let now = snapshot(&health, started, &sent, services.writer_count() > 0);
                 // A full queue drops a health message too, which the next one replaces.
                 let _ = queue.try_send(Outgoing::Health(serde_json::to_vec(&now).unwrap_or_default()));
                 Ok(())
@@ -157,7 +180,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         outcome.map_err(|e| ForwardError::WaitSet(format!("{e:?}")))?;
         Ok(())
     });
-    let mut last = snapshot(&health, started, &forwarded, services.writer_count() > 0);
+    let mut last = snapshot(&health, started, &sent, services.writer_count() > 0);
     last.last = true;
     let bytes = serde_json::to_vec(&last).unwrap_or_default();
     session
@@ -174,31 +197,37 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     Ok(last)
 }
 
-fn snapshot(health: &Health, started: Instant, forwarded: &AtomicU64, classifier_connected: bool) -> Health {
+fn snapshot(health: &Health, started: Instant, sent: &Sent, classifier_connected: bool) -> Health {
     Health {
         uptime_s: started.elapsed().as_secs(),
-        forwarded: forwarded.load(Ordering::Relaxed),
+        forwarded: sent.predictions.load(Ordering::Relaxed),
+        ends_forwarded: sent.ends.load(Ordering::Relaxed),
         classifier_connected,
         ..*health
     }
 }
 
+struct Publishers<'s> {
+    predictions: zenoh::pubsub::Publisher<'s>,
+    ends: zenoh::pubsub::Publisher<'s>,
+    health: zenoh::pubsub::Publisher<'s>,
+}
+
 /// The sender thread: until the reader closes the queue.
-fn send(
-    taken: &Receiver<Outgoing>,
-    predictions: &zenoh::pubsub::Publisher<'_>,
-    health: &zenoh::pubsub::Publisher<'_>,
-    forwarded: &AtomicU64,
-) {
+fn send(taken: &Receiver<Outgoing>, publishers: &Publishers<'_>, sent: &Sent) {
     for message in taken {
-        let put = match message {
-            Outgoing::Prediction(bytes) => predictions.put(bytes).wait().map(|()| {
-                forwarded.fetch_add(1, Ordering::Relaxed);
-            }),
-            Outgoing::Health(bytes) => health.put(bytes).wait(),
+        let (publisher, bytes, count) = match message {
+            Outgoing::Prediction(bytes) => (&publishers.predictions, bytes, Some(&sent.predictions)),
+            Outgoing::End(bytes) => (&publishers.ends, bytes, Some(&sent.ends)),
+            Outgoing::Health(bytes) => (&publishers.health, bytes, None),
         };
-        if let Err(e) = put {
-            common::status!("bridge: warning: a Zenoh put failed: {e}");
+        match publisher.put(bytes).wait() {
+            Ok(()) => {
+                if let Some(count) = count {
+                    count.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Err(e) => common::status!("bridge: warning: a Zenoh put failed: {e}"),
         }
     }
 }

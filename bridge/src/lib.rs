@@ -7,6 +7,9 @@
 //!   memory and the network drops, and counts, what Zenoh cannot take;
 //! - [`receive`]: on another machine, a Zenoh subscriber that records those predictions as the
 //!   recorder logs them, with the hop's latency;
+//! - [`republish`]: the way back, on another machine: the predictions and their ends of stream
+//!   into that machine's own `terrain/predictions` service, for its `recorder`;
+//! - [`feed`]: what those two hear of one robot, in the order its bridge sent it;
 //! - [`message`]: the key expressions and the JSON messages, readable by any Zenoh subscriber;
 //! - [`session`]: the Zenoh options both share and the session they open.
 //!
@@ -18,7 +21,9 @@
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
 pub mod cli;
+pub mod feed;
 pub mod forward;
 pub mod message;
 pub mod receive;
+pub mod republish;
 pub mod session;

@@ -25,6 +25,18 @@ fn bad_options_and_a_missing_model_are_named() {
     assert!(!ok && stderr.contains("--robot \"a/b\""), "{stderr}");
     let (ok, stderr) = bridge(&["forward", "--model", "/nonexistent/model.onnx", "--no-multicast"]);
     assert!(!ok && stderr.contains("/nonexistent/model.onnx"), "{stderr}");
+    let (ok, stderr) = bridge(&[
+        "republish",
+        "--model",
+        "/nonexistent/model.onnx",
+        "--no-multicast",
+    ]);
+    assert!(!ok && stderr.contains("/nonexistent/model.onnx"), "{stderr}");
+    let (ok, stderr) = bridge(&["republish", "--silence-timeout=-1", "--no-multicast"]);
+    assert!(
+        !ok && stderr.contains("--silence-timeout -1: expected a positive number of seconds"),
+        "{stderr}"
+    );
     let (ok, stderr) = bridge(&["receive", "--silence-timeout", "0", "--no-multicast"]);
     assert!(
         !ok && stderr.contains("--silence-timeout 0: expected a positive number of seconds"),

@@ -1,0 +1,216 @@
+//! What the far machine hears of one robot: its predictions, their ends of stream and its
+//! bridge's health, taken in the order the bridge sent them, until the bridge's last message
+//! (the feed ended) or the robot's silence (it, or the network, went away).
+//!
+//! Zenoh delivers the messages of one session in the order they were put, but each key has its
+//! own subscriber, so a stream's end can be seen before the prediction put just ahead of it
+//! has been taken from its own subscriber. So the ends are taken first, then the predictions:
+//! every prediction put before an end is in its subscriber by then, and is handed on first.
+
+use std::time::{Duration, Instant};
+
+use common::clock::monotonic_ns;
+use serde::Serialize;
+use zenoh::Session;
+use zenoh::Wait;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+
+use crate::message::{BridgedEnd, BridgedPrediction, Health, ends_key, health_key, predictions_key};
+
+/// How long after the bridge's last message stragglers of other key expressions may come.
+const AFTER_LAST: Duration = Duration::from_secs(1);
+/// How long one [`RobotFeed::poll`] waits for a prediction.
+const POLL: Duration = Duration::from_millis(20);
+
+/// The robot said nothing for too long.
+#[derive(Debug, thiserror::Error)]
+#[error("nothing from {robot:?} for {silent:?} (its bridge or the network went away); {summary}")]
+pub struct RobotSilent {
+    pub robot: String,
+    pub silent: Duration,
+    /// What came before, and where it went.
+    pub summary: String,
+}
+
+/// One message of the robot, as the far side takes it.
+#[derive(Debug)]
+pub enum Heard {
+    /// With the instant it was taken here (this machine's monotonic clock, ns).
+    Prediction {
+        prediction: BridgedPrediction,
+        receive_ns: u64,
+    },
+    End(BridgedEnd),
+}
+
+/// Why a feed is over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FeedOver {
+    /// The bridge sent its last message, and what it forwarded came (or stopped coming).
+    Ended,
+    /// Nothing came for this long.
+    Silent(Duration),
+    /// SIGINT or SIGTERM here.
+    Stopped,
+}
+
+/// What came of the robot's messages.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct FeedCounts {
+    pub received: u64,
+    pub ends_received: u64,
+    /// Messages that were not what the bridge writes (counted, not handed on).
+    pub malformed: u64,
+    /// The robot bridge's last health message, if one came.
+    pub last_health: Option<Health>,
+    /// Whether the bridge's last message came (it stopped cleanly).
+    pub ended: bool,
+    /// Predictions forwarded by the robot's bridge and not received here (known once it ended).
+    pub lost: Option<u64>,
+    /// The same for the ends of stream.
+    pub ends_lost: Option<u64>,
+}
+
+impl FeedCounts {
+    /// `N predictions received of M forwarded (D dropped on the robot)`.
+    pub fn line(&self) -> String {
+        let of = self
+            .last_health
+            .map(|h| {
+                format!(
+                    " of {} forwarded ({} dropped on the robot)",
+                    h.forwarded, h.dropped
+                )
+            })
+            .unwrap_or_default();
+        format!("{} predictions received{of}", self.received)
+    }
+}
+
+pub struct RobotFeed {
+    robot: String,
+    predictions: Subscriber<FifoChannelHandler<Sample>>,
+    ends: Subscriber<FifoChannelHandler<Sample>>,
+    health: Subscriber<FifoChannelHandler<Sample>>,
+    silence_timeout: Duration,
+    heard: Instant,
+    ended_at: Option<Instant>,
+    counts: FeedCounts,
+}
+
+impl RobotFeed {
+    /// Subscribes to `robot`'s key expressions.
+    pub fn subscribe(session: &Session, robot: &str, silence_timeout: Duration) -> Result<Self, String> {
+        let subscribe = |key: String| {
+            session
+                .declare_subscriber(&key)
+                .wait()
+                .map_err(|e| format!("cannot subscribe to {key}: {e}"))
+        };
+        Ok(Self {
+            robot: robot.to_owned(),
+            predictions: subscribe(predictions_key(robot))?,
+            ends: subscribe(ends_key(robot))?,
+            health: subscribe(health_key(robot))?,
+            silence_timeout,
+            heard: Instant::now(),
+            ended_at: None,
+            counts: FeedCounts::default(),
+        })
+    }
+
+    pub fn counts(&self) -> &FeedCounts {
+        &self.counts
+    }
+
+    /// Waits a moment for the robot and hands `handle` what came, each prediction before the
+    /// end of its stream; returns why the feed is over once it is. An error of `handle` stops
+    /// the poll at once.
+    pub fn poll<E>(&mut self, mut handle: impl FnMut(Heard) -> Result<(), E>) -> Result<Option<FeedOver>, E> {
+        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+            return Ok(Some(FeedOver::Stopped));
+        }
+        let end_samples: Vec<Sample> = std::iter::from_fn(|| self.ends.try_recv().ok().flatten()).collect();
+        let ends: Vec<BridgedEnd> = end_samples
+            .iter()
+            .filter_map(|sample| self.parse(sample, "an end of stream"))
+            .collect();
+        // Waiting on the predictions only when no end is waiting to be handed on.
+        let first = if ends.is_empty() {
+            self.predictions.recv_timeout(POLL).ok().flatten()
+        } else {
+            None
+        };
+        let predictions: Vec<Sample> = first
+            .into_iter()
+            .chain(std::iter::from_fn(|| self.predictions.try_recv().ok().flatten()))
+            .collect();
+        for sample in predictions {
+            let receive_ns = monotonic_ns();
+            if let Some(prediction) = self.parse(&sample, "a prediction") {
+                self.counts.received += 1;
+                handle(Heard::Prediction {
+                    prediction,
+                    receive_ns,
+                })?;
+            }
+        }
+        for end in ends {
+            self.counts.ends_received += 1;
+            handle(Heard::End(end))?;
+        }
+        while let Ok(Some(sample)) = self.health.try_recv() {
+            if let Some(h) = self.parse::<Health>(&sample, "a health message") {
+                self.counts.last_health = Some(h);
+                if h.last {
+                    self.ended_at.get_or_insert_with(Instant::now);
+                }
+            }
+        }
+        Ok(self.over())
+    }
+
+    /// Parses one message; one that does not parse is counted, and the first one named.
+    fn parse<T: serde::de::DeserializeOwned>(&mut self, sample: &Sample, what: &str) -> Option<T> {
+        self.heard = Instant::now();
+        match serde_json::from_slice::<T>(&sample.payload().to_bytes()) {
+            Ok(message) => Some(message),
+            Err(e) => {
+                if self.counts.malformed == 0 {
+                    common::status!(
+                        "bridge: warning: a message on {} is not {what}: {e}",
+                        sample.key_expr()
+                    );
+                }
+                self.counts.malformed += 1;
+                None
+            }
+        }
+    }
+
+    fn over(&mut self) -> Option<FeedOver> {
+        let c = &mut self.counts;
+        match (self.ended_at, c.last_health) {
+            (Some(at), Some(h)) => {
+                let all_came = c.received >= h.forwarded && c.ends_received >= h.ends_forwarded;
+                if !all_came && at.elapsed() <= AFTER_LAST {
+                    return None;
+                }
+                c.ended = true;
+                c.lost = Some(h.forwarded.saturating_sub(c.received));
+                c.ends_lost = Some(h.ends_forwarded.saturating_sub(c.ends_received));
+                Some(FeedOver::Ended)
+            }
+            _ => {
+                let silent = self.heard.elapsed();
+                (silent > self.silence_timeout).then_some(FeedOver::Silent(silent))
+            }
+        }
+    }
+
+    pub fn robot(&self) -> &str {
+        &self.robot
+    }
+}

@@ -3,8 +3,8 @@
 use std::time::Duration;
 
 use e2e::{
-    Process, RunFiles, kill, read_report, remove_run_files, repository, scratch, shared_memory_files,
-    shipped_model, unique_prefix,
+    Process, RunFiles, kill, read_report, remove_run_files, repository, scratch, send_signal,
+    shared_memory_files, shipped_model, unique_prefix,
 };
 
 /// The model card's test accuracy (windows cut at the true contacts).
@@ -281,29 +281,40 @@ fn free_port() -> u16 {
 /// A `bridge` on the far machine: a Zenoh peer in its own process, listening on loopback
 /// only (no multicast scouting, so it meets no other test's peers), on the far machine's own
 /// iceoryx2 `prefix`. Returns it once it printed `ready`, and the run's TOML file whose
-/// `[bridge]` connects to it.
+/// `[bridge]` connects to it (and forwards one tick's readings in `samples_every`).
 fn far_bridge(
     dir: &std::path::Path,
     robot: &str,
     command: &[&str],
     prefix: &str,
     ready: &str,
+    samples_every: Option<u64>,
 ) -> (Process, std::path::PathBuf) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let listen = ["--robot", robot, "--listen", &endpoint, "--no-multicast"];
     let mut far = Process::start("bridge", &[command, &listen[..]].concat(), prefix);
     far.wait_for_line(ready, Duration::from_secs(30));
     let config = dir.join("run.toml");
+    let samples = samples_every
+        .map(|n| format!("samples_every = {n}\n"))
+        .unwrap_or_default();
     std::fs::write(
         &config,
-        format!("[bridge]\nrobot = \"{robot}\"\nargs = [\"--connect={endpoint}\", \"--no-multicast\"]\n"),
+        format!(
+            "[bridge]\nrobot = \"{robot}\"\nargs = [\"--connect={endpoint}\", \"--no-multicast\"]\n{samples}"
+        ),
     )
     .unwrap();
     (far, config)
 }
 
 /// `bridge receive` as the far machine, with no shared memory, recording into `dir/far`.
-fn far_receiver(dir: &std::path::Path, robot: &str, silence_timeout: &str) -> (Process, std::path::PathBuf) {
+fn far_receiver(
+    dir: &std::path::Path,
+    robot: &str,
+    silence_timeout: &str,
+    samples_every: Option<u64>,
+) -> (Process, std::path::PathBuf) {
     let far = dir.join("far");
     far_bridge(
         dir,
@@ -317,14 +328,35 @@ fn far_receiver(dir: &std::path::Path, robot: &str, silence_timeout: &str) -> (P
         ],
         "unused",
         "bridge: recording",
+        samples_every,
     )
 }
 
+/// A run's readings as its recorder recorded them in `run.mcap`: values by stream and
+/// sequence.
+fn recorded_readings(mcap: &std::path::Path) -> std::collections::BTreeMap<(u64, u64), serde_json::Value> {
+    let bytes = std::fs::read(mcap).unwrap();
+    mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic.ends_with("/sample"))
+        .map(|m| {
+            let reading: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let key = (
+                reading["stream"].as_u64().unwrap(),
+                reading["sequence"].as_u64().unwrap(),
+            );
+            (key, reading["values"].clone())
+        })
+        .collect()
+}
+
 #[test]
-fn a_zenoh_peer_in_another_process_receives_every_prediction_the_recorder_logged() {
+fn a_zenoh_peer_in_another_process_receives_every_prediction_the_recorder_logged_and_the_monitored_readings()
+{
     let dir = scratch("zenoh");
     let robot = format!("e2e{}", std::process::id());
-    let (mut receiver, config) = far_receiver(&dir, &robot, "30");
+    let (mut receiver, config) = far_receiver(&dir, &robot, "30", Some(50));
     let prefix = unique_prefix("zenoh");
     let _cleanup = RunFiles(prefix.clone());
     let local = dir.join("local");
@@ -332,6 +364,7 @@ fn a_zenoh_peer_in_another_process_receives_every_prediction_the_recorder_logged
     let args = [
         "--config",
         config.to_str().unwrap(),
+        "--record-samples",
         "--out",
         local.to_str().unwrap(),
     ];
@@ -364,6 +397,40 @@ fn a_zenoh_peer_in_another_process_receives_every_prediction_the_recorder_logged
         (report["complete"].as_bool(), report["lost"].as_u64()),
         (Some(true), Some(0))
     );
+
+    // The monitored readings: of one tick in 50, each with the values the local recorder put
+    // in run.mcap. The monitor service is lossy, so the bridge may miss some in a --max
+    // replay; the counts say how many, and close from the publisher to the far side.
+    let recorded = recorded_readings(&local.join("run.mcap"));
+    assert_eq!(recorded.len(), 32_000);
+    let text = std::fs::read_to_string(far.join("samples.jsonl")).unwrap();
+    let mut far_readings = 0;
+    for line in text.lines() {
+        let reading: serde_json::Value = serde_json::from_str(line).unwrap();
+        let (stream, sequence) = (
+            reading["stream"].as_u64().unwrap(),
+            reading["sequence"].as_u64().unwrap(),
+        );
+        assert_eq!(sequence % 50, 0, "{line}");
+        assert_eq!(reading["values"], recorded[&(stream, sequence)], "{line}");
+        far_readings += 1;
+    }
+    assert!(far_readings > 0);
+    let health = &summary["last_health"];
+    let count = |value: &serde_json::Value| value.as_u64().unwrap();
+    assert_eq!(count(&summary["samples_received"]), far_readings, "{summary}");
+    assert_eq!(count(&summary["samples_lost"]), 0, "{summary}");
+    assert_eq!(
+        count(&health["samples_forwarded"]) + count(&health["samples_dropped"]),
+        count(&health["samples_received"]),
+        "{summary}"
+    );
+    // 8000 ticks, one in 50, four feet.
+    assert_eq!(
+        count(&health["samples_received"]) + count(&health["samples_overwritten"]),
+        160 * 4,
+        "{summary}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -371,7 +438,9 @@ fn a_zenoh_peer_in_another_process_receives_every_prediction_the_recorder_logged
 fn a_bridge_killed_mid_run_leaves_the_local_run_whole_and_the_far_side_its_predictions() {
     let dir = scratch("zenoh-killed");
     let robot = format!("e2ekilled{}", std::process::id());
-    let (mut receiver, config) = far_receiver(&dir, &robot, "2");
+    // Every reading to the bridge's monitor service: it overflows within milliseconds of the
+    // bridge's stop below.
+    let (mut receiver, config) = far_receiver(&dir, &robot, "2", Some(1));
     let prefix = unique_prefix("zenohkilled");
     let _cleanup = RunFiles(prefix.clone());
     let local = dir.join("local");
@@ -402,7 +471,11 @@ fn a_bridge_killed_mid_run_leaves_the_local_run_whole_and_the_far_side_its_predi
         .and_then(|rest| rest.trim_end_matches(')').parse().ok())
         .unwrap();
     run.wait_for_line("pipeline: started publisher", Duration::from_secs(60));
-    std::thread::sleep(Duration::from_secs(2));
+    std::thread::sleep(Duration::from_secs(1));
+    // Stalled longer than the publisher's 2 s bound on a reader that takes nothing: only a
+    // lossy monitor service lets the replay go on meanwhile.
+    send_signal(pid, rustix::process::Signal::STOP);
+    std::thread::sleep(Duration::from_millis(2500));
     kill(pid);
     let status = run.wait(Duration::from_secs(60));
     let stderr = run.stderr_text();
@@ -1019,6 +1092,7 @@ fn a_recorder_on_another_machine_takes_the_robots_predictions_back_through_its_o
         &["republish", "--model", model, "--silence-timeout", "30"],
         &far_prefix,
         "-> \"terrain/predictions\" of this machine",
+        None,
     );
     let local = dir.join("local");
     let tour = ["--max", "--walks-per-terrain", "1", "--walk-seconds", "2.5"];

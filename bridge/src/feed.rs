@@ -1,5 +1,5 @@
-//! What the far machine hears of one robot: its predictions, their ends of stream and its
-//! bridge's health, taken in the order the bridge sent them, until the bridge's last message
+//! What the far machine hears of one robot: its predictions, their ends of stream, the sensor
+//! readings its bridge forwards, and its bridge's health, taken in the order the bridge sent them, until the bridge's last message
 //! (the feed ended) or the robot's silence (it, or the network, went away).
 //!
 //! Zenoh delivers the messages of one session in the order they were put, but each key has its
@@ -17,7 +17,10 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 
-use crate::message::{BridgedEnd, BridgedPrediction, Health, ends_key, health_key, predictions_key};
+use crate::message::{
+    BridgedEnd, BridgedPrediction, BridgedSample, Health, all_samples_key, ends_key, health_key,
+    predictions_key,
+};
 
 /// How long after the bridge's last message stragglers of other key expressions may come.
 const AFTER_LAST: Duration = Duration::from_secs(1);
@@ -43,6 +46,7 @@ pub enum Heard {
         receive_ns: u64,
     },
     End(BridgedEnd),
+    Sample(BridgedSample),
 }
 
 /// Why a feed is over.
@@ -71,21 +75,34 @@ pub struct FeedCounts {
     pub lost: Option<u64>,
     /// The same for the ends of stream.
     pub ends_lost: Option<u64>,
+    /// Monitor readings received, and lost between the robot's bridge and here.
+    pub samples_received: u64,
+    pub samples_lost: Option<u64>,
 }
 
 impl FeedCounts {
-    /// `N predictions received of M forwarded (D dropped on the robot)`.
+    /// `N predictions received of M forwarded (D dropped on the robot)`, and the readings'
+    /// counts when there were some.
     pub fn line(&self) -> String {
-        let of = self
-            .last_health
-            .map(|h| {
-                format!(
-                    " of {} forwarded ({} dropped on the robot)",
-                    h.forwarded, h.dropped
-                )
-            })
-            .unwrap_or_default();
-        format!("{} predictions received{of}", self.received)
+        let forwarded = |what: u64, dropped: u64| {
+            self.last_health
+                .map(|_| format!(" of {what} forwarded ({dropped} dropped on the robot)"))
+                .unwrap_or_default()
+        };
+        let h = self.last_health.unwrap_or_default();
+        let mut line = format!(
+            "{} predictions received{}",
+            self.received,
+            forwarded(h.forwarded, h.dropped)
+        );
+        if self.samples_received > 0 || h.samples_forwarded > 0 {
+            line += &format!(
+                "; {} sensor readings received{}",
+                self.samples_received,
+                forwarded(h.samples_forwarded, h.samples_dropped + h.samples_overwritten)
+            );
+        }
+        line
     }
 }
 
@@ -94,6 +111,7 @@ pub struct RobotFeed {
     predictions: Subscriber<FifoChannelHandler<Sample>>,
     ends: Subscriber<FifoChannelHandler<Sample>>,
     health: Subscriber<FifoChannelHandler<Sample>>,
+    samples: Subscriber<FifoChannelHandler<Sample>>,
     silence_timeout: Duration,
     heard: Instant,
     ended_at: Option<Instant>,
@@ -114,6 +132,7 @@ impl RobotFeed {
             predictions: subscribe(predictions_key(robot))?,
             ends: subscribe(ends_key(robot))?,
             health: subscribe(health_key(robot))?,
+            samples: subscribe(all_samples_key(robot))?,
             silence_timeout,
             heard: Instant::now(),
             ended_at: None,
@@ -161,6 +180,13 @@ impl RobotFeed {
             self.counts.ends_received += 1;
             handle(Heard::End(end))?;
         }
+        let readings: Vec<Sample> = std::iter::from_fn(|| self.samples.try_recv().ok().flatten()).collect();
+        for sample in readings {
+            if let Some(reading) = self.parse(&sample, "a sensor reading") {
+                self.counts.samples_received += 1;
+                handle(Heard::Sample(reading))?;
+            }
+        }
         while let Ok(Some(sample)) = self.health.try_recv() {
             if let Some(h) = self.parse::<Health>(&sample, "a health message") {
                 self.counts.last_health = Some(h);
@@ -194,13 +220,16 @@ impl RobotFeed {
         let c = &mut self.counts;
         match (self.ended_at, c.last_health) {
             (Some(at), Some(h)) => {
-                let all_came = c.received >= h.forwarded && c.ends_received >= h.ends_forwarded;
+                let all_came = c.received >= h.forwarded
+                    && c.ends_received >= h.ends_forwarded
+                    && c.samples_received >= h.samples_forwarded;
                 if !all_came && at.elapsed() <= AFTER_LAST {
                     return None;
                 }
                 c.ended = true;
                 c.lost = Some(h.forwarded.saturating_sub(c.received));
                 c.ends_lost = Some(h.ends_forwarded.saturating_sub(c.ends_received));
+                c.samples_lost = Some(h.samples_forwarded.saturating_sub(c.samples_received));
                 Some(FeedOver::Ended)
             }
             _ => {

@@ -7,19 +7,23 @@
 //! blocking congestion control, so that what Zenoh cannot take backs up into the queue, where
 //! it is counted, rather than vanishing uncounted inside Zenoh.
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
 use common::model_file::read_metadata_and_id;
-use common::transport::{self, PREDICTION_TOPIC, PredictionServices};
+use common::transport::{self, PREDICTION_TOPIC, PredictionServices, SAMPLE_MONITOR_TOPIC, SensorServices};
 use crossbeam::channel::{Receiver, TrySendError, bounded};
 use iceoryx2::prelude::*;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
-use crate::message::{BridgedEnd, BridgedPrediction, Health, ends_key, health_key, predictions_key};
+use crate::message::{
+    BridgedEnd, BridgedPrediction, BridgedSample, Health, all_samples_key, ends_key, health_key,
+    predictions_key, samples_key,
+};
 use crate::session::ZenohOptions;
 
 #[derive(Debug, Clone)]
@@ -49,6 +53,7 @@ pub enum ForwardError {
 enum Outgoing {
     Prediction(Vec<u8>),
     End(Vec<u8>),
+    Sample { stream: u32, bytes: Vec<u8> },
     Health(Vec<u8>),
 }
 
@@ -57,6 +62,7 @@ enum Outgoing {
 struct Sent {
     predictions: AtomicU64,
     ends: AtomicU64,
+    samples: AtomicU64,
 }
 
 /// Forwards until SIGINT or SIGTERM; returns the last health, which it also put on Zenoh.
@@ -92,12 +98,18 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     }
     let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let reader = services.reader()?;
+    // The readings a publisher hands to its monitors (`--monitor-every`), if it does.
+    let monitor_services = SensorServices::open(&node, SAMPLE_MONITOR_TOPIC)?;
+    let monitor = monitor_services.reader()?;
     common::status!(
-        "bridge: {} predictions of {:?} -> {} and {} over Zenoh ({})",
+        "bridge: {} predictions of {:?} -> {}, {} and {}; the readings of {:?} -> {} ({})",
         model_id.name(),
         PREDICTION_TOPIC.name,
         predictions_key(robot),
+        ends_key(robot),
         health_key(robot),
+        SAMPLE_MONITOR_TOPIC.name,
+        all_samples_key(robot),
         settings.zenoh.describe()
     );
     common::output!("ready");
@@ -105,6 +117,8 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     let started = Instant::now();
     let sent = Sent::default();
     let publishers = Publishers {
+        session: &session,
+        robot,
         predictions: predictions_publisher,
         ends: ends_publisher,
         health: health_publisher,
@@ -120,9 +134,42 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         let wakeup = waitset
             .attach_notification(reader.listener())
             .map_err(waitset_error)?;
+        let monitor_wakeup = waitset
+            .attach_notification(monitor.listener())
+            .map_err(waitset_error)?;
         let tick = waitset
             .attach_interval(settings.health_every)
             .map_err(waitset_error)?;
+        // Monitor readings taken, per publisher run and stream, until the stream's end says
+        // how many were sent.
+        let mut monitored: HashMap<(u64, u32), u64> = HashMap::new();
+        let take_samples =
+            |health: &mut Health, monitored: &mut HashMap<(u64, u32), u64>| -> Result<(), ForwardError> {
+                monitor.handle_wakeups()?;
+                while let Some(sample) = monitor.receive()? {
+                    health.samples_received += 1;
+                    *monitored
+                        .entry((sample.publisher_run.0, sample.stream_id))
+                        .or_default() += 1;
+                    // Half the queue at most: the predictions always have room.
+                    if queue.len() >= queue.capacity().unwrap_or(1) / 2 {
+                        health.samples_dropped += 1;
+                        continue;
+                    }
+                    let bytes = serde_json::to_vec(&BridgedSample::from(&*sample)).unwrap_or_default();
+                    let stream = sample.stream_id;
+                    if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::Sample { stream, bytes }) {
+                        health.samples_dropped += 1;
+                    }
+                }
+                while let Some(end) = monitor.receive_end()? {
+                    let taken = monitored
+                        .remove(&(end.publisher_run.0, end.stream_id))
+                        .unwrap_or(0);
+                    health.samples_overwritten += end.samples_sent.saturating_sub(taken);
+                }
+                Ok(())
+            };
         let mut failure = None;
         let take = |health: &mut Health| -> Result<(), ForwardError> {
             reader.handle_wakeups()?;
@@ -153,6 +200,8 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         let outcome = waitset.wait_and_process(|id| {
             let step = if id.has_event_from(&wakeup) {
                 take(&mut health)
+            } else if id.has_event_from(&monitor_wakeup) {
+                take_samples(&mut health, &mut monitored)
             } else if id.has_event_from(&tick) {
                 let now = snapshot(&health, started, &sent, services.writer_count() > 0);
                 // A full queue drops a health message too, which the next one replaces.
@@ -170,7 +219,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
             }
         });
         // What arrived before the stop request is still forwarded.
-        let last_take = take(&mut health);
+        let last_take = take_samples(&mut health, &mut monitored).and_then(|()| take(&mut health));
         drop(queue);
         let _ = sender.join();
         if let Some(e) = failure {
@@ -202,12 +251,15 @@ fn snapshot(health: &Health, started: Instant, sent: &Sent, classifier_connected
         uptime_s: started.elapsed().as_secs(),
         forwarded: sent.predictions.load(Ordering::Relaxed),
         ends_forwarded: sent.ends.load(Ordering::Relaxed),
+        samples_forwarded: sent.samples.load(Ordering::Relaxed),
         classifier_connected,
         ..*health
     }
 }
 
 struct Publishers<'s> {
+    session: &'s zenoh::Session,
+    robot: &'s str,
     predictions: zenoh::pubsub::Publisher<'s>,
     ends: zenoh::pubsub::Publisher<'s>,
     health: zenoh::pubsub::Publisher<'s>,
@@ -216,12 +268,24 @@ struct Publishers<'s> {
 /// The sender thread: until the reader closes the queue.
 fn send(taken: &Receiver<Outgoing>, publishers: &Publishers<'_>, sent: &Sent) {
     for message in taken {
-        let (publisher, bytes, count) = match message {
-            Outgoing::Prediction(bytes) => (&publishers.predictions, bytes, Some(&sent.predictions)),
-            Outgoing::End(bytes) => (&publishers.ends, bytes, Some(&sent.ends)),
-            Outgoing::Health(bytes) => (&publishers.health, bytes, None),
+        let (put, count) = match message {
+            Outgoing::Prediction(bytes) => {
+                (publishers.predictions.put(bytes).wait(), Some(&sent.predictions))
+            }
+            Outgoing::End(bytes) => (publishers.ends.put(bytes).wait(), Some(&sent.ends)),
+            Outgoing::Health(bytes) => (publishers.health.put(bytes).wait(), None),
+            // One key per stream, put without a declared publisher: how many streams there are
+            // is the publisher's to choose.
+            Outgoing::Sample { stream, bytes } => {
+                let put = publishers
+                    .session
+                    .put(samples_key(publishers.robot, stream), bytes)
+                    .congestion_control(CongestionControl::Block)
+                    .wait();
+                (put, Some(&sent.samples))
+            }
         };
-        match publisher.put(bytes).wait() {
+        match put {
             Ok(()) => {
                 if let Some(count) = count {
                     count.fetch_add(1, Ordering::Relaxed);

@@ -4,6 +4,7 @@
 use common::engine::Engine;
 use common::messages::{
     EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd, RunId,
+    SensorSample,
 };
 use recorder::log::LoggedPrediction;
 use serde::{Deserialize, Serialize};
@@ -17,6 +18,17 @@ pub fn predictions_key(robot: &str) -> String {
 /// stream's last prediction (the name of the iceoryx2 service it comes from, under the robot).
 pub fn ends_key(robot: &str) -> String {
     format!("terrain/{robot}/predictions/end")
+}
+
+/// `terrain/<robot>/samples/<stream>`: one [`BridgedSample`] per reading the publisher handed
+/// to the monitors (one tick in `--monitor-every`).
+pub fn samples_key(robot: &str, stream: u32) -> String {
+    format!("terrain/{robot}/samples/{stream}")
+}
+
+/// Every stream's `samples_key`.
+pub fn all_samples_key(robot: &str) -> String {
+    format!("terrain/{robot}/samples/*")
 }
 
 /// `terrain/<robot>/health`: one [`Health`] per second, and a last one when the bridge stops.
@@ -148,6 +160,32 @@ impl BridgedPrediction {
     }
 }
 
+/// A sensor reading, for plotting (Foxglove's Plot panel reads `values[0]` and so on).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BridgedSample {
+    pub publisher_run: u64,
+    pub stream: u32,
+    pub sequence: u64,
+    /// The stream's own clock, and the publisher's send (the robot's monotonic clock), ns.
+    pub sensor_time_ns: u64,
+    pub publish_time_ns: u64,
+    /// In the stream's channel order (for F/T: Fx, Fy, Fz in N, Tx, Ty, Tz in N·m).
+    pub values: Vec<f32>,
+}
+
+impl From<&SensorSample> for BridgedSample {
+    fn from(s: &SensorSample) -> Self {
+        Self {
+            publisher_run: s.publisher_run.0,
+            stream: s.stream_id,
+            sequence: s.sequence,
+            sensor_time_ns: s.sensor_time_ns,
+            publish_time_ns: s.publish_time_ns,
+            values: s.channels().to_vec(),
+        }
+    }
+}
+
 /// A stream's end as the classifier sent it ([`PredictionsEnd`]), flat.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct BridgedEnd {
@@ -219,6 +257,14 @@ pub struct Health {
     /// Ends of stream put on Zenoh, and dropped like predictions.
     pub ends_forwarded: u64,
     pub ends_dropped: u64,
+    /// Monitor readings taken from shared memory, put on Zenoh, and dropped (the readings
+    /// have half the queue only, so that they never crowd out a prediction).
+    pub samples_received: u64,
+    pub samples_forwarded: u64,
+    pub samples_dropped: u64,
+    /// Monitor readings the publisher sent that never reached the bridge: overwritten in the
+    /// lossy service while the bridge fell behind (known at each stream's end).
+    pub samples_overwritten: u64,
     /// Whether a classifier is connected to the predictions service.
     pub classifier_connected: bool,
     /// The last message of a bridge that stops: nothing follows it.
@@ -233,6 +279,8 @@ mod tests {
     fn key_expressions_name_the_robot_and_bad_names_are_refused() {
         assert_eq!(predictions_key("anymal-1"), "terrain/anymal-1/predictions");
         assert_eq!(health_key("anymal-1"), "terrain/anymal-1/health");
+        assert_eq!(samples_key("anymal-1", 3), "terrain/anymal-1/samples/3");
+        assert_eq!(ends_key("anymal-1"), "terrain/anymal-1/predictions/end");
         assert!(check_robot("anymal_1").is_ok());
         for bad in ["", "a/b", "a*", "$x", "a b", "a?"] {
             assert!(

@@ -1,5 +1,6 @@
 //! The far end: a Zenoh subscriber that records the robot's predictions as its recorder logs
-//! them (`predictions.jsonl`, each line written and flushed as it comes), and says at the end
+//! them (`predictions.jsonl`, each line written and flushed as it comes; the readings the bridge
+//! forwards in `samples.jsonl`), and says at the end
 //! what it got of what the robot's bridge forwarded (`receive.json`, `receive.md`).
 
 use std::path::{Path, PathBuf};
@@ -7,7 +8,7 @@ use std::time::Duration;
 
 use common::metrics::markdown_table;
 use hdrhistogram::Histogram;
-use recorder::log::PredictionLog;
+use recorder::log::JsonLinesLog;
 use serde::Serialize;
 use zenoh::Wait;
 
@@ -114,7 +115,9 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
     let session = settings.zenoh.open().map_err(ReceiveError::Zenoh)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let log_path = out.join("predictions.jsonl");
-    let mut log = PredictionLog::create(&log_path).map_err(io(&log_path))?;
+    let mut log = JsonLinesLog::create(&log_path).map_err(io(&log_path))?;
+    let samples_path = out.join("samples.jsonl");
+    let mut samples = JsonLinesLog::create(&samples_path).map_err(io(&samples_path))?;
     let robot = &settings.zenoh.robot;
     let mut feed =
         RobotFeed::subscribe(&session, robot, settings.silence_timeout).map_err(ReceiveError::Zenoh)?;
@@ -133,15 +136,18 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
     let mut hop = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
     let over = loop {
         let polled = feed.poll(|heard| -> Result<(), ReceiveError> {
-            if let Heard::Prediction {
-                prediction,
-                receive_ns,
-            } = heard
-            {
-                log.append(&prediction.logged).map_err(io(&log_path))?;
-                let _ = hop.record(receive_ns.saturating_sub(prediction.classifier_publish_ns).max(1));
+            match heard {
+                Heard::Prediction {
+                    prediction,
+                    receive_ns,
+                } => {
+                    log.append(&prediction.logged).map_err(io(&log_path))?;
+                    let _ = hop.record(receive_ns.saturating_sub(prediction.classifier_publish_ns).max(1));
+                }
+                Heard::Sample(reading) => samples.append(&reading).map_err(io(&samples_path))?,
+                // The ends concern a recorder's accounting: `republish` hands them on.
+                Heard::End(_) => {}
             }
-            // The ends concern a recorder's accounting: `republish` hands them on.
             Ok(())
         })?;
         if let Some(over) = polled {

@@ -130,6 +130,8 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
                     writer.send_end(PredictionsEnd::from(&end))?;
                     ends_republished += 1;
                 }
+                // Counted by the feed; the way back carries predictions.
+                Heard::Sample(_) => {}
             }
             Ok(())
         });

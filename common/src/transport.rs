@@ -13,9 +13,11 @@
 //! readers present, notifies them, and each reader attaches and answers on the topic's
 //! `.../ready` event service; only then does the writer send.
 //!
-//! The topics are lossless: safe overflow is off and a full reader buffer makes the writer
-//! retry, but only for a bounded time, so a reader that died with a full buffer cannot hang the
-//! writer (iceoryx2 would otherwise retry forever).
+//! The pipeline's topics are lossless: safe overflow is off and a full reader buffer makes the
+//! writer retry, but only for a bounded time, so a reader that died with a full buffer cannot
+//! hang the writer (iceoryx2 would otherwise retry forever). A monitor's topic is lossy
+//! instead ([`Topic::lossy`]): a reader that falls behind, stalls or dies loses its oldest
+//! messages, and the writer never waits for it.
 
 use core::fmt::Debug;
 use core::time::Duration;
@@ -47,8 +49,11 @@ pub struct Topic {
     pub name: &'static str,
     /// Service of the end-of-stream messages.
     pub end_name: &'static str,
-    /// Messages a reader can hold before the writer has to wait.
+    /// Messages a reader can hold before the writer has to wait (or, lossy, overwrite).
     pub reader_buffer: usize,
+    /// iceoryx2's safe overflow: a full reader buffer loses its oldest message rather than
+    /// hold up the writer. For readers the pipeline must never wait for, such as the bridge.
+    pub lossy: bool,
 }
 
 /// Publisher -> classifier: one [`SensorSample`] per reading, [`EndOfStream`] per stream.
@@ -57,6 +62,18 @@ pub const SENSOR_TOPIC: Topic = Topic {
     name: "terrain/samples",
     end_name: "terrain/samples/end",
     reader_buffer: 1024,
+    lossy: false,
+};
+
+/// Publisher -> monitors (the bridge): every Nth [`SensorSample`] of each stream, when the
+/// publisher is asked for them (`--monitor-every N`), and per stream an [`EndOfStream`] whose
+/// `samples_sent` counts them, so that a monitor knows how many it lost. Lossy: a monitor never
+/// holds up the replay.
+pub const SAMPLE_MONITOR_TOPIC: Topic = Topic {
+    name: "terrain/samples/monitor",
+    end_name: "terrain/samples/monitor/end",
+    reader_buffer: 256,
+    lossy: true,
 };
 
 /// Classifier -> recorder: one [`Prediction`] per window, [`PredictionsEnd`] per stream.
@@ -64,6 +81,7 @@ pub const PREDICTION_TOPIC: Topic = Topic {
     name: "terrain/predictions",
     end_name: "terrain/predictions/end",
     reader_buffer: 256,
+    lossy: false,
 };
 
 /// Event id a writer notifies after sending messages.
@@ -347,10 +365,11 @@ fn open_messages<T: Debug + ZeroCopySend + 'static>(
     node: &Node<Ipc>,
     name: &str,
     reader_buffer: usize,
+    lossy: bool,
 ) -> Result<publish_subscribe::PortFactory<Ipc, T, ()>, TransportError> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<T>()
-        .enable_safe_overflow(false)
+        .enable_safe_overflow(lossy)
         .history_size(0)
         .subscriber_max_buffer_size(reader_buffer)
         .subscriber_max_borrowed_samples(2)
@@ -385,8 +404,8 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
     pub fn open(node: &Node<Ipc>, topic: Topic) -> Result<Self, TransportError> {
         Ok(Self {
             topic,
-            messages: open_messages(node, topic.name, topic.reader_buffer)?,
-            ends: open_messages(node, topic.end_name, 8)?,
+            messages: open_messages(node, topic.name, topic.reader_buffer, topic.lossy)?,
+            ends: open_messages(node, topic.end_name, 8, topic.lossy)?,
             events: open_events(node, topic.name, MAX_WRITERS + 1, MAX_READERS)?,
             ready: open_events(
                 node,
@@ -928,6 +947,47 @@ mod tests {
         assert!(writer.send(sample(0)).is_err());
         assert!(started.elapsed() >= Duration::from_millis(20));
         reader.join().unwrap();
+        drop(writer);
+        drop((services, node));
+        remove_run_files(&config).unwrap();
+    }
+
+    #[test]
+    fn a_lossy_topics_writer_never_waits_for_a_reader_that_stopped_reading() {
+        quiet_iceoryx2_log();
+        let config = config(&format!("trn_unit_lossy_{}_", std::process::id())).unwrap();
+        let (node, _) = create_node("writer", &config).unwrap();
+        let services = SensorServices::open(&node, SAMPLE_MONITOR_TOPIC).unwrap();
+        // Any wait for the reader would fail the sends below.
+        let writer = services.writer(Duration::ZERO).unwrap();
+        let (written, wait_for_writes) = std::sync::mpsc::channel();
+        let reader_config = config.clone();
+        let reader = std::thread::spawn(move || {
+            let (node, _) = create_node("monitor", &reader_config).unwrap();
+            let services = SensorServices::open(&node, SAMPLE_MONITOR_TOPIC).unwrap();
+            let reader = services.reader().unwrap();
+            while !reader.handle_wakeups().unwrap() {
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            // Stalled while the writer writes three buffers' worth.
+            wait_for_writes.recv().unwrap();
+            let mut received = Vec::new();
+            while let Some(sample) = reader.receive().unwrap() {
+                received.push(sample.sequence);
+            }
+            received
+        });
+        writer
+            .wait_for_readers(&node, 1, Some(Duration::from_secs(10)))
+            .unwrap();
+        let sent = 3 * SAMPLE_MONITOR_TOPIC.reader_buffer as u64;
+        for i in 0..sent {
+            assert_eq!(writer.send(sample(i)).unwrap(), 1, "message {i}");
+        }
+        written.send(()).unwrap();
+        // The newest buffer-full came; the older ones were overwritten.
+        let newest: Vec<u64> = (sent - SAMPLE_MONITOR_TOPIC.reader_buffer as u64..sent).collect();
+        assert_eq!(reader.join().unwrap(), newest);
         drop(writer);
         drop((services, node));
         remove_run_files(&config).unwrap();

@@ -74,6 +74,9 @@ pub struct BridgeConfig {
     pub robot: String,
     /// More `bridge forward` arguments, passed as they are (`--connect=tcp/10.0.0.2:7447`).
     pub args: Vec<String>,
+    /// The readings of one tick in this many also on `terrain/<robot>/samples/<stream>`: the
+    /// publisher hands them to a lossy service that the bridge reads (`--monitor-every`).
+    pub samples_every: Option<u64>,
 }
 
 impl Default for BridgeConfig {
@@ -81,6 +84,7 @@ impl Default for BridgeConfig {
         Self {
             robot: "robot".into(),
             args: Vec::new(),
+            samples_every: None,
         }
     }
 }
@@ -137,6 +141,9 @@ impl PipelineConfig {
     /// The argument lists of publisher, classifier and recorder.
     pub fn commands(&self) -> ProcessArgs {
         let mut publisher = self.publisher.replay.to_args();
+        if let Some(every) = self.bridge.as_ref().and_then(|b| b.samples_every) {
+            publisher.push(format!("--monitor-every={every}"));
+        }
         publisher.extend(self.publisher.args.iter().cloned());
 
         let model = self.classifier.model.display().to_string();
@@ -287,6 +294,20 @@ mod tests {
             ]
         );
         assert_eq!(PipelineConfig::default().commands().bridge, None);
+        assert!(
+            !config
+                .commands()
+                .publisher
+                .iter()
+                .any(|a| a.starts_with("--monitor-every"))
+        );
+        let with_samples: PipelineConfig = toml::from_str("[bridge]\nsamples_every = 20\n").unwrap();
+        assert!(
+            with_samples
+                .commands()
+                .publisher
+                .contains(&"--monitor-every=20".to_owned())
+        );
         let err = toml::from_str::<PipelineConfig>("[bridge]\nrobto = \"x\"\n").unwrap_err();
         assert!(err.to_string().contains("robto"), "{err}");
     }

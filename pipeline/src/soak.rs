@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 use common::metrics::{LatencySummary, latency_histogram, markdown_table};
 use common::run_report::RunReport;
 use publisher::source::{SampleSource, SyntheticSelection, SyntheticSource};
-use recorder::log::PredictionLog;
+use recorder::log::JsonLinesLog;
 use serde::Serialize;
 
 use crate::supervisor::describe_exit;
@@ -271,7 +271,7 @@ fn latency_drift(
     duration_s: f64,
     window_s: f64,
 ) -> Result<Vec<LatencyDrift>, String> {
-    let predictions = PredictionLog::read(log)?;
+    let predictions = JsonLinesLog::read(log)?;
     let mut histograms: [_; 4] = std::array::from_fn(|_| latency_histogram());
     for p in &predictions {
         let at_s = p.last_sample as f64 / sample_rate_hz;

@@ -26,6 +26,10 @@ struct Args {
     /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
     #[arg(long)]
     prefix: Option<String>,
+    /// Also every Nth reading of each stream to "terrain/samples/monitor", a lossy service
+    /// that a monitor (the bridge) reads without ever holding up the replay.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    monitor_every: Option<u64>,
     /// Readers to wait for before streaming.
     #[arg(long, default_value_t = 1)]
     readers: usize,
@@ -120,6 +124,7 @@ fn run(args: Args) -> Result<(), String> {
             .transpose()?,
         stalled_reader_timeout: positive_seconds("stalled-reader-timeout", args.stalled_reader_timeout)?,
         duration_s: options.duration,
+        monitor_every: args.monitor_every,
         progress: args.progress || std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };
     let summary = replay(source.as_mut(), perturbation, &settings).map_err(|e| e.to_string());

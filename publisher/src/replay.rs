@@ -4,7 +4,9 @@ use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
 use common::messages::{EndOfStream, RunId, SensorSample};
-use common::transport::{self, SENSOR_TOPIC, SensorServices, TransportError, WaitForReadersError};
+use common::transport::{
+    self, SAMPLE_MONITOR_TOPIC, SENSOR_TOPIC, SensorServices, TransportError, WaitForReadersError,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::perturbation::Perturbation;
@@ -33,6 +35,8 @@ pub struct ReplaySettings {
     /// Stop after this much of the source, in seconds of sensor time (every source: the
     /// synthetic one also trims its walks to it).
     pub duration_s: Option<f64>,
+    /// Every Nth tick's readings also go to [`SAMPLE_MONITOR_TOPIC`].
+    pub monitor_every: Option<u64>,
     pub progress: bool,
 }
 
@@ -90,6 +94,23 @@ pub fn replay(
         settings.prefix
     );
     writer.wait_for_readers(&node, settings.readers, settings.reader_timeout)?;
+    // Not waited for: a monitor that comes late misses the first readings, one that stalls
+    // or dies loses the oldest (the topic is lossy), and the replay never waits for either.
+    let monitor_services = match settings.monitor_every {
+        Some(_) => Some(SensorServices::open(&node, SAMPLE_MONITOR_TOPIC)?),
+        None => None,
+    };
+    let monitor = monitor_services
+        .as_ref()
+        .map(|s| s.writer(Duration::ZERO))
+        .transpose()?;
+    if let (Some(_), Some(every)) = (&monitor, settings.monitor_every) {
+        common::status!(
+            "publisher: the readings of one tick in {every} also to {:?} ({} monitor(s) now)",
+            SAMPLE_MONITOR_TOPIC.name,
+            monitor_services.as_ref().map_or(0, SensorServices::reader_count)
+        );
+    }
     // The launcher waits for this line.
     common::output!("ready");
 
@@ -119,6 +140,7 @@ pub fn replay(
     let mut sent = vec![0u64; streams];
     // Readings sent while no classifier was connected to receive them: the report names them.
     let mut unheard = vec![0u64; streams];
+    let mut monitored = vec![0u64; streams];
     let run = RunId::now();
     let mut sequence = 0u64;
     let mut interrupted = false;
@@ -149,6 +171,11 @@ pub fn replay(
         // The stream's own clock: the source's rate, whatever the pace of the replay (a
         // recording of a `--max` or `--speed 4` run keeps the data's timing).
         let sensor_time_ns = start_ns + (sequence as f64 * sample_period_ns) as u64;
+        let tap = monitor.as_ref().filter(|_| {
+            settings
+                .monitor_every
+                .is_some_and(|every| sequence.is_multiple_of(every))
+        });
         for (stream, reading) in readings.iter_mut().enumerate() {
             if !reading.present {
                 continue;
@@ -181,8 +208,15 @@ pub fn replay(
                 );
             }
             unheard[stream] += u64::from(reached == 0);
+            if let Some(monitor) = tap {
+                monitor.send(sample)?;
+                monitored[stream] += 1;
+            }
         }
         writer.notify()?;
+        if let Some(monitor) = tap {
+            monitor.notify()?;
+        }
         sequence += 1;
         if sequence.is_multiple_of(256) {
             bar.set_position(sequence);
@@ -199,6 +233,18 @@ pub fn replay(
             stream_id: stream as u32,
             stream_count: streams as u32,
         })?;
+        // What a monitor needs to count the readings it lost.
+        if let Some(monitor) = &monitor {
+            monitor.send_end(EndOfStream {
+                samples_sent: monitored[stream],
+                samples_unheard: 0,
+                contacts_announced: 0,
+                publish_time_ns: monotonic_ns(),
+                publisher_run: run,
+                stream_id: stream as u32,
+                stream_count: streams as u32,
+            })?;
+        }
     }
     Ok(ReplaySummary {
         samples_sent: sent.iter().sum(),

@@ -57,7 +57,9 @@ impl LoggedPrediction {
     }
 }
 
-pub struct PredictionLog {
+/// An append-only JSON-lines file: the predictions' log, and the far side's log of the
+/// readings a bridge forwards.
+pub struct JsonLinesLog {
     path: PathBuf,
     file: File,
     line: Vec<u8>,
@@ -65,7 +67,7 @@ pub struct PredictionLog {
     whole: u64,
 }
 
-impl PredictionLog {
+impl JsonLinesLog {
     /// Creates (or truncates) the log. It is opened for reading too, so that a log removed
     /// from under the run can be written out again from the open file ([`Self::restore`]).
     pub fn create(path: &Path) -> std::io::Result<Self> {
@@ -90,7 +92,7 @@ impl PredictionLog {
     /// Appends one line with a single write: the kernel has it once this returns, whatever
     /// happens to the process next. A write that fails part-way (a full disk) is taken back,
     /// so the log holds whole lines only, the last one the last prediction written.
-    pub fn append(&mut self, entry: &LoggedPrediction) -> std::io::Result<()> {
+    pub fn append(&mut self, entry: &impl Serialize) -> std::io::Result<()> {
         self.line.clear();
         serde_json::to_writer(&mut self.line, entry)?;
         self.line.push(b'\n');
@@ -183,11 +185,11 @@ mod tests {
         if let Some(dir) = std::env::var_os(FULL_DISK_DIR) {
             // In the limited copy: lines until the limit refuses one.
             let path = Path::new(&dir).join("predictions.jsonl");
-            let mut log = PredictionLog::create(&path).unwrap();
+            let mut log = JsonLinesLog::create(&path).unwrap();
             let written = (0..10_000).take_while(|_| log.append(&entry).is_ok()).count();
             assert!((1..10_000).contains(&written), "{written} lines before the limit");
             assert!(log.append(&entry).is_err());
-            assert_eq!(PredictionLog::read(&path).unwrap().len(), written);
+            assert_eq!(JsonLinesLog::read(&path).unwrap().len(), written);
             return;
         }
         // The limit stands in for a full disk: a write past it is cut short with EFBIG (once
@@ -203,7 +205,7 @@ mod tests {
             // tests' output goes to a file.
             .output()
             .unwrap();
-        let back = PredictionLog::read(&dir.join("predictions.jsonl"));
+        let back = JsonLinesLog::read(&dir.join("predictions.jsonl"));
         std::fs::remove_dir_all(&dir).unwrap();
         assert!(
             copy.status.success(),
@@ -222,7 +224,7 @@ mod tests {
         let path = dir.join("predictions.jsonl");
         let classes = vec!["sand".to_owned(), "tiles".to_owned()];
         let entry = LoggedPrediction::new(&example(), &classes, 11_000);
-        let mut log = PredictionLog::create(&path).unwrap();
+        let mut log = JsonLinesLog::create(&path).unwrap();
         assert_eq!(log.restore().unwrap(), None);
         log.append(&entry).unwrap();
         log.append(&entry).unwrap();
@@ -234,7 +236,7 @@ mod tests {
         assert_eq!(restored, std::fs::metadata(&path).unwrap().len());
         // It goes on at the restored path.
         log.append(&entry).unwrap();
-        assert_eq!(PredictionLog::read(&path).unwrap().len(), 4);
+        assert_eq!(JsonLinesLog::read(&path).unwrap().len(), 4);
         assert_eq!(log.restore().unwrap(), None);
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -246,12 +248,12 @@ mod tests {
         let path = dir.join("predictions.jsonl");
         let classes = vec!["sand".to_owned(), "tiles".to_owned()];
         let prediction = example();
-        let mut log = PredictionLog::create(&path).unwrap();
+        let mut log = JsonLinesLog::create(&path).unwrap();
         for _ in 0..3 {
             log.append(&LoggedPrediction::new(&prediction, &classes, 11_000))
                 .unwrap();
         }
-        let back = PredictionLog::read(&path).unwrap();
+        let back = JsonLinesLog::read(&path).unwrap();
         assert_eq!(back.len(), 3);
         assert_eq!(back[0].class, "tiles");
         assert_eq!(back[0].true_class.as_deref(), Some("sand"));

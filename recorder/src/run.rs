@@ -12,7 +12,7 @@ use common::transport::{
 use iceoryx2::prelude::*;
 
 use crate::accumulator::{ReportError, RunAccumulator};
-use crate::log::{LoggedPrediction, PredictionLog};
+use crate::log::{JsonLinesLog, LoggedPrediction};
 use crate::mcap_recording::{McapRecording, RecordingError, RecordingNames};
 
 #[derive(Debug, Clone)]
@@ -55,7 +55,7 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     };
     std::fs::create_dir_all(&settings.out).map_err(io(&settings.out))?;
     let log_path = settings.out.join("predictions.jsonl");
-    let mut log = PredictionLog::create(&log_path).map_err(io(&log_path))?;
+    let mut log = JsonLinesLog::create(&log_path).map_err(io(&log_path))?;
     let mut run = RunAccumulator::new(
         model_id,
         metadata.class_names.clone(),

@@ -222,8 +222,12 @@ impl Drop for Process {
 
 /// Sends SIGKILL to a process that is not a child of the test.
 pub fn kill(pid: u32) {
+    send_signal(pid, rustix::process::Signal::KILL);
+}
+
+pub fn send_signal(pid: u32, signal: rustix::process::Signal) {
     let pid = rustix::process::Pid::from_raw(pid as i32).expect("a pid is positive");
-    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+    rustix::process::kill_process(pid, signal).unwrap();
 }
 
 /// Parses a run's report.json.

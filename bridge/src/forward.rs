@@ -1,11 +1,14 @@
-//! The robot's end: predictions from shared memory to Zenoh, without holding up the classifier.
+//! The robot's end: predictions (and monitored readings) from shared memory to Zenoh, without
+//! holding up the classifier or the publisher.
 //!
 //! Two threads. The reader takes every prediction from the `terrain/predictions` service as
 //! soon as it is woken (a reader the classifier must never wait for: a reader that stops taking
 //! messages stops the classifier), then the ends of stream that followed them, and hands each
-//! to a bounded queue; when the queue is full it drops the message and counts it. The sender takes from the queue and puts on Zenoh with
-//! blocking congestion control, so that what Zenoh cannot take backs up into the queue, where
-//! it is counted, rather than vanishing uncounted inside Zenoh.
+//! to a bounded queue; when the queue is full it drops the message and counts it. It also takes
+//! the readings of the lossy `terrain/samples/monitor` service, into half the queue at most. The
+//! sender takes from the queue and puts on Zenoh with blocking congestion control, so that what
+//! Zenoh cannot take backs up into the queue, where it is counted, rather than vanishing
+//! uncounted inside Zenoh.
 
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -91,11 +94,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         .wait()
         .map_err(zenoh_error("cannot declare the health publisher"))?;
 
-    let config = transport::config(&settings.prefix)?;
-    let (node, cleaned) = transport::create_node("bridge", &config)?;
-    if cleaned > 0 {
-        common::status!("bridge: removed {cleaned} dead node(s) left by a crashed run");
-    }
+    let node = transport::process_node("bridge", &settings.prefix)?;
     let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let reader = services.reader()?;
     // The readings a publisher hands to its monitors (`--monitor-every`), if it does.
@@ -156,7 +155,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
                         health.samples_dropped += 1;
                         continue;
                     }
-                    let bytes = serde_json::to_vec(&BridgedSample::from(&*sample)).unwrap_or_default();
+                    let bytes = json(&BridgedSample::from(&*sample));
                     let stream = sample.stream_id;
                     if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::Sample { stream, bytes }) {
                         health.samples_dropped += 1;
@@ -182,7 +181,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
                     metadata.modalities.len(),
                     receive_ns,
                 );
-                let bytes = serde_json::to_vec(&message).unwrap_or_default();
+                let bytes = json(&message);
                 if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::Prediction(bytes)) {
                     health.dropped += 1;
                 }
@@ -190,7 +189,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
             // After the predictions, as the classifier sent them: a far recorder accounts for
             // every window with them.
             while let Some(end) = reader.receive_end()? {
-                let bytes = serde_json::to_vec(&BridgedEnd::from(&end)).unwrap_or_default();
+                let bytes = json(&BridgedEnd::from(&end));
                 if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::End(bytes)) {
                     health.ends_dropped += 1;
                 }
@@ -205,7 +204,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
             } else if id.has_event_from(&tick) {
                 let now = snapshot(&health, started, &sent, services.writer_count() > 0);
                 // A full queue drops a health message too, which the next one replaces.
-                let _ = queue.try_send(Outgoing::Health(serde_json::to_vec(&now).unwrap_or_default()));
+                let _ = queue.try_send(Outgoing::Health(json(&now)));
                 Ok(())
             } else {
                 return CallbackProgression::Continue;
@@ -231,7 +230,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     });
     let mut last = snapshot(&health, started, &sent, services.writer_count() > 0);
     last.last = true;
-    let bytes = serde_json::to_vec(&last).unwrap_or_default();
+    let bytes = json(&last);
     session
         .put(health_key(robot), bytes)
         .congestion_control(CongestionControl::Block)
@@ -244,6 +243,12 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     outcome?;
     closed.map_err(zenoh_error("cannot close the Zenoh session"))?;
     Ok(last)
+}
+
+/// The JSON of a message. These messages are structs of numbers, strings and vectors, which
+/// serde_json always writes (a NaN as `null`), so there is no error to report.
+fn json(message: &impl serde::Serialize) -> Vec<u8> {
+    serde_json::to_vec(message).unwrap_or_default()
 }
 
 fn snapshot(health: &Health, started: Instant, sent: &Sent, classifier_connected: bool) -> Health {

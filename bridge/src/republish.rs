@@ -79,11 +79,7 @@ impl RepublishSummary {
 pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, RepublishError> {
     let (metadata, model_id) = read_metadata_and_id(&settings.model)?;
     let session = settings.zenoh.open().map_err(RepublishError::Zenoh)?;
-    let config = transport::config(&settings.prefix)?;
-    let (node, cleaned) = transport::create_node("bridge", &config)?;
-    if cleaned > 0 {
-        common::status!("bridge: removed {cleaned} dead node(s) left by a crashed run");
-    }
+    let node = transport::process_node("bridge", &settings.prefix)?;
     let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let writer = services.writer(STALLED_READER)?;
     if settings.readers > 0 {

@@ -141,11 +141,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     );
     let mut engine = ClassifierEngine::new(model, windower);
 
-    let config = transport::config(&settings.prefix)?;
-    let (node, cleaned) = transport::create_node("classifier", &config)?;
-    if cleaned > 0 {
-        common::status!("classifier: removed {cleaned} dead node(s) left by a crashed run");
-    }
+    let node = transport::process_node("classifier", &settings.prefix)?;
     let prediction_services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let predictions = prediction_services.writer(settings.stalled_reader_timeout)?;
     if settings.readers > 0 {

@@ -175,6 +175,16 @@ pub fn create_node(name: &str, config: &Config) -> Result<(Node<Ipc>, u64), Tran
     Ok((node, cleaned))
 }
 
+/// The node of the process `name` on the run's `prefix`, saying on stderr when it removed
+/// nodes a crashed process of the run left behind.
+pub fn process_node(name: &str, prefix: &str) -> Result<Node<Ipc>, TransportError> {
+    let (node, cleaned) = create_node(name, &config(prefix)?)?;
+    if cleaned > 0 {
+        crate::status!("{name}: removed {cleaned} dead node(s) left by a crashed run");
+    }
+    Ok(node)
+}
+
 /// The run's shared memory belongs to the user who started it: every file of the prefix must
 /// be this user's (another user's file there is another user's run, or a squatter), and
 /// iceoryx2's management segment, which it makes readable and writable by every user (it

@@ -79,11 +79,7 @@ pub fn replay(
     mut perturbation: Option<Perturbation>,
     settings: &ReplaySettings,
 ) -> Result<ReplaySummary, ReplayError> {
-    let config = transport::config(&settings.prefix)?;
-    let (node, cleaned) = transport::create_node("publisher", &config)?;
-    if cleaned > 0 {
-        common::status!("publisher: removed {cleaned} dead node(s) left by a crashed run");
-    }
+    let node = transport::process_node("publisher", &settings.prefix)?;
     let services = SensorServices::open(&node, SENSOR_TOPIC)?;
     let writer = services.writer(settings.stalled_reader_timeout)?;
     common::status!(

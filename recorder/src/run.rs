@@ -79,11 +79,7 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
         run = run.with_modality_attention(metadata.modalities.iter().map(|m| m.name.clone()).collect());
     }
 
-    let config = transport::config(&settings.prefix)?;
-    let (node, cleaned) = transport::create_node("recorder", &config)?;
-    if cleaned > 0 {
-        common::status!("recorder: removed {cleaned} dead node(s) left by a crashed run");
-    }
+    let node = transport::process_node("recorder", &settings.prefix)?;
     let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
     let predictions = services.reader()?;
     let sample_services = if settings.record_samples {

@@ -1,7 +1,7 @@
 //! The far end: a Zenoh subscriber that records the robot's predictions as its recorder logs
 //! them (`predictions.jsonl`, each line written and flushed as it comes; the readings the bridge
-//! forwards in `samples.jsonl`), and says at the end
-//! what it got of what the robot's bridge forwarded (`receive.json`, `receive.md`).
+//! forwards in `samples.jsonl`), and says at the end what it got of what the robot's bridge
+//! forwarded (`receive.json`, `receive.md`).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -60,23 +60,42 @@ impl ReceiveSummary {
     pub fn to_markdown(&self) -> String {
         let feed = &self.feed;
         let health = feed.last_health.unwrap_or_default();
-        let rows = vec![
+        let unknown = |lost: Option<u64>| {
+            lost.map_or_else(
+                || "unknown (the bridge did not end)".to_owned(),
+                |l| l.to_string(),
+            )
+        };
+        let mut rows = vec![
             vec!["received".to_owned(), feed.received.to_string()],
             vec!["forwarded by the robot".to_owned(), health.forwarded.to_string()],
             vec!["dropped on the robot".to_owned(), health.dropped.to_string()],
-            vec![
-                "lost in between".to_owned(),
-                feed.lost.map_or_else(
-                    || "unknown (the bridge did not end)".to_owned(),
-                    |l| l.to_string(),
-                ),
-            ],
+            vec!["lost in between".to_owned(), unknown(feed.lost)],
             vec![
                 "ends of stream received".to_owned(),
                 feed.ends_received.to_string(),
             ],
             vec!["malformed".to_owned(), feed.malformed.to_string()],
         ];
+        // Only when the robot's publisher handed readings to the bridge (`samples_every`).
+        if feed.samples_received > 0 || health.samples_received > 0 {
+            rows.extend([
+                vec!["readings received".to_owned(), feed.samples_received.to_string()],
+                vec![
+                    "readings overwritten on the robot before the bridge took them".to_owned(),
+                    health.samples_overwritten.to_string(),
+                ],
+                vec![
+                    "readings forwarded by the robot".to_owned(),
+                    health.samples_forwarded.to_string(),
+                ],
+                vec![
+                    "readings dropped on the robot".to_owned(),
+                    health.samples_dropped.to_string(),
+                ],
+                vec!["readings lost in between".to_owned(), unknown(feed.samples_lost)],
+            ]);
+        }
         let h = &self.hop;
         format!(
             "# Predictions of {} received over Zenoh\n\n{}\n\nClassifier sent -> received here (one clock only when both ends share a machine):\n\n{}",
@@ -181,4 +200,59 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
         out.join("receive.md").display()
     );
     Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::message::Health;
+
+    fn summary(samples_received: u64, health: Health) -> ReceiveSummary {
+        ReceiveSummary {
+            robot: "anymal-1".to_owned(),
+            feed: FeedCounts {
+                received: 7,
+                last_health: Some(health),
+                ended: true,
+                lost: Some(0),
+                samples_received,
+                samples_lost: Some(health.samples_forwarded - samples_received),
+                ..FeedCounts::default()
+            },
+            hop: HopLatency::default(),
+        }
+    }
+
+    #[test]
+    fn the_markdown_accounts_for_the_readings_only_when_there_were_some() {
+        let health = Health {
+            received: 7,
+            forwarded: 7,
+            samples_received: 40,
+            samples_forwarded: 38,
+            samples_dropped: 2,
+            samples_overwritten: 5,
+            ..Health::default()
+        };
+        let markdown = summary(36, health).to_markdown();
+        for row in [
+            "| received | 7 |",
+            "| readings received | 36 |",
+            "| readings overwritten on the robot before the bridge took them | 5 |",
+            "| readings forwarded by the robot | 38 |",
+            "| readings dropped on the robot | 2 |",
+            "| readings lost in between | 2 |",
+        ] {
+            assert!(markdown.contains(row), "{row} not in\n{markdown}");
+        }
+        let predictions_only = summary(
+            0,
+            Health {
+                received: 7,
+                forwarded: 7,
+                ..Health::default()
+            },
+        );
+        assert!(!predictions_only.to_markdown().contains("readings"));
+    }
 }

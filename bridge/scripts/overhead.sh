@@ -7,7 +7,8 @@
 #
 #   bridge/scripts/overhead.sh [OUT]       (from the repository root, after a release build)
 #
-# BIN (target/release; copy the binaries aside so that a build does not change them mid-run),
+# BIN (target/release; copy pipeline, publisher, classifier, recorder and bridge aside so that a
+# build does not change them mid-run),
 # ROUNDS (3), DURATION (60 s of stream a run), SAMPLES_EVERY (20: the readings of one tick in
 # N on Zenoh too; 0 for the predictions only) and PORT (17100, plus the round) set the rest.
 set -euo pipefail

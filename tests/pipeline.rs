@@ -675,13 +675,11 @@ fn the_classifier_survives_a_publisher_restart_and_a_second_publisher_is_refused
         // The stream is taken: a second publisher is told so and exits.
         let mut second = Process::start("publisher", &replay, &prefix);
         assert!(!second.wait(Duration::from_secs(30)).success());
-        assert!(
-            second
-                .stderr_text()
-                .contains("another process is already writing"),
-            "{}",
-            second.stderr_text()
+        let writer = format!(
+            "\"terrain/samples\" already has its one writer: node \"publisher\" (pid {})",
+            publisher.pid()
         );
+        assert!(second.stderr_text().contains(&writer), "{}", second.stderr_text());
         assert!(
             publisher.wait(Duration::from_secs(60)).success(),
             "{}",

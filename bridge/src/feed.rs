@@ -93,7 +93,7 @@ impl FeedCounts {
         let mut line = format!(
             "{} predictions received{}",
             self.received,
-            forwarded(h.forwarded, h.dropped)
+            forwarded(h.forwarded, h.dropped + h.overwritten)
         );
         if self.samples_received > 0 || h.samples_forwarded > 0 {
             line += &format!(

@@ -1,10 +1,11 @@
 //! The robot's end: predictions (and monitored readings) from shared memory to Zenoh, without
 //! holding up the classifier or the publisher.
 //!
-//! Two threads. The reader takes every prediction from the `terrain/predictions` service as
-//! soon as it is woken (a reader the classifier must never wait for: a reader that stops taking
-//! messages stops the classifier), then the ends of stream that followed them, and hands each
-//! to a bounded queue; when the queue is full it drops the message and counts it. It also takes
+//! Two threads. The reader takes every prediction from the lossy `terrain/predictions/live`
+//! service as soon as it is woken (the classifier never waits for it: a bridge that stalls
+//! loses the oldest predictions there, counted from each stream's end), then the ends of
+//! stream that followed them, and hands each to a bounded queue; when the queue is full it
+//! drops the message and counts it. It also takes
 //! the readings of the lossy `terrain/samples/monitor` service, into half the queue at most. The
 //! sender takes from the queue and puts on Zenoh with blocking congestion control, so that what
 //! Zenoh cannot take backs up into the queue, where it is counted, rather than vanishing
@@ -17,7 +18,10 @@ use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
 use common::model_file::read_metadata_and_id;
-use common::transport::{self, PREDICTION_TOPIC, PredictionServices, SAMPLE_MONITOR_TOPIC, SensorServices};
+use common::prediction_gaps::PredictionGaps;
+use common::transport::{
+    self, LIVE_PREDICTION_TOPIC, PredictionServices, SAMPLE_MONITOR_TOPIC, SensorServices,
+};
 use crossbeam::channel::{Receiver, TrySendError, bounded};
 use iceoryx2::prelude::*;
 use zenoh::Wait;
@@ -95,7 +99,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         .map_err(zenoh_error("cannot declare the health publisher"))?;
 
     let node = transport::process_node("bridge", &settings.prefix)?;
-    let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
+    let services = PredictionServices::open(&node, LIVE_PREDICTION_TOPIC)?;
     let reader = services.reader()?;
     // The readings a publisher hands to its monitors (`--monitor-every`), if it does.
     let monitor_services = SensorServices::open(&node, SAMPLE_MONITOR_TOPIC)?;
@@ -103,7 +107,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     common::status!(
         "bridge: {} predictions of {:?} -> {}, {} and {}; the readings of {:?} -> {} ({})",
         model_id.name(),
-        PREDICTION_TOPIC.name,
+        LIVE_PREDICTION_TOPIC.name,
         predictions_key(robot),
         ends_key(robot),
         health_key(robot),
@@ -169,12 +173,15 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
                 }
                 Ok(())
             };
+        // What the lossy live service overwrote before the bridge took it.
+        let mut gaps = PredictionGaps::default();
         let mut failure = None;
-        let take = |health: &mut Health| -> Result<(), ForwardError> {
+        let take = |health: &mut Health, gaps: &mut PredictionGaps| -> Result<(), ForwardError> {
             reader.handle_wakeups()?;
             while let Some(prediction) = reader.receive()? {
                 let receive_ns = monotonic_ns();
                 health.received += 1;
+                health.overwritten += gaps.on_prediction(&prediction);
                 let message = BridgedPrediction::new(
                     &prediction,
                     &metadata.class_names,
@@ -189,6 +196,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
             // After the predictions, as the classifier sent them: a far recorder accounts for
             // every window with them.
             while let Some(end) = reader.receive_end()? {
+                health.overwritten += gaps.on_end(&end);
                 let bytes = json(&BridgedEnd::from(&end));
                 if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::End(bytes)) {
                     health.ends_dropped += 1;
@@ -198,7 +206,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         };
         let outcome = waitset.wait_and_process(|id| {
             let step = if id.has_event_from(&wakeup) {
-                take(&mut health)
+                take(&mut health, &mut gaps)
             } else if id.has_event_from(&monitor_wakeup) {
                 take_samples(&mut health, &mut monitored)
             } else if id.has_event_from(&tick) {
@@ -218,7 +226,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
             }
         });
         // What arrived before the stop request is still forwarded.
-        let last_take = take_samples(&mut health, &mut monitored).and_then(|()| take(&mut health));
+        let last_take = take_samples(&mut health, &mut monitored).and_then(|()| take(&mut health, &mut gaps));
         drop(queue);
         let _ = sender.join();
         if let Some(e) = failure {

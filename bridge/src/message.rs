@@ -254,6 +254,10 @@ pub struct Health {
     pub forwarded: u64,
     /// Predictions dropped because Zenoh could not keep up (the queue was full).
     pub dropped: u64,
+    /// Predictions the classifier published that never reached the bridge: overwritten in the
+    /// lossy `terrain/predictions/live` while the bridge fell behind (known at each stream's
+    /// end).
+    pub overwritten: u64,
     /// Ends of stream put on Zenoh, and dropped like predictions.
     pub ends_forwarded: u64,
     pub ends_dropped: u64,

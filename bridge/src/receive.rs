@@ -70,6 +70,10 @@ impl ReceiveSummary {
             vec!["received".to_owned(), feed.received.to_string()],
             vec!["forwarded by the robot".to_owned(), health.forwarded.to_string()],
             vec!["dropped on the robot".to_owned(), health.dropped.to_string()],
+            vec![
+                "overwritten on the robot before the bridge took them".to_owned(),
+                health.overwritten.to_string(),
+            ],
             vec!["lost in between".to_owned(), unknown(feed.lost)],
             vec![
                 "ends of stream received".to_owned(),

@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use common::messages::PredictionsEnd;
 use common::model_file::read_metadata_and_id;
-use common::transport::{self, PREDICTION_TOPIC, PredictionServices, WaitForReadersError};
+use common::transport::{self, PREDICTION_TOPIC, PredictionTopics, WaitForReadersError};
 use zenoh::Wait;
 
 use crate::feed::{FeedCounts, FeedOver, Heard, RobotFeed, RobotSilent};
@@ -80,8 +80,8 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
     let (metadata, model_id) = read_metadata_and_id(&settings.model)?;
     let session = settings.zenoh.open().map_err(RepublishError::Zenoh)?;
     let node = transport::process_node("bridge", &settings.prefix)?;
-    let services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
-    let writer = services.writer(STALLED_READER)?;
+    let topics = PredictionTopics::open(&node)?;
+    let writer = topics.writer(STALLED_READER)?;
     if settings.readers > 0 {
         common::status!(
             "bridge: waiting for {} reader(s) on {:?}",
@@ -115,11 +115,10 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
                             summary: String::new(),
                         })?;
                     // A reader that died with a full buffer is removed, as by the classifier.
-                    let (_, cleaned) = writer.send_past_dead_readers(&node, prediction)?;
+                    let cleaned = writer.send(&node, prediction)?;
                     if cleaned > 0 {
                         common::status!("bridge: a reader died; removed {cleaned} dead node(s) and went on");
                     }
-                    writer.notify()?;
                     republished += 1;
                 }
                 Heard::End(end) => {

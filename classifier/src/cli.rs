@@ -44,11 +44,14 @@ struct Args {
     /// Poll instead of sleeping: lowest latency, one core fully busy.
     #[arg(long)]
     spin: bool,
-    /// Recorders to wait for before taking readings (0: classify without one).
+    /// Readers of terrain/predictions to wait for before taking readings: the recorder and
+    /// any declared reader (0: classify without one). Other readers take the lossy
+    /// terrain/predictions/live, which is never waited for.
     #[arg(long, default_value_t = 1)]
     readers: usize,
-    /// Give up on a recorder that has taken nothing for this many seconds (then a dead one is
-    /// removed and the classifier goes on). Keep it below the publisher's (2 s), so that the
+    /// Give up on a reader of terrain/predictions that has taken nothing for this many seconds
+    /// (then a dead one is removed and the classifier goes on; a live one is named and the
+    /// classifier stops). Keep it below the publisher's (2 s), so that the
     /// publisher does not give up on the classifier meanwhile.
     #[arg(long, default_value_t = 0.5)]
     stalled_reader_timeout: f64,

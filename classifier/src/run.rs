@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use common::clock::monotonic_ns;
 use common::metrics::LatencySummary;
 use common::transport::{
-    self, PREDICTION_TOPIC, PredictionServices, SENSOR_TOPIC, SensorServices, TransportError,
-    WaitForReadersError,
+    self, LIVE_PREDICTION_TOPIC, PREDICTION_TOPIC, PredictionTopics, SENSOR_TOPIC, SensorServices,
+    TransportError, WaitForReadersError,
 };
 use iceoryx2::prelude::*;
 use terrain_inference::{EngineChoice, ModelError, TerrainModel};
@@ -19,6 +19,10 @@ use crate::windower::{ContactThresholds, WindowerConfig};
 /// How long a new publisher's run waits for a recorder before predicting without one.
 const RECORDER_GRACE: Duration = Duration::from_secs(1);
 
+/// How often a reader that connected to the live predictions since the last window is handed
+/// their history, when no window closes meanwhile (every prediction sent hands it too).
+const LATE_READERS_EVERY: Duration = Duration::from_millis(250);
+
 #[derive(Debug, Clone)]
 pub struct ClassifierSettings {
     pub prefix: String,
@@ -28,9 +32,10 @@ pub struct ClassifierSettings {
     pub thresholds: ContactThresholds,
     /// Poll instead of sleeping in the WaitSet: lowest latency, one core busy.
     pub spin: bool,
-    /// Prediction readers (recorders) to wait for before taking readings.
+    /// Readers of the lossless prediction topic (the recorder and any declared reader) to wait
+    /// for before taking readings.
     pub readers: usize,
-    /// Give up on a recorder that has taken nothing for this long.
+    /// Give up on a lossless reader that has taken nothing for this long.
     pub stalled_reader_timeout: Duration,
     /// Period of the status line; `None`: no status line.
     pub status_every: Option<Duration>,
@@ -142,13 +147,14 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     let mut engine = ClassifierEngine::new(model, windower);
 
     let node = transport::process_node("classifier", &settings.prefix)?;
-    let prediction_services = PredictionServices::open(&node, PREDICTION_TOPIC)?;
-    let predictions = prediction_services.writer(settings.stalled_reader_timeout)?;
+    let prediction_topics = PredictionTopics::open(&node)?;
+    let predictions = prediction_topics.writer(settings.stalled_reader_timeout)?;
     if settings.readers > 0 {
         common::status!(
-            "classifier: waiting for {} recorder(s) on {:?}",
+            "classifier: waiting for {} reader(s) on {:?} (the recorder and the declared readers; {:?} waits for nobody)",
             settings.readers,
-            PREDICTION_TOPIC.name
+            PREDICTION_TOPIC.name,
+            LIVE_PREDICTION_TOPIC.name
         );
     }
     predictions.wait_for_readers(&node, settings.readers, None)?;
@@ -183,13 +189,12 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
                 prediction.publish_time_ns = monotonic_ns();
                 // A recorder that died with a full buffer is removed and the run goes on: a new
                 // recorder can attach.
-                let (_, cleaned) = predictions.send_past_dead_readers(&node, prediction)?;
+                let cleaned = predictions.send(&node, prediction)?;
                 if cleaned > 0 {
                     common::status!(
                         "classifier: a recorder died; removed {cleaned} dead node(s) and went on"
                     );
                 }
-                predictions.notify()?;
                 engine.record_publish(&prediction);
             }
         }
@@ -201,9 +206,14 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     };
 
     if settings.spin {
+        let mut connected = Instant::now();
         while node.wait(Duration::ZERO).is_ok() {
             drain(&mut engine)?;
             status.maybe_print(&engine);
+            if connected.elapsed() >= LATE_READERS_EVERY {
+                predictions.connect_late_readers();
+                connected = Instant::now();
+            }
         }
     } else {
         let waitset = WaitSetBuilder::new()
@@ -215,6 +225,9 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
         let tick = waitset
             .attach_interval(settings.status_every.unwrap_or(Duration::from_secs(1)))
             .map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
+        let late_readers = waitset
+            .attach_interval(LATE_READERS_EVERY)
+            .map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
         let mut failure = None;
         let outcome = waitset.wait_and_process(|id| {
             if id.has_event_from(&wakeup)
@@ -225,6 +238,9 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             }
             if id.has_event_from(&tick) {
                 status.maybe_print(&engine);
+            }
+            if id.has_event_from(&late_readers) {
+                predictions.connect_late_readers();
             }
             CallbackProgression::Continue
         });

@@ -11,6 +11,7 @@
 //! - [`model`]: what a model file declares about itself (classes, channels, window);
 //! - [`model_file`]: that declaration read from a model file, without loading the model;
 //! - [`transport`]: the iceoryx2 services the processes talk over, opened the same way by all;
+//! - [`prediction_gaps`]: what a reader of the lossy live predictions missed;
 //! - [`random`]: seeded random draws that give the same bits on every machine;
 //! - [`mod@panic`]: a panic ends the whole process, as a supervisor expects.
 //!
@@ -32,6 +33,7 @@ pub mod metrics;
 pub mod model;
 pub mod model_file;
 pub mod panic;
+pub mod prediction_gaps;
 pub mod random;
 pub mod run_report;
 pub mod segmentation;

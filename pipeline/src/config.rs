@@ -41,6 +41,11 @@ pub struct ClassifierConfig {
     /// `auto`, `native` or `tract`.
     pub engine: terrain_inference::EngineChoice,
     pub spin: bool,
+    /// Outside readers of the lossless `terrain/predictions` the classifier waits for besides
+    /// the recorder: a reader the run must not go without. One that stalls stops the run,
+    /// named; other outside readers take `terrain/predictions/live`, which never holds the
+    /// classifier up.
+    pub prediction_readers: usize,
     pub args: Vec<String>,
 }
 
@@ -50,6 +55,7 @@ impl Default for ClassifierConfig {
             model: PathBuf::from("models/haptr2-light.onnx"),
             engine: terrain_inference::EngineChoice::Auto,
             spin: false,
+            prediction_readers: 0,
             args: Vec::new(),
         }
     }
@@ -154,6 +160,10 @@ impl PipelineConfig {
         if self.classifier.spin {
             classifier.push("--spin".to_owned());
         }
+        if self.classifier.prediction_readers > 0 {
+            // The recorder, and the declared readers.
+            classifier.push(format!("--readers={}", 1 + self.classifier.prediction_readers));
+        }
         classifier.extend(self.classifier.args.iter().cloned());
 
         let mut recorder = vec![
@@ -206,6 +216,10 @@ pub struct RunArgs {
     /// The recorder writes every sensor reading into run.mcap too.
     #[arg(long)]
     pub record_samples: bool,
+    /// Outside readers of terrain/predictions the classifier waits for besides the recorder
+    /// (the file's `[classifier] prediction_readers`); one that stalls stops the run, named.
+    #[arg(long, value_name = "N")]
+    pub prediction_readers: Option<usize>,
     /// Also start the Zenoh bridge, under this robot name (the file's `[bridge]` arguments stay).
     #[arg(long, value_name = "ROBOT")]
     pub bridge: Option<String>,
@@ -234,6 +248,9 @@ impl RunArgs {
         config.prefix = self.prefix.or(config.prefix);
         config.classifier.spin |= self.spin;
         config.recorder.record_samples |= self.record_samples;
+        if let Some(readers) = self.prediction_readers {
+            config.classifier.prediction_readers = readers;
+        }
         if let Some(robot) = self.bridge {
             config.bridge.get_or_insert_with(BridgeConfig::default).robot = robot;
         }
@@ -348,6 +365,15 @@ mod tests {
         let publisher = config.commands().publisher;
         assert_eq!(publisher, ["--noise=force=0.2", "--seed=4", "--speed=8.0"]);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn declared_prediction_readers_are_waited_for_beside_the_recorder() {
+        let config: PipelineConfig = toml::from_str("[classifier]\nprediction_readers = 2\n").unwrap();
+        let classifier = config.commands().classifier;
+        assert!(classifier.contains(&"--readers=3".to_owned()), "{classifier:?}");
+        let none = PipelineConfig::default().commands().classifier;
+        assert!(!none.iter().any(|a| a.starts_with("--readers")), "{none:?}");
     }
 
     #[test]

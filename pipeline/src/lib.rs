@@ -8,7 +8,8 @@
 //! - [`mod@bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference;
 //! - [`mod@stress`]: the kill storm, a random process of a run SIGKILLed at a random moment and
 //!   what it left checked;
-//! - [`mod@soak`]: a long run at real time, its losses, memory and latency drift measured.
+//! - [`mod@soak`]: a long run at real time, its losses, memory and latency drift measured;
+//! - [`watch`]: an outside reader of a run's predictions, lossy by default, declared on demand.
 
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
@@ -19,4 +20,5 @@ pub mod probe;
 pub mod soak;
 pub mod stress;
 pub mod supervisor;
+pub mod watch;
 mod watched_run;

@@ -12,6 +12,7 @@ use pipeline::config::{PipelineConfig, RunArgs};
 use pipeline::soak::SoakSettings;
 use pipeline::stress::StressSettings;
 use pipeline::supervisor::{RunOutcome, run_pipeline};
+use pipeline::watch::{WatchSettings, watch};
 use pipeline::{bench, probe};
 
 /// Runs the terrain perception pipeline: publisher -> classifier -> recorder, over iceoryx2.
@@ -78,6 +79,21 @@ enum Commands {
         #[arg(long, default_value = "runs/soak")]
         out: PathBuf,
     },
+    /// Prints a running pipeline's predictions as JSON lines, as an outside reader: from the
+    /// lossy terrain/predictions/live, which never holds the classifier up (a paused watcher
+    /// only misses predictions, and counts them), or with --declared as a declared reader of
+    /// terrain/predictions (`pipeline run --prediction-readers 1`). Stops on Ctrl-C.
+    Watch {
+        /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
+        #[arg(long)]
+        prefix: Option<String>,
+        /// The classifier's model file: names the classes.
+        #[arg(long, default_value = "models/haptr2-light.onnx")]
+        model: PathBuf,
+        /// Read the lossless terrain/predictions as a reader the run declared and waits for.
+        #[arg(long)]
+        declared: bool,
+    },
     /// One side of the bare iceoryx2 probe (used by `bench`).
     #[command(hide = true)]
     ProbeSend {
@@ -98,8 +114,16 @@ enum Commands {
 fn print_outcome(outcome: &RunOutcome) {
     let markdown = std::fs::read_to_string(outcome.out.join("report.md")).unwrap_or_default();
     println!("{markdown}");
+    let files = if outcome.clients_attached.is_empty() {
+        format!("removed {} shared-memory files", outcome.files_removed)
+    } else {
+        format!(
+            "kept the shared-memory files for the outside clients still attached ({})",
+            transport::describe_peers(&outcome.clients_attached)
+        )
+    };
     eprintln!(
-        "pipeline: {}{} predictions in {:.1} s; removed {} shared-memory files of prefix {:?}; report: {}",
+        "pipeline: {}{} predictions in {:.1} s; {files} of prefix {:?}; report: {}",
         if outcome.interrupted {
             "stopped early; "
         } else {
@@ -107,7 +131,6 @@ fn print_outcome(outcome: &RunOutcome) {
         },
         outcome.report.predictions_received,
         outcome.streaming.as_secs_f64(),
-        outcome.files_removed,
         outcome.prefix,
         outcome.out.join("report.md").display()
     );
@@ -211,6 +234,26 @@ fn main() -> ExitCode {
                     out,
                 })
             }),
+        Commands::Watch {
+            prefix,
+            model,
+            declared,
+        } => {
+            transport::handle_termination_requests();
+            let settings = WatchSettings {
+                prefix: transport::resolve_prefix(prefix.as_deref()),
+                model,
+                declared,
+            };
+            let watched = watch(&settings, &mut std::io::stdout().lock());
+            transport::leave_prefix("watch", &settings.prefix);
+            watched.map(|summary| {
+                eprintln!(
+                    "watch: {} predictions taken, {} missed, {} ends of stream",
+                    summary.taken, summary.missed, summary.ends
+                );
+            })
+        }
         Commands::ProbeSend { prefix, rate, count } => probe::send(&prefix, rate, count),
         Commands::ProbeReceive { prefix } => probe::receive(&prefix).map(|summary| {
             println!("{}", serde_json::to_string(&summary).expect("plain numbers"));

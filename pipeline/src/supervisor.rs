@@ -36,6 +36,8 @@ pub struct RunOutcome {
     pub streaming: Duration,
     /// Shared-memory files of the run removed at the end.
     pub files_removed: usize,
+    /// Outside clients still attached to the prefix at the end: the files stay theirs.
+    pub clients_attached: Vec<transport::Peer>,
     /// Stopped by a stop request (Ctrl-C) before the source's end.
     pub interrupted: bool,
     /// As the classifier reported when it stopped.
@@ -297,7 +299,8 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
     let prefix = config.prefix.clone().unwrap_or_else(fresh_prefix);
     let iceoryx = transport::config(&prefix).map_err(|e| LaunchError::Setup(e.to_string()))?;
     // Files of an earlier run that crashed with the same prefix would be mistaken for live
-    // services; a live run with it is refused, and other prefixes are not touched.
+    // services; a live run with it is refused, outside clients that wait on it stay, and
+    // other prefixes are not touched.
     let stale = transport::prepare_prefix(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))?;
     if !stale.is_empty() {
         eprintln!(
@@ -325,7 +328,12 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
         .filter(|(name, _)| *name == "classifier")
         .find_map(|(_, json)| serde_json::from_str::<serde_json::Value>(json).ok())
         .and_then(|summary| summary["peak_resident_kib"].as_u64());
-    let removed = transport::remove_run_files(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))?;
+    // The run's own processes are gone; outside clients may still hold the files.
+    let (removed, clients_attached) =
+        match transport::clean_prefix(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))? {
+            transport::PrefixState::Cleaned(removed) => (removed, Vec::new()),
+            transport::PrefixState::Shared(live) | transport::PrefixState::InUse(live) => (Vec::new(), live),
+        };
     let (streaming, interrupted) = result?;
     if let Some(death) = stop_failure {
         return Err(LaunchError::Died(death));
@@ -341,6 +349,7 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
         report,
         streaming,
         files_removed: removed.len(),
+        clients_attached,
         interrupted,
         classifier_peak_resident_kib,
     })

@@ -123,11 +123,21 @@ pub struct Process {
 
 impl Process {
     pub fn start(name: &str, args: &[&str], prefix: &str) -> Self {
+        Self::start_with_stdout(name, args, prefix, Stdio::null())
+    }
+
+    /// [`Process::start`] with the process's stdout into a file.
+    pub fn start_writing(name: &str, args: &[&str], prefix: &str, stdout: &Path) -> Self {
+        let file = std::fs::File::create(stdout).unwrap_or_else(|e| panic!("{}: {e}", stdout.display()));
+        Self::start_with_stdout(name, args, prefix, Stdio::from(file))
+    }
+
+    fn start_with_stdout(name: &str, args: &[&str], prefix: &str, stdout: Stdio) -> Self {
         let mut child = Command::new(binary(name))
             .args(args)
             .current_dir(repository())
             .env(common::transport::PREFIX_ENV, prefix)
-            .stdout(Stdio::null())
+            .stdout(stdout)
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();

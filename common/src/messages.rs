@@ -238,6 +238,33 @@ pub struct PredictionsEnd {
     pub windows_discarded: u64,
 }
 
+/// A prediction with every field but its stream and window numbers zero, for the tests of
+/// what reads predictions.
+#[cfg(test)]
+pub(crate) fn test_prediction(publisher_run: u64, stream_id: u32, window_sequence: u64) -> Prediction {
+    Prediction {
+        window_sequence,
+        first_sample_sequence: 0,
+        last_sample_sequence: 0,
+        last_sample_publish_ns: 0,
+        last_sample_receive_ns: 0,
+        inference_start_ns: 0,
+        inference_end_ns: 0,
+        publish_time_ns: 0,
+        publisher_run: RunId(publisher_run),
+        classifier_run: RunId(9),
+        model: ModelId::new("test", 0),
+        stream_id,
+        class: 0,
+        class_count: 0,
+        evaluation_truth: GroundTruth::UNKNOWN,
+        probabilities: [0.0; MAX_CLASSES],
+        modality_weights: [0.0; MAX_MODALITIES],
+        engine: 0,
+        reserved: 0,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

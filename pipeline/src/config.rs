@@ -8,10 +8,23 @@ use clap::ArgMatches;
 use publisher::options::ReplayOptions;
 use serde::{Deserialize, Serialize};
 
-/// The `[publisher]` table: the publisher's replay options (declared once, in
-/// [`ReplayOptions`]) and any other publisher arguments.
+/// Who writes the run's readings.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum PublisherKind {
+    /// The run's own publisher process, replaying its source.
+    #[default]
+    Replay,
+    /// A writer outside the run (a sensor driver, a Python program: docs/interface.md): the
+    /// launcher starts the classifier and the recorder and waits for it.
+    External,
+}
+
+/// The `[publisher]` table: who writes the readings (`kind`), the publisher's replay options
+/// (declared once, in [`ReplayOptions`]) and any other publisher arguments.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct PublisherConfig {
+    pub kind: PublisherKind,
     #[serde(flatten)]
     pub replay: ReplayOptions,
     /// More arguments, passed as they are.
@@ -28,8 +41,12 @@ impl<'de> Deserialize<'de> for PublisherConfig {
             Some(value) => Vec::<String>::deserialize(value).map_err(D::Error::custom)?,
             None => Vec::new(),
         };
+        let kind = match table.remove("kind") {
+            Some(value) => PublisherKind::deserialize(value).map_err(D::Error::custom)?,
+            None => PublisherKind::default(),
+        };
         let replay = ReplayOptions::deserialize(toml::Value::Table(table)).map_err(D::Error::custom)?;
-        Ok(Self { replay, args })
+        Ok(Self { kind, replay, args })
     }
 }
 
@@ -187,7 +204,7 @@ impl PipelineConfig {
             args
         });
         ProcessArgs {
-            publisher,
+            publisher: (self.publisher.kind == PublisherKind::Replay).then_some(publisher),
             classifier,
             recorder,
             bridge,
@@ -213,6 +230,10 @@ pub struct RunArgs {
     /// The classifier polls instead of sleeping.
     #[arg(long)]
     pub spin: bool,
+    /// Who writes the readings: the run's own publisher (replay), or a writer outside the run
+    /// (external) that the launcher waits for (the file's `[publisher] kind`).
+    #[arg(long, value_name = "KIND")]
+    pub publisher: Option<PublisherKind>,
     /// The recorder writes every sensor reading into run.mcap too.
     #[arg(long)]
     pub record_samples: bool,
@@ -247,6 +268,9 @@ impl RunArgs {
         }
         config.prefix = self.prefix.or(config.prefix);
         config.classifier.spin |= self.spin;
+        if let Some(kind) = self.publisher {
+            config.publisher.kind = kind;
+        }
         config.recorder.record_samples |= self.record_samples;
         if let Some(readers) = self.prediction_readers {
             config.classifier.prediction_readers = readers;
@@ -268,7 +292,8 @@ impl RunArgs {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ProcessArgs {
-    pub publisher: Vec<String>,
+    /// `None` with an external publisher.
+    pub publisher: Option<Vec<String>>,
     pub classifier: Vec<String>,
     pub recorder: Vec<String>,
     /// `bridge` arguments, when the run has a bridge.
@@ -288,7 +313,7 @@ mod tests {
         assert_eq!(config.out, PathBuf::from("runs/x"));
         let args = config.commands();
         // Only what differs from the publisher's defaults (the test split among them).
-        assert_eq!(args.publisher, ["--bias=force=0.5", "--max"]);
+        assert_eq!(args.publisher.unwrap(), ["--bias=force=0.5", "--max"]);
         assert_eq!(args.classifier, ["--model", "m.onnx", "--engine", "tract"]);
         assert_eq!(args.recorder, ["--model", "m.onnx", "--out", "runs/x"]);
         let err = toml::from_str::<PipelineConfig>("[publisher]\nsped = 2.0\n").unwrap_err();
@@ -315,6 +340,7 @@ mod tests {
             !config
                 .commands()
                 .publisher
+                .unwrap()
                 .iter()
                 .any(|a| a.starts_with("--monitor-every"))
         );
@@ -323,6 +349,7 @@ mod tests {
             with_samples
                 .commands()
                 .publisher
+                .unwrap()
                 .contains(&"--monitor-every=20".to_owned())
         );
         let err = toml::from_str::<PipelineConfig>("[bridge]\nrobto = \"x\"\n").unwrap_err();
@@ -362,7 +389,7 @@ mod tests {
         assert_eq!((replay.seed, replay.speed), (4, 8.0));
         assert_eq!(replay.noise, vec!["force=0.2".parse().unwrap()]);
         // What the publisher process is given.
-        let publisher = config.commands().publisher;
+        let publisher = config.commands().publisher.unwrap();
         assert_eq!(publisher, ["--noise=force=0.2", "--seed=4", "--speed=8.0"]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -374,6 +401,15 @@ mod tests {
         assert!(classifier.contains(&"--readers=3".to_owned()), "{classifier:?}");
         let none = PipelineConfig::default().commands().classifier;
         assert!(!none.iter().any(|a| a.starts_with("--readers")), "{none:?}");
+    }
+
+    #[test]
+    fn an_external_publisher_is_not_started_and_its_kind_is_checked() {
+        let config: PipelineConfig = toml::from_str("[publisher]\nkind = \"external\"\n").unwrap();
+        assert_eq!(config.publisher.kind, PublisherKind::External);
+        assert_eq!(config.commands().publisher, None);
+        let err = toml::from_str::<PipelineConfig>("[publisher]\nkind = \"outside\"\n").unwrap_err();
+        assert!(err.to_string().contains("outside"), "{err}");
     }
 
     #[test]

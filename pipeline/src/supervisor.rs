@@ -395,7 +395,15 @@ fn supervise(
         Some(bridge) => !start_bridge(run, bridge, ready_timeout)?,
         None => true,
     };
-    run.start("publisher", &args.publisher, ready_timeout)?;
+    match &args.publisher {
+        Some(publisher) => run.start("publisher", publisher, ready_timeout)?,
+        // The prefix is what the outside writer needs to find the run.
+        None => eprintln!(
+            "pipeline: waiting for an outside writer of {:?} on prefix {:?} (docs/interface.md)",
+            transport::SENSOR_TOPIC.name,
+            run.prefix
+        ),
+    }
     let streaming = Instant::now();
     let mut stopping: Option<Instant> = None;
     loop {
@@ -412,7 +420,10 @@ fn supervise(
                     }
                     continue;
                 }
-                let expected_end = status.success() && (p.name == "publisher" || p.name == "recorder");
+                // A recorder stopped before every stream ended reports incomplete (status 3).
+                let stopped_recorder = stopping.is_some() && p.name == "recorder" && status.code() == Some(3);
+                let expected_end =
+                    (status.success() && (p.name == "publisher" || p.name == "recorder")) || stopped_recorder;
                 if !expected_end {
                     return Err(LaunchError::Died(announce_death(
                         p.name,
@@ -427,9 +438,14 @@ fn supervise(
             return Ok((streaming.elapsed(), stopping.is_some()));
         }
         if stop.load(Ordering::Relaxed) && stopping.is_none() {
-            eprintln!("pipeline: stopping: the publisher ends its streams, the recorder reports");
             stopping = Some(Instant::now());
             if let Some(p) = run.get("publisher") {
+                eprintln!("pipeline: stopping: the publisher ends its streams, the recorder reports");
+                p.signal(rustix::process::Signal::INT);
+            } else if let Some(p) = run.get("recorder") {
+                // An outside writer's streams are its own to end: the recorder reports what
+                // came, marked incomplete.
+                eprintln!("pipeline: stopping: the recorder reports what the outside writer sent");
                 p.signal(rustix::process::Signal::INT);
             }
         }

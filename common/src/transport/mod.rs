@@ -176,7 +176,7 @@ mod tests {
     use super::run_files::{SHARED_MEMORY_DIR, is_file_of_prefix};
     use super::services::service_name;
     use super::*;
-    use crate::messages::{EndOfStream, GroundTruth, SensorSample};
+    use crate::messages::{EndOfStream, GroundTruth, SensorSample, test_prediction};
 
     fn sample(sequence: u64) -> SensorSample {
         SensorSample {
@@ -608,30 +608,6 @@ mod tests {
         remove_run_files(&config).unwrap();
     }
 
-    fn prediction(stream_id: u32, window_sequence: u64) -> crate::messages::Prediction {
-        crate::messages::Prediction {
-            window_sequence,
-            first_sample_sequence: 0,
-            last_sample_sequence: 0,
-            last_sample_publish_ns: 0,
-            last_sample_receive_ns: 0,
-            inference_start_ns: 0,
-            inference_end_ns: 0,
-            publish_time_ns: 0,
-            publisher_run: crate::messages::RunId(1),
-            classifier_run: crate::messages::RunId(2),
-            model: crate::messages::ModelId::new("test", 0),
-            stream_id,
-            class: 0,
-            class_count: 0,
-            evaluation_truth: GroundTruth::UNKNOWN,
-            probabilities: [0.0; crate::messages::MAX_CLASSES],
-            modality_weights: [0.0; crate::messages::MAX_MODALITIES],
-            engine: 0,
-            reserved: 0,
-        }
-    }
-
     #[test]
     fn the_live_predictions_never_wait_for_a_stalled_reader_and_a_late_one_gets_the_latest() {
         quiet_iceoryx2_log();
@@ -649,7 +625,9 @@ mod tests {
         let streams = 4u32;
         let sent = 3 * LIVE_PREDICTION_TOPIC.reader_buffer as u64;
         for i in 0..sent {
-            outlet.send(&node, prediction((i % 4) as u32, i / 4)).unwrap();
+            outlet
+                .send(&node, test_prediction(1, (i % 4) as u32, i / 4))
+                .unwrap();
         }
         // The stalled reader, resumed, has the newest buffer-full and sees what it missed from
         // the gaps in each stream's window numbers.

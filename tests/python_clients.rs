@@ -5,33 +5,14 @@
 //! same readings.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use e2e::{Process, RunFiles, read_report, repository, scratch, shared_memory_files, unique_prefix};
-
-/// The Python of the clients' virtual environment (`clients/python/setup-venv.sh`, which
-/// `.ci/run` runs first), made beside the binaries when missing.
-fn python() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let target = exe
-        .parent()
-        .and_then(Path::parent)
-        .and_then(Path::parent)
-        .unwrap();
-    let venv = target.join("python-clients");
-    let setup = Command::new(repository().join("clients/python/setup-venv.sh"))
-        .arg(&venv)
-        .status()
-        .expect("clients/python/setup-venv.sh runs");
-    assert!(
-        setup.success(),
-        "clients/python/setup-venv.sh {}: {setup}",
-        venv.display()
-    );
-    venv.join("bin/python")
-}
+use e2e::{
+    Process, RunFiles, clients_python, read_report, repository, run_waiting_for_an_outside_writer, scratch,
+    shared_memory_files, unique_prefix,
+};
 
 /// A Python example with `args`, its stdout into `out` when given.
 fn example(python: &Path, name: &str, args: &[&str], out: Option<&Path>) -> std::process::Child {
@@ -126,7 +107,7 @@ fn logged(out: &Path) -> BTreeMap<(u64, u64), LoggedWindow> {
 
 #[test]
 fn a_python_writer_and_a_python_reader_give_the_rust_publishers_predictions_window_for_window() {
-    let python = python();
+    let python = clients_python();
     let dir = scratch("python_clients");
     // The Rust publisher's run, its readings recorded.
     let rust_prefix = unique_prefix("py_rust");
@@ -162,20 +143,7 @@ fn a_python_writer_and_a_python_reader_give_the_rust_publishers_predictions_wind
     let prefix = unique_prefix("py_clients");
     let _cleanup = RunFiles(prefix.clone());
     let out = dir.join("python");
-    let mut run = Process::start(
-        "pipeline",
-        &[
-            "run",
-            "--prefix",
-            &prefix,
-            "--out",
-            out.to_str().unwrap(),
-            "--publisher",
-            "external",
-        ],
-        &prefix,
-    );
-    run.wait_for_line("waiting for an outside writer", Duration::from_secs(60));
+    let mut run = run_waiting_for_an_outside_writer(&prefix, &out);
     let read = dir.join("read.jsonl");
     let mut reader = example(
         &python,

@@ -9,8 +9,8 @@ use crate::options::ReplayOptions;
 use crate::perturbation::{Perturbation, PerturbationSpecs};
 use crate::replay::{Pacing, ReplaySettings, replay};
 use crate::source::{
-    BorealTcRuns, McapReadings, QcatTrials, RunSelection, SampleSource, SourceError, StitchedWindows,
-    SyntheticSelection, SyntheticSource,
+    BorealTcRuns, McapReadings, NetFtSensor, NetFtSettings, QcatTrials, RunSelection, SampleSource,
+    SourceError, StitchedWindows, SyntheticSelection, SyntheticSource,
 };
 use clap::Parser;
 use common::error::positive_seconds;
@@ -53,7 +53,16 @@ fn open_source(options: &ReplayOptions) -> Result<Box<dyn SampleSource>, SourceE
             .ok_or_else(|| SourceError::Empty("--split all: a data set replays one split".into()))
     };
     let (streams, gap) = (options.streams, options.gap);
-    Ok(if let Some(path) = &options.mcap {
+    Ok(if let Some(address) = &options.netft {
+        let silence = positive_seconds("netft-silence", options.netft_silence).map_err(SourceError::Empty)?;
+        Box::new(NetFtSensor::connect(&NetFtSettings {
+            address: address.clone(),
+            counts_per_force: options.netft_counts_per_force,
+            counts_per_torque: options.netft_counts_per_torque,
+            rate_hz: options.netft_rate,
+            silence,
+        })?)
+    } else if let Some(path) = &options.mcap {
         Box::new(McapReadings::open(path)?)
     } else if let Some(dir) = &options.data {
         Box::new(StitchedWindows::open(dir, split()?, streams, gap)?)

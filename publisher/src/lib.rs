@@ -5,8 +5,8 @@
 //! - [`cli`]: the command line (`publisher --help`);
 //! - [`options`]: what to replay and how, declared once for the publisher, the launcher and a
 //!   run's TOML file;
-//! - [`source`]: what is replayed: the synthetic four-foot stream, a data set's windows stitched
-//!   into streams, or BorealTC runs, one file each;
+//! - [`source`]: what is sent: the synthetic four-foot stream, a data set's windows stitched
+//!   into streams, BorealTC runs, QCAT trials, an MCAP recording, or a live Net F/T sensor;
 //! - [`perturbation`]: bias and noise for the robustness experiments;
 //! - [`replay`]: the handshake, pacing (real time, faster, or as fast as the readers take it),
 //!   and the end-of-stream messages.

@@ -74,6 +74,23 @@ pub struct ReplayOptions {
     /// An MCAP file the recorder wrote with --record-samples: its readings replayed.
     #[arg(long)]
     pub mcap: Option<PathBuf>,
+    /// A live F/T sensor speaking ATI's Net F/T RDT protocol over UDP at HOST or HOST:PORT (port
+    /// 49152 when absent): one stream of Fx, Fy, Fz in N, Tx, Ty, Tz in N·m, at the sensor's pace.
+    #[arg(long, value_name = "HOST[:PORT]")]
+    pub netft: Option<String>,
+    /// Net F/T: the sensor's counts per N (its calibration, on its web page).
+    #[arg(long, default_value_t = 1_000_000.0)]
+    pub netft_counts_per_force: f64,
+    /// Net F/T: the sensor's counts per N·m.
+    #[arg(long, default_value_t = 1_000_000.0)]
+    pub netft_counts_per_torque: f64,
+    /// Net F/T: the rate the sensor is set to stream at, in Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub netft_rate: f64,
+    /// Net F/T: seconds without a reading after which the sensor has stopped and the stream
+    /// ends.
+    #[arg(long, default_value_t = 1.0)]
+    pub netft_silence: f64,
     /// The recordings to replay, by name: BorealTC runs (SNOW/03,ICE/10) or QCAT trials as
     /// TERRAIN_SPEED/TRIAL (2_1/0,5_1/0).
     #[arg(long, value_delimiter = ',')]
@@ -157,6 +174,7 @@ impl ReplayOptions {
             ("--borealtc", self.borealtc.is_some()),
             ("--qcat", self.qcat.is_some()),
             ("--mcap", self.mcap.is_some()),
+            ("--netft", self.netft.is_some()),
         ];
         let given: Vec<&str> = sources
             .iter()

@@ -66,6 +66,9 @@ pub enum ReplayError {
     Transport(#[from] TransportError),
     #[error(transparent)]
     Readers(#[from] WaitForReadersError),
+    /// The source failed (its streams were ended first).
+    #[error("{0}; its streams were ended")]
+    Source(String),
 }
 
 /// Replays `source` to the end (or until SIGINT / SIGTERM), then sends an end-of-stream per
@@ -114,6 +117,7 @@ pub fn replay(
     let channels = source.channel_count();
     let sample_period_ns = 1e9 / source.sample_rate_hz();
     let period_ns = match settings.pacing {
+        Pacing::Speed(_) | Pacing::Max if source.is_live() => None,
         Pacing::Speed(speed) => Some(sample_period_ns / speed),
         Pacing::Max => None,
     };
@@ -145,6 +149,8 @@ pub fn replay(
     let start_ns = monotonic_ns();
     let mut max_behind = Duration::ZERO;
     'ticks: while max_ticks.is_none_or(|max| (sequence as f64) < max) && source.next_tick(&mut readings) {
+        // A live source's lost readings: numbered past, so that the readers count them.
+        sequence += source.ticks_lost();
         if let Some(period) = period_ns {
             // A pace so slow that the due time overflows is due never.
             let due = Duration::try_from_secs_f64(sequence as f64 * period / 1e9).unwrap_or(Duration::MAX);
@@ -219,6 +225,8 @@ pub fn replay(
         }
     }
     bar.finish_and_clear();
+    // A live source stops on a termination request by itself, while it waits for a reading.
+    interrupted |= source.is_live() && transport::termination_requested();
     for (stream, &contacts) in contacts.iter().enumerate() {
         writer.send_end(EndOfStream {
             samples_sent: sent[stream],
@@ -241,6 +249,9 @@ pub fn replay(
                 stream_count: streams as u32,
             })?;
         }
+    }
+    if let Some(failure) = source.failure() {
+        return Err(ReplayError::Source(failure));
     }
     Ok(ReplaySummary {
         samples_sent: sent.iter().sum(),

@@ -69,6 +69,42 @@ fn build_binaries(dir: &Path) {
     });
 }
 
+/// The Python of the clients' virtual environment, with iceoryx2's Python binding
+/// (`clients/python/setup-venv.sh`, which `.ci/run` runs first), made beside the binaries
+/// when missing.
+pub fn clients_python() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test executable has a path");
+    let target = exe
+        .parent()
+        .and_then(Path::parent)
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>");
+    let venv = target.join("python-clients");
+    let setup = Command::new(repository().join("clients/python/setup-venv.sh"))
+        .arg(&venv)
+        .status()
+        .expect("clients/python/setup-venv.sh runs");
+    assert!(
+        setup.success(),
+        "clients/python/setup-venv.sh {}: {setup}",
+        venv.display()
+    );
+    venv.join("bin/python")
+}
+
+/// `pipeline run --publisher external` on `prefix` into `out`, started and waiting for the
+/// outside writer.
+pub fn run_waiting_for_an_outside_writer(prefix: &str, out: &Path) -> Process {
+    let out = out.to_str().expect("a UTF-8 path");
+    let mut run = Process::start(
+        "pipeline",
+        &["run", "--prefix", prefix, "--out", out, "--publisher", "external"],
+        prefix,
+    );
+    run.wait_for_line("waiting for an outside writer", Duration::from_secs(60));
+    run
+}
+
 /// A prefix no other test (or run) uses.
 pub fn unique_prefix(test: &str) -> String {
     format!("trne2e_{test}_{}_", std::process::id())

@@ -5,16 +5,19 @@
 //!   pickle's) stitched into streams with swing gaps;
 //! - [`BorealTcRuns`]: BorealTC runs at their recorded rate, one stream per run;
 //! - [`QcatTrials`]: QCAT trials as recorded, one continuous stream per trial;
-//! - [`McapReadings`]: the readings of an MCAP file the recorder wrote (`--record-samples`).
+//! - [`McapReadings`]: the readings of an MCAP file the recorder wrote (`--record-samples`);
+//! - [`NetFtSensor`]: a live F/T sensor speaking ATI's Net F/T RDT protocol over UDP.
 
 mod borealtc;
 mod mcap_readings;
+mod netft;
 mod qcat;
 mod stitched;
 mod synthetic;
 
 pub use borealtc::{BorealTcRuns, RunSelection};
 pub use mcap_readings::McapReadings;
+pub use netft::{NetFtSensor, NetFtSettings, RDT_PORT, RECORD_LEN, RdtRecord, rdt_request};
 pub use qcat::QcatTrials;
 pub use stitched::StitchedWindows;
 pub use synthetic::{SyntheticSelection, SyntheticSource};
@@ -69,4 +72,20 @@ pub trait SampleSource {
     fn training_stats(&self) -> Result<ChannelStats, SourceError>;
     /// Fills one reading per stream with the next tick; `false` once the source is exhausted.
     fn next_tick(&mut self, readings: &mut [Reading]) -> bool;
+    /// A live source (a sensor) keeps its own pace: the replay sends each tick as it comes,
+    /// whatever `--speed`.
+    fn is_live(&self) -> bool {
+        false
+    }
+    /// Ticks the source lost just before the one `next_tick` gave (a sensor's dropped
+    /// packets): the replay numbers the readings past them, so that every reader counts them
+    /// as missing.
+    fn ticks_lost(&self) -> u64 {
+        0
+    }
+    /// Why the source stopped before its end, once `next_tick` returned `false` (a sensor that
+    /// reported an error): the replay ends the streams, then fails with it.
+    fn failure(&self) -> Option<String> {
+        None
+    }
 }

@@ -3,15 +3,15 @@
 //! predictions must equal those of the same readings written from a file (the Python writer
 //! into `--publisher external`), and every dropped packet must be one missing reading.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 use std::net::UdpSocket;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use e2e::{
-    Process, RunFiles, clients_python, read_report, repository, run_waiting_for_an_outside_writer, scratch,
-    unique_prefix,
+    Process, RunFiles, clients_python, logged_windows, read_report, repository,
+    run_waiting_for_an_outside_writer, scratch, unique_prefix,
 };
 
 /// The sensor's calibration in the test: 1e-5 N (N·m) per count.
@@ -91,31 +91,6 @@ fn counts_as_json_lines(counts: &[[i32; 6]], lines: &Path) {
     std::fs::write(lines, text).unwrap();
 }
 
-/// The recorder's log, per window: its readings and probabilities.
-fn logged(out: &Path) -> BTreeMap<u64, (u64, u64, Vec<f32>)> {
-    std::fs::read_to_string(out.join("predictions.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|line| {
-            let p: serde_json::Value = serde_json::from_str(line).unwrap();
-            let probabilities = p["probabilities"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap() as f32)
-                .collect();
-            (
-                p["window"].as_u64().unwrap(),
-                (
-                    p["first_sample"].as_u64().unwrap(),
-                    p["last_sample"].as_u64().unwrap(),
-                    probabilities,
-                ),
-            )
-        })
-        .collect()
-}
-
 fn netft_run(prefix: &str, out: &Path, address: &str) -> Process {
     let counts = COUNTS_PER_UNIT.to_string();
     Process::start(
@@ -193,7 +168,7 @@ fn a_simulated_net_ft_sensor_at_1_khz_gives_the_file_replays_predictions_and_cou
     assert_eq!(report["complete"], true);
     assert_eq!(report["samples_missing"], 0);
     assert_eq!(report["samples_sent"], 6400);
-    let live_predictions = logged(&live);
+    let live_predictions = logged_windows(&live);
     assert!(live_predictions.len() >= 10, "{}", live_predictions.len());
 
     // The same readings from a file.
@@ -215,7 +190,7 @@ fn a_simulated_net_ft_sensor_at_1_khz_gives_the_file_replays_predictions_and_cou
         "{}",
         file_run.stderr_text()
     );
-    assert_eq!(logged(&replayed), live_predictions);
+    assert_eq!(logged_windows(&replayed), live_predictions);
 
     // Dropped packets: exactly that many missing readings.
     let dropped: BTreeSet<usize> = (1000..1005).chain([3000, 5999]).collect();

@@ -10,8 +10,8 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use e2e::{
-    Process, RunFiles, clients_python, read_report, repository, run_waiting_for_an_outside_writer, scratch,
-    shared_memory_files, unique_prefix,
+    Process, RunFiles, clients_python, logged_windows, read_report, repository,
+    run_waiting_for_an_outside_writer, scratch, shared_memory_files, unique_prefix,
 };
 
 /// A Python example with `args`, its stdout into `out` when given.
@@ -74,35 +74,6 @@ fn readings_as_json_lines(mcap: &Path, lines: &Path) {
     readings.sort_by_key(|(sequence, stream, _)| (*sequence, *stream));
     let text: String = readings.iter().map(|(_, _, line)| format!("{line}\n")).collect();
     std::fs::write(lines, text).unwrap();
-}
-
-/// A window's first and last readings, class and probabilities, as the recorder logged them.
-type LoggedWindow = (u64, u64, String, Vec<f32>);
-
-/// The recorder's log, per `(stream, window)`.
-fn logged(out: &Path) -> BTreeMap<(u64, u64), LoggedWindow> {
-    std::fs::read_to_string(out.join("predictions.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|line| {
-            let p: serde_json::Value = serde_json::from_str(line).unwrap();
-            let probabilities = p["probabilities"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap() as f32)
-                .collect();
-            (
-                (p["stream"].as_u64().unwrap(), p["window"].as_u64().unwrap()),
-                (
-                    p["first_sample"].as_u64().unwrap(),
-                    p["last_sample"].as_u64().unwrap(),
-                    p["class"].as_str().unwrap().to_owned(),
-                    probabilities,
-                ),
-            )
-        })
-        .collect()
 }
 
 #[test]
@@ -177,10 +148,10 @@ fn a_python_writer_and_a_python_reader_give_the_rust_publishers_predictions_wind
         assert_eq!(report[key], rust_report[key], "{key}");
     }
     assert_eq!(report["complete"], true);
-    let rust_predictions = logged(&rust_out);
+    let rust_predictions = logged_windows(&rust_out);
     assert!(rust_predictions.len() >= 40, "{}", rust_predictions.len());
     // Window for window, bit for bit.
-    assert_eq!(logged(&out), rust_predictions);
+    assert_eq!(logged_windows(&out), rust_predictions);
 
     // The Python reader saw every one of them, the probabilities to the bit.
     let mut summary = None;
@@ -215,6 +186,14 @@ fn a_python_writer_and_a_python_reader_give_the_rust_publishers_predictions_wind
         .map(|(key, (first, last, _, probabilities))| (key, (first, last, probabilities)))
         .collect();
     assert_eq!(seen, expected);
+    // The Python clients left no live node. The launcher may have ended while the reader was
+    // still attached, and then left it the files (docs/interface.md, the run's files): the
+    // next run of the prefix, or this, removes them.
+    let config = common::transport::config(&prefix).unwrap();
+    match common::transport::clean_prefix(&config).unwrap() {
+        common::transport::PrefixState::Cleaned(_) => {}
+        other => panic!("a node of the run is still alive: {other:?}"),
+    }
     assert!(
         shared_memory_files(&prefix).is_empty(),
         "{:?}",

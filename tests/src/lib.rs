@@ -4,6 +4,7 @@
 //! The binaries are the workspace's, in the test executable's profile (they sit two
 //! directories above it), built by [`binary`] when this package's tests run alone.
 
+use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -274,6 +275,35 @@ pub fn kill(pid: u32) {
 pub fn send_signal(pid: u32, signal: rustix::process::Signal) {
     let pid = rustix::process::Pid::from_raw(pid as i32).expect("a pid is positive");
     rustix::process::kill_process(pid, signal).unwrap();
+}
+
+/// A window's first and last readings, class and probabilities, as the recorder logged them.
+pub type LoggedWindow = (u64, u64, String, Vec<f32>);
+
+/// The recorder's log, per `(stream, window)`.
+pub fn logged_windows(out: &Path) -> BTreeMap<(u64, u64), LoggedWindow> {
+    std::fs::read_to_string(out.join("predictions.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|line| {
+            let p: serde_json::Value = serde_json::from_str(line).unwrap();
+            let probabilities = p["probabilities"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap() as f32)
+                .collect();
+            (
+                (p["stream"].as_u64().unwrap(), p["window"].as_u64().unwrap()),
+                (
+                    p["first_sample"].as_u64().unwrap(),
+                    p["last_sample"].as_u64().unwrap(),
+                    p["class"].as_str().unwrap().to_owned(),
+                    probabilities,
+                ),
+            )
+        })
+        .collect()
 }
 
 /// Parses a run's report.json.

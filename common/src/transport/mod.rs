@@ -38,7 +38,7 @@ pub mod services;
 pub mod topic;
 pub mod writer;
 
-pub use peer::{Peer, describe as describe_peers, live_peers};
+pub use peer::{Peer, describe as describe_peers};
 pub use prediction_outlet::{PredictionOutlet, PredictionTopics};
 pub use reader::TopicReader;
 pub use run_files::{

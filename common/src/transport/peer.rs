@@ -7,7 +7,7 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe;
 
-use super::{Ipc, TransportError};
+use super::Ipc;
 
 /// The node names of the pipeline's own processes: a live node with one of them on a prefix
 /// is a live run there. Any other node is an outside client (a controller, a dashboard).
@@ -44,32 +44,12 @@ impl fmt::Display for Peer {
     }
 }
 
-fn peer_of(view: &impl NodeView) -> Peer {
+/// A node as errors name it.
+pub(super) fn peer_of(view: &impl NodeView) -> Peer {
     Peer {
         name: view.details().as_ref().map(|d| d.name().to_string()),
         pid: view.id().pid::<Ipc>().ok().map(|pid| pid.value()),
     }
-}
-
-/// The live nodes of the run with this configuration's prefix.
-pub fn live_peers(config: &Config) -> Result<Vec<Peer>, TransportError> {
-    let mut peers = Vec::new();
-    Node::<Ipc>::list(config, |state| {
-        if let NodeState::Alive(view) = &state {
-            peers.push(peer_of(view));
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| {
-        TransportError::new(
-            format!(
-                "could not list the nodes of prefix {:?}",
-                config.global.prefix.to_string()
-            ),
-            e,
-        )
-    })?;
-    Ok(peers)
 }
 
 /// The node with this id, if it is alive.

@@ -65,11 +65,14 @@ pub enum PrefixState {
 /// left alone, and so are the files while any lives.
 pub fn clean_prefix(config: &Config) -> Result<PrefixState, TransportError> {
     let prefix = config.global.prefix.to_string();
-    let live = peer::live_peers(config)?;
+    // One listing for both: the live nodes decide, the dead ones are removed.
+    let mut live = Vec::new();
     let mut dead = Vec::new();
     Node::<Ipc>::list(config, |state| {
-        if let NodeState::Dead(view) = state {
-            dead.push(view);
+        match state {
+            NodeState::Alive(view) => live.push(peer::peer_of(&view)),
+            NodeState::Dead(view) => dead.push(view),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
         }
         CallbackProgression::Continue
     })

@@ -3,17 +3,13 @@
 
 use common::clock::monotonic_ns;
 use common::messages::{
-    EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd, RunId,
-    SensorSample,
+    EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, MAX_STREAMS, ModelId, Prediction, PredictionsEnd,
+    RunId, SensorSample,
 };
 use hdrhistogram::Histogram;
 use terrain_inference::{InferenceBuffers, ModelError, TerrainModel};
 
 use crate::windower::{Windower, WindowerConfig};
-
-/// Streams one classifier serves at most (a robot has a handful of feet or IMUs); a higher
-/// stream id is refused rather than growing without bound.
-pub const MAX_STREAMS: usize = 64;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EngineError {

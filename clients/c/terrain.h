@@ -26,6 +26,7 @@ extern "C" {
 #define TERRAIN_MAX_CHANNELS 24
 #define TERRAIN_MAX_CLASSES 16
 #define TERRAIN_MAX_MODALITIES 8
+#define TERRAIN_MAX_STREAMS 64 /* a stream_id is below this */
 
 /* GroundTruth.contact outside stance, and GroundTruth.terrain when unknown. */
 #define TERRAIN_NO_CONTACT UINT32_MAX

@@ -16,6 +16,9 @@ pub const MAX_CHANNELS: usize = 24;
 pub const MAX_CLASSES: usize = 16;
 /// Largest modality count whose attention weights a prediction can carry (BorealTC has 4).
 pub const MAX_MODALITIES: usize = 8;
+/// Streams one run carries at most (a robot has a handful of feet or IMUs): a stream id is
+/// below this, so that every reader can hold per-stream state in a fixed table.
+pub const MAX_STREAMS: usize = 64;
 
 /// Names one run of one process: the `CLOCK_MONOTONIC` nanosecond at which it started, which
 /// every process of the machine reads alike. A restarted publisher or classifier gets a new one,
@@ -142,6 +145,11 @@ impl ModelId {
         let len = self.name.iter().position(|&b| b == 0).unwrap_or(32);
         // `new` only ever stores whole characters, so this cannot fail for ids it built.
         core::str::from_utf8(&self.name[..len]).unwrap_or("<invalid utf-8>")
+    }
+
+    /// The digest as reports and messages give it: 16 hex digits.
+    pub fn digest_hex(&self) -> String {
+        format!("{:016x}", self.digest)
     }
 }
 

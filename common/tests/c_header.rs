@@ -8,8 +8,8 @@ use std::path::Path;
 use std::process::Command;
 
 use common::messages::{
-    EndOfStream, GroundTruth, MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd,
-    SensorSample,
+    EndOfStream, GroundTruth, MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES, MAX_STREAMS, ModelId, Prediction,
+    PredictionsEnd, SensorSample,
 };
 use common::transport::{CONTRACT_KEY, CONTRACT_VERSION};
 use iceoryx2::prelude::ZeroCopySend;
@@ -129,6 +129,7 @@ fn expected() -> Vec<(String, String)> {
         ("TERRAIN_MAX_CHANNELS", MAX_CHANNELS),
         ("TERRAIN_MAX_CLASSES", MAX_CLASSES),
         ("TERRAIN_MAX_MODALITIES", MAX_MODALITIES),
+        ("TERRAIN_MAX_STREAMS", MAX_STREAMS),
         ("TERRAIN_NO_CONTACT", GroundTruth::NO_CONTACT as usize),
         ("TERRAIN_NO_TERRAIN", GroundTruth::NO_TERRAIN as usize),
     ] {

@@ -182,7 +182,7 @@ impl RunAccumulator {
         let s = LatencySummary::from_nanos;
         RunReport {
             model: self.model.name().to_owned(),
-            model_digest: format!("{:016x}", self.model.digest),
+            model_digest: self.model.digest_hex(),
             engine: self.engine_names(),
             complete: incomplete.is_empty(),
             incomplete,

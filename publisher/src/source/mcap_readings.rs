@@ -11,7 +11,7 @@ use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use common::dataset::{ChannelStats, Modality};
-use common::messages::{GroundTruth, MAX_CHANNELS};
+use common::messages::{GroundTruth, MAX_CHANNELS, MAX_STREAMS};
 use mcap::sans_io::LinearReaderOptions;
 use serde::Deserialize;
 
@@ -20,8 +20,6 @@ use super::{Reading, SampleSource, SourceError};
 /// A record longer than this is refused rather than buffered (a reading is a few hundred
 /// bytes; a chunk is decompressed as a stream).
 const RECORD_LIMIT: usize = 16 << 20;
-/// Streams a recording may have (channels are created per stream).
-const MAX_STREAMS: usize = 64;
 /// Sample rates a recording may have: from a slow IMU to a fast F/T sensor, with room.
 const RATES_HZ: std::ops::RangeInclusive<f64> = 0.1..=1e6;
 /// The schema the recorder gives its reading channels.

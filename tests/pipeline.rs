@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use e2e::{
-    Process, RunFiles, kill, read_report, remove_run_files, repository, scratch, send_signal,
+    Process, RunFiles, free_port, kill, read_report, remove_run_files, repository, scratch, send_signal,
     shared_memory_files, shipped_model, unique_prefix,
 };
 
@@ -267,15 +267,6 @@ fn a_model_imported_from_pytorch_runs_through_the_pipeline_on_the_shipped_models
     assert!(windows.len() > 50, "{} predictions", windows.len());
     assert_eq!(windows, place(&shipped));
     std::fs::remove_dir_all(&dir).unwrap();
-}
-
-/// A loopback TCP port free now, for a Zenoh endpoint of one test.
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// A `bridge` on the far machine: a Zenoh peer in its own process, listening on loopback

@@ -1,8 +1,9 @@
 //! Programs nobody here wrote the transport of: the Python clients (`clients/python`), on
-//! iceoryx2's official Python binding, through the documented contract only. A Python writer
-//! feeds a run started with `--publisher external`, a Python reader reads its live
+//! iceoryx2's and Zenoh's official Python bindings, through the documented contract only. A
+//! Python writer feeds a run started with `--publisher external`, a Python reader reads its live
 //! predictions, and both are compared window for window with the Rust publisher's run of the
-//! same readings.
+//! same readings; Python Zenoh subscribers follow a run's bridge from before it is up and from
+//! half-way through.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,19 +11,21 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use e2e::{
-    Process, RunFiles, clients_python, logged_windows, read_report, repository,
+    Process, RunFiles, clients_python, free_port, logged_windows, read_report, repository,
     run_waiting_for_an_outside_writer, scratch, shared_memory_files, unique_prefix,
 };
 
-/// A Python example with `args`, its stdout into `out` when given.
+/// A Python example with `args`, its stdout into `out` and its stderr beside it (`.err`) when
+/// given.
 fn example(python: &Path, name: &str, args: &[&str], out: Option<&Path>) -> std::process::Child {
-    let stdout = out.map_or_else(Stdio::null, |path| {
-        Stdio::from(std::fs::File::create(path).unwrap())
-    });
+    let file = |path: &Path| Stdio::from(std::fs::File::create(path).unwrap());
+    let stdout = out.map_or_else(Stdio::null, file);
+    let stderr = out.map_or_else(Stdio::inherit, |path| file(&path.with_extension("err")));
     Command::new(python)
         .arg(repository().join("clients/python/examples").join(name))
         .args(args)
         .stdout(stdout)
+        .stderr(stderr)
         .spawn()
         .unwrap()
 }
@@ -199,4 +202,209 @@ fn a_python_writer_and_a_python_reader_give_the_rust_publishers_predictions_wind
         "{:?}",
         shared_memory_files(&prefix)
     );
+}
+
+/// What `subscribe_zenoh.py` printed: the model's description, and every prediction it got
+/// (from the latest it asked for, then as they came) by stream and window, with how many
+/// came from the latest by stream.
+struct Subscribed {
+    model: serde_json::Value,
+    predictions: BTreeMap<(u64, u64), serde_json::Value>,
+    latest: BTreeMap<u64, Vec<u64>>,
+    ended: bool,
+}
+
+fn subscribed(out: &Path) -> Subscribed {
+    let mut model = serde_json::Value::Null;
+    let (mut predictions, mut latest) = (BTreeMap::new(), BTreeMap::<u64, Vec<u64>>::new());
+    let mut ended = false;
+    for line in std::fs::read_to_string(out).unwrap().lines() {
+        let line: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(line["encoding"], "application/json", "{line}");
+        let message = &line["message"];
+        let key = || {
+            (
+                message["stream"].as_u64().unwrap(),
+                message["window"].as_u64().unwrap(),
+            )
+        };
+        match line["kind"].as_str().unwrap() {
+            "model" => model = message.clone(),
+            "latest" => {
+                latest.entry(key().0).or_default().push(key().1);
+                predictions.insert(key(), message.clone());
+            }
+            "prediction" => {
+                // Once from the latest and once as it came, it is the same message.
+                if let Some(before) = predictions.insert(key(), message.clone()) {
+                    assert_eq!(&before, message);
+                }
+            }
+            "health" => ended |= message["last"] == true,
+            _ => {}
+        }
+    }
+    Subscribed {
+        model,
+        predictions,
+        latest,
+        ended,
+    }
+}
+
+/// The recorder's log by stream and window.
+fn recorded(out: &Path) -> BTreeMap<(u64, u64), serde_json::Value> {
+    std::fs::read_to_string(out.join("predictions.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .map(|line| {
+            let p: serde_json::Value = serde_json::from_str(line).unwrap();
+            ((p["stream"].as_u64().unwrap(), p["window"].as_u64().unwrap()), p)
+        })
+        .collect()
+}
+
+/// The recorder's fields of a bridged prediction but its latency, which the bridge measures
+/// on its own receive.
+fn as_logged(p: &serde_json::Value) -> serde_json::Value {
+    let mut logged = serde_json::Map::new();
+    for field in [
+        "publisher_run",
+        "classifier_run",
+        "stream",
+        "window",
+        "first_sample",
+        "last_sample",
+        "class",
+        "true_class",
+        "true_contact",
+        "probabilities",
+        "inference_us",
+    ] {
+        logged.insert(field.into(), p[field].clone());
+    }
+    logged.into()
+}
+
+#[test]
+fn python_zenoh_subscribers_from_before_the_bridge_and_from_half_way_get_every_prediction() {
+    let python = clients_python();
+    let dir = scratch("python_zenoh");
+    let robot = format!("pyzenoh{}", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let subscribe = ["--robot", robot.as_str(), "--connect", endpoint.as_str()];
+    // A Zenoh client before the bridge is up: it waits for it.
+    let early_out = dir.join("early.jsonl");
+    let mut early = example(&python, "subscribe_zenoh.py", &subscribe, Some(&early_out));
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(early.try_wait().unwrap().is_none(), "it gave up on the bridge");
+
+    let config = dir.join("run.toml");
+    std::fs::write(
+        &config,
+        format!("[bridge]\nrobot = \"{robot}\"\nargs = [\"--listen={endpoint}\", \"--no-multicast\"]\n"),
+    )
+    .unwrap();
+    let prefix = unique_prefix("py_zenoh");
+    let _cleanup = RunFiles(prefix.clone());
+    let out = dir.join("run");
+    let mut run = Process::start(
+        "pipeline",
+        &[
+            "run",
+            "--prefix",
+            &prefix,
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--walks-per-terrain",
+            "1",
+            "--walk-seconds",
+            "5",
+            "--speed",
+            "4",
+        ],
+        &prefix,
+    );
+    // A second one half-way: once the recorder has 20 predictions of each of the 4 feet.
+    let started = std::time::Instant::now();
+    while (0..4).any(|stream| recorded(&out).keys().filter(|(s, _)| *s == stream).count() < 20) {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "{}",
+            run.stderr_text()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let late_out = dir.join("late.jsonl");
+    let mut late = example(&python, "subscribe_zenoh.py", &subscribe, Some(&late_out));
+    assert!(
+        run.wait(Duration::from_secs(120)).success(),
+        "{}",
+        run.stderr_text()
+    );
+    wait_for(
+        &mut early,
+        "subscribe_zenoh.py before the bridge",
+        Duration::from_secs(30),
+    );
+    wait_for(&mut late, "subscribe_zenoh.py half-way", Duration::from_secs(30));
+
+    let report = read_report(&out);
+    assert_eq!(report["complete"], true);
+    let logged = recorded(&out);
+    assert!(logged.len() > 150, "{} predictions", logged.len());
+    let modalities: Vec<_> = report["modality_weights"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["modality"].clone())
+        .collect();
+    for (who, out) in [("before the bridge", &early_out), ("half-way", &late_out)] {
+        let heard = subscribed(out);
+        assert!(heard.ended, "{who}: no last health message");
+        // What the probabilities mean, without the model file.
+        let model = &heard.model;
+        assert_eq!(
+            (&model["model"], &model["model_digest"], &model["classes"]),
+            (&report["model"], &report["model_digest"], &report["classes"]),
+            "{who}"
+        );
+        assert_eq!(
+            model["modalities"],
+            serde_json::Value::from(modalities.clone()),
+            "{who}"
+        );
+        // Each is the recorder's prediction.
+        for (key, p) in &heard.predictions {
+            assert_eq!(as_logged(p), as_logged(&logged[key]), "{who}: {key:?}");
+        }
+        // From the first it got to each stream's end, nothing missing.
+        for stream in 0..4 {
+            let windows: Vec<u64> = heard
+                .predictions
+                .keys()
+                .filter(|(s, _)| *s == stream)
+                .map(|(_, w)| *w)
+                .collect();
+            let all: Vec<u64> = logged
+                .keys()
+                .filter(|(s, _)| *s == stream)
+                .map(|(_, w)| *w)
+                .collect();
+            let from = all.iter().position(|w| Some(w) == windows.first()).unwrap();
+            assert_eq!(windows, all[from..], "{who}: stream {stream}");
+        }
+    }
+    // Before the bridge, nothing was missed at all (what came before it connected, the latest
+    // made up for); half-way, the latest 16 of each foot came on joining.
+    assert_eq!(subscribed(&early_out).predictions.len(), logged.len());
+    let late = subscribed(&late_out);
+    for stream in 0..4 {
+        let latest = &late.latest[&stream];
+        assert_eq!(latest.len(), 16, "stream {stream}: {latest:?}");
+        assert!(latest.windows(2).all(|w| w[1] == w[0] + 1), "{latest:?}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -60,6 +60,10 @@ enum Command {
         /// Predictions held for Zenoh; beyond, the next one is dropped and counted.
         #[arg(long, default_value_t = 1024)]
         queue: usize,
+        /// Predictions of each stream kept for a subscriber that joins late and asks
+        /// `terrain/<robot>/predictions/latest`.
+        #[arg(long, default_value_t = 16)]
+        latest: usize,
         /// Seconds between health messages.
         #[arg(long, default_value_t = 1.0)]
         health_every: f64,
@@ -98,6 +102,7 @@ fn run(args: Args) -> Result<(), String> {
             zenoh,
             shared_memory,
             queue,
+            latest,
             health_every,
         } => {
             let settings = ForwardSettings {
@@ -105,6 +110,7 @@ fn run(args: Args) -> Result<(), String> {
                 model: shared_memory.model,
                 zenoh,
                 queue,
+                latest,
                 health_every: positive_seconds("health-every", health_every)?,
             };
             let outcome = forward(&settings);

@@ -14,9 +14,11 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
+use common::messages::MAX_STREAMS;
 use common::model_file::read_metadata_and_id;
 use common::prediction_gaps::PredictionGaps;
 use common::transport::{
@@ -25,11 +27,13 @@ use common::transport::{
 use crossbeam::channel::{Receiver, TrySendError, bounded};
 use iceoryx2::prelude::*;
 use zenoh::Wait;
+use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
+use crate::latest::LatestPredictions;
 use crate::message::{
-    BridgedEnd, BridgedPrediction, BridgedSample, Health, all_samples_key, ends_key, health_key,
-    predictions_key, samples_key,
+    BridgedEnd, BridgedPrediction, BridgedSample, Health, ModelDescription, all_samples_key, ends_key,
+    health_key, latest_key, model_key, predictions_key, samples_key,
 };
 use crate::session::ZenohOptions;
 
@@ -41,6 +45,8 @@ pub struct ForwardSettings {
     pub zenoh: ZenohOptions,
     /// Predictions held for Zenoh before the next one is dropped.
     pub queue: usize,
+    /// Predictions of each stream kept for `terrain/<robot>/predictions/latest`.
+    pub latest: usize,
     pub health_every: Duration,
 }
 
@@ -58,7 +64,7 @@ pub enum ForwardError {
 
 /// What goes from the reader to the sender.
 enum Outgoing {
-    Prediction(Vec<u8>),
+    Prediction { stream: u32, bytes: Vec<u8> },
     End(Vec<u8>),
     Sample { stream: u32, bytes: Vec<u8> },
     Health(Vec<u8>),
@@ -83,20 +89,31 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     let robot = &settings.zenoh.robot;
     let predictions_publisher = session
         .declare_publisher(predictions_key(robot))
+        .encoding(Encoding::APPLICATION_JSON)
         .congestion_control(CongestionControl::Block)
         .wait()
         .map_err(zenoh_error("cannot declare the predictions publisher"))?;
     let ends_publisher = session
         .declare_publisher(ends_key(robot))
+        .encoding(Encoding::APPLICATION_JSON)
         .congestion_control(CongestionControl::Block)
         .wait()
         .map_err(zenoh_error("cannot declare the ends-of-stream publisher"))?;
     // A health message late or lost is replaced by the next one.
     let health_publisher = session
         .declare_publisher(health_key(robot))
+        .encoding(Encoding::APPLICATION_JSON)
         .congestion_control(CongestionControl::Drop)
         .wait()
         .map_err(zenoh_error("cannot declare the health publisher"))?;
+    // What a subscriber asks for: what the probabilities mean, and what it joined too late for.
+    let description = json(&ModelDescription::new(&metadata, model_id));
+    let model_queryable = answer(&session, model_key(robot), move || description.clone())
+        .map_err(zenoh_error("cannot declare the model queryable"))?;
+    let latest = Arc::new(Mutex::new(LatestPredictions::new(settings.latest)));
+    let kept = Arc::clone(&latest);
+    let latest_queryable = answer(&session, latest_key(robot), move || lock(&kept).to_json_array())
+        .map_err(zenoh_error("cannot declare the latest predictions queryable"))?;
 
     let node = transport::process_node("bridge", &settings.prefix)?;
     let services = PredictionServices::open(&node, LIVE_PREDICTION_TOPIC)?;
@@ -105,12 +122,14 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
     let monitor_services = SensorServices::open(&node, SAMPLE_MONITOR_TOPIC)?;
     let monitor = monitor_services.reader()?;
     common::status!(
-        "bridge: {} predictions of {:?} -> {}, {} and {}; the readings of {:?} -> {} ({})",
+        "bridge: {} predictions of {:?} -> {}, {} and {} (answering {} and {}); the readings of {:?} -> {} ({})",
         model_id.name(),
         LIVE_PREDICTION_TOPIC.name,
         predictions_key(robot),
         ends_key(robot),
         health_key(robot),
+        model_key(robot),
+        latest_key(robot),
         SAMPLE_MONITOR_TOPIC.name,
         all_samples_key(robot),
         settings.zenoh.describe()
@@ -125,6 +144,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         predictions: predictions_publisher,
         ends: ends_publisher,
         health: health_publisher,
+        latest: &latest,
     };
     let mut health = Health::default();
     let (queue, taken) = bounded::<Outgoing>(settings.queue.max(1));
@@ -188,8 +208,8 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
                     metadata.modalities.len(),
                     receive_ns,
                 );
-                let bytes = json(&message);
-                if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::Prediction(bytes)) {
+                let (stream, bytes) = (prediction.stream_id, json(&message));
+                if let Err(TrySendError::Full(_)) = queue.try_send(Outgoing::Prediction { stream, bytes }) {
                     health.dropped += 1;
                 }
             }
@@ -236,11 +256,14 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         outcome.map_err(|e| ForwardError::WaitSet(format!("{e:?}")))?;
         Ok(())
     });
+    // Nothing to answer for once the last health message says the bridge stopped.
+    drop((model_queryable, latest_queryable));
     let mut last = snapshot(&health, started, &sent, services.writer_count() > 0);
     last.last = true;
     let bytes = json(&last);
     session
         .put(health_key(robot), bytes)
+        .encoding(Encoding::APPLICATION_JSON)
         .congestion_control(CongestionControl::Block)
         .wait()
         .map_err(zenoh_error("cannot put the last health message"))?;
@@ -270,20 +293,47 @@ fn snapshot(health: &Health, started: Instant, sent: &Sent, classifier_connected
     }
 }
 
+/// A queryable on `key` that answers every query with one JSON reply, `reply()`.
+fn answer(
+    session: &zenoh::Session,
+    key: String,
+    reply: impl Fn() -> Vec<u8> + Send + Sync + 'static,
+) -> zenoh::Result<zenoh::query::Queryable<()>> {
+    let replies_with = key.clone();
+    session
+        .declare_queryable(key)
+        .callback(move |query| {
+            let replied = query
+                .reply(&replies_with, reply())
+                .encoding(Encoding::APPLICATION_JSON)
+                .wait();
+            if let Err(e) = replied {
+                common::status!("bridge: warning: cannot answer a query of {replies_with}: {e}");
+            }
+        })
+        .wait()
+}
+
 struct Publishers<'s> {
     session: &'s zenoh::Session,
     robot: &'s str,
     predictions: zenoh::pubsub::Publisher<'s>,
     ends: zenoh::pubsub::Publisher<'s>,
     health: zenoh::pubsub::Publisher<'s>,
+    /// What was put on `predictions`, for the late.
+    latest: &'s Mutex<LatestPredictions>,
 }
 
 /// The sender thread: until the reader closes the queue.
 fn send(taken: &Receiver<Outgoing>, publishers: &Publishers<'_>, sent: &Sent) {
     for message in taken {
         let (put, count) = match message {
-            Outgoing::Prediction(bytes) => {
-                (publishers.predictions.put(bytes).wait(), Some(&sent.predictions))
+            Outgoing::Prediction { stream, bytes } => {
+                let put = publishers.predictions.put(bytes.clone()).wait();
+                if put.is_ok() {
+                    keep(publishers, stream, bytes);
+                }
+                (put, Some(&sent.predictions))
             }
             Outgoing::End(bytes) => (publishers.ends.put(bytes).wait(), Some(&sent.ends)),
             Outgoing::Health(bytes) => (publishers.health.put(bytes).wait(), None),
@@ -293,6 +343,7 @@ fn send(taken: &Receiver<Outgoing>, publishers: &Publishers<'_>, sent: &Sent) {
                 let put = publishers
                     .session
                     .put(samples_key(publishers.robot, stream), bytes)
+                    .encoding(Encoding::APPLICATION_JSON)
                     .congestion_control(CongestionControl::Block)
                     .wait();
                 (put, Some(&sent.samples))
@@ -307,4 +358,21 @@ fn send(taken: &Receiver<Outgoing>, publishers: &Publishers<'_>, sent: &Sent) {
             Err(e) => common::status!("bridge: warning: a Zenoh put failed: {e}"),
         }
     }
+}
+
+/// Keeps a prediction put on Zenoh for the late subscribers.
+fn keep(publishers: &Publishers<'_>, stream: u32, bytes: Vec<u8>) {
+    if !lock(publishers.latest).keep(stream, bytes) {
+        common::status!(
+            "bridge: warning: a prediction of stream {stream}, beyond the contract's {MAX_STREAMS} streams, was forwarded but is not kept for {}",
+            latest_key(publishers.robot)
+        );
+    }
+}
+
+/// The kept predictions. The lock is held only to push or to copy, which cannot panic short
+/// of an allocation failure, and the kept messages are whole either way: a poisoned lock is
+/// taken as it is.
+fn lock(latest: &Mutex<LatestPredictions>) -> std::sync::MutexGuard<'_, LatestPredictions> {
+    latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }

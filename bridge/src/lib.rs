@@ -1,9 +1,10 @@
 //! The robot's predictions on other machines, over Zenoh (the layer under ROS 2's rmw_zenoh,
 //! dora and copper's bridges):
 //!
-//! - [`forward`]: on the robot, a reader of the `terrain/predictions` service like any other,
-//!   which puts each prediction on `terrain/<robot>/predictions` and the bridge's own counts on
-//!   `terrain/<robot>/health`. It never holds up the classifier: a queue between the shared
+//! - [`forward`]: on the robot, a reader of the lossy `terrain/predictions/live` service, which
+//!   puts each prediction on `terrain/<robot>/predictions` and the bridge's own counts on
+//!   `terrain/<robot>/health`, and answers queries for the model's classes and modalities and
+//!   for the latest predictions. It never holds up the classifier: a queue between the shared
 //!   memory and the network drops, and counts, what Zenoh cannot take;
 //! - [`receive`]: on another machine, a Zenoh subscriber that records those predictions as the
 //!   recorder logs them, with the hop's latency;
@@ -11,6 +12,7 @@
 //!   into that machine's own `terrain/predictions` service, for its `recorder`;
 //! - [`feed`]: what those two hear of one robot, in the order its bridge sent it;
 //! - [`message`]: the key expressions and the JSON messages, readable by any Zenoh subscriber;
+//! - [`latest`]: the latest predictions of each stream, for a subscriber that joins late;
 //! - [`session`]: the Zenoh options both share and the session they open.
 //!
 //! The bridge is its own binary, started by `pipeline run` when the run's configuration has a
@@ -23,6 +25,7 @@
 pub mod cli;
 pub mod feed;
 pub mod forward;
+pub mod latest;
 pub mod message;
 pub mod receive;
 pub mod republish;

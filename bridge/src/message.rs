@@ -6,6 +6,7 @@ use common::messages::{
     EndOfStream, GroundTruth, MAX_CLASSES, MAX_MODALITIES, ModelId, Prediction, PredictionsEnd, RunId,
     SensorSample,
 };
+use common::model::ModelMetadata;
 use recorder::log::LoggedPrediction;
 use serde::{Deserialize, Serialize};
 
@@ -34,6 +35,19 @@ pub fn all_samples_key(robot: &str) -> String {
 /// `terrain/<robot>/health`: one [`Health`] per second, and a last one when the bridge stops.
 pub fn health_key(robot: &str) -> String {
     format!("terrain/{robot}/health")
+}
+
+/// `terrain/<robot>/model`: a queryable that answers with one [`ModelDescription`], so that a
+/// subscriber knows what a prediction's probabilities and modality weights are without the
+/// model file.
+pub fn model_key(robot: &str) -> String {
+    format!("terrain/{robot}/model")
+}
+
+/// `terrain/<robot>/predictions/latest`: a queryable that answers with one JSON array of the
+/// latest [`BridgedPrediction`]s of each stream, oldest first, for a subscriber that joins late.
+pub fn latest_key(robot: &str) -> String {
+    format!("terrain/{robot}/predictions/latest")
 }
 
 /// Refuses a robot name that is not one chunk of a key expression.
@@ -79,7 +93,7 @@ impl BridgedPrediction {
         Self {
             logged: LoggedPrediction::new(p, classes, receive_ns),
             model: p.model.name().to_owned(),
-            model_digest: format!("{:016x}", p.model.digest),
+            model_digest: p.model.digest_hex(),
             engine: Engine::from_code(p.engine),
             last_sample_publish_ns: p.last_sample_publish_ns,
             last_sample_receive_ns: p.last_sample_receive_ns,
@@ -94,7 +108,7 @@ impl BridgedPrediction {
     /// The prediction as the classifier sent it, with `model`'s class indices; every error
     /// names the field and what was expected.
     pub fn to_prediction(&self, model: ModelId, classes: &[String]) -> Result<Prediction, String> {
-        let digest = format!("{:016x}", model.digest);
+        let digest = model.digest_hex();
         if self.model != model.name() || self.model_digest != digest {
             return Err(format!(
                 "a prediction of model {} ({}), but this machine's --model is {} ({digest}): give it the robot's model file",
@@ -157,6 +171,43 @@ impl BridgedPrediction {
             engine: self.engine.map_or(0, Engine::code),
             reserved: 0,
         })
+    }
+}
+
+/// What the predictions of one model mean: the names of the classes (a prediction's
+/// `probabilities` in this order) and of the modalities (its `modality_weights`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelDescription {
+    /// As in every prediction: the model's name and its file's digest in hex.
+    pub model: String,
+    pub model_digest: String,
+    /// Architecture and size, for example `haptr2` and `light`.
+    pub architecture: String,
+    pub variant: String,
+    pub classes: Vec<String>,
+    pub modalities: Vec<String>,
+    /// The input's channels in the model's order, and the window it classifies.
+    pub channels: Vec<String>,
+    pub window_length: usize,
+    pub sample_rate_hz: f64,
+    /// The data set it was trained on.
+    pub dataset: String,
+}
+
+impl ModelDescription {
+    pub fn new(metadata: &ModelMetadata, model: ModelId) -> Self {
+        Self {
+            model: model.name().to_owned(),
+            model_digest: model.digest_hex(),
+            architecture: metadata.model.clone(),
+            variant: metadata.variant.clone(),
+            classes: metadata.class_names.clone(),
+            modalities: metadata.modalities.iter().map(|m| m.name.clone()).collect(),
+            channels: metadata.channel_names.clone(),
+            window_length: metadata.window_length,
+            sample_rate_hz: metadata.sample_rate_hz,
+            dataset: metadata.dataset.clone(),
+        }
     }
 }
 
@@ -285,6 +336,8 @@ mod tests {
         assert_eq!(health_key("anymal-1"), "terrain/anymal-1/health");
         assert_eq!(samples_key("anymal-1", 3), "terrain/anymal-1/samples/3");
         assert_eq!(ends_key("anymal-1"), "terrain/anymal-1/predictions/end");
+        assert_eq!(model_key("anymal-1"), "terrain/anymal-1/model");
+        assert_eq!(latest_key("anymal-1"), "terrain/anymal-1/predictions/latest");
         assert!(check_robot("anymal_1").is_ok());
         for bad in ["", "a/b", "a*", "$x", "a b", "a?"] {
             assert!(

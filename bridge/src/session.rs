@@ -67,9 +67,15 @@ impl ZenohOptions {
     /// yet is connected to when it comes).
     pub fn open(&self) -> Result<Session, String> {
         let config = self.config()?;
-        zenoh::open(config)
-            .wait()
-            .map_err(|e| format!("cannot open a Zenoh session ({}): {e}", self.describe()))
+        zenoh::open(config).wait().map_err(|e| {
+            // Zenoh's default for a client: one attempt, then fail (a peer retries by itself).
+            let hint = if self.mode == "client" {
+                "; a client tries --connect for connect/timeout_ms only (Zenoh's default: one attempt); `connect: { timeout_ms: -1 }` in a --zenoh-config file waits for it (docs/bridge.md)"
+            } else {
+                ""
+            };
+            format!("cannot open a Zenoh session ({}): {e}{hint}", self.describe())
+        })
     }
 
     /// One line for the start-up message.
@@ -118,5 +124,22 @@ mod tests {
         assert!(with(|o| o.connect = vec!["nowhere".into()]).contains("--connect [\"nowhere\"]"));
         let m = with(|o| o.zenoh_config = Some("/nonexistent/zenoh.json5".into()));
         assert!(m.contains("--zenoh-config /nonexistent/zenoh.json5"), "{m}");
+    }
+
+    #[test]
+    fn a_client_with_nothing_at_its_endpoint_is_told_how_to_wait_for_it() {
+        // Port 9 (discard) has no listener on a test machine.
+        let client = ZenohOptions {
+            mode: "client".into(),
+            connect: vec!["tcp/127.0.0.1:9".into()],
+            no_multicast: true,
+            ..options()
+        };
+        let e = client.open().err().unwrap_or_default();
+        assert!(
+            e.contains("client mode, connecting to tcp/127.0.0.1:9")
+                && e.contains("`connect: { timeout_ms: -1 }`"),
+            "{e}"
+        );
     }
 }

@@ -271,8 +271,9 @@ fn a_model_imported_from_pytorch_runs_through_the_pipeline_on_the_shipped_models
 
 /// A `bridge` on the far machine: a Zenoh peer in its own process, listening on loopback
 /// only (no multicast scouting, so it meets no other test's peers), on the far machine's own
-/// iceoryx2 `prefix`. Returns it once it printed `ready`, and the run's TOML file whose
-/// `[bridge]` connects to it (and forwards one tick's readings in `samples_every`).
+/// iceoryx2 `prefix`. Returns it once it printed `ready`, the run's TOML file whose
+/// `[bridge]` connects to it (and forwards one tick's readings in `samples_every`), and the
+/// endpoint it listens on.
 fn far_bridge(
     dir: &std::path::Path,
     robot: &str,
@@ -280,9 +281,9 @@ fn far_bridge(
     prefix: &str,
     ready: &str,
     samples_every: Option<u64>,
-) -> (Process, std::path::PathBuf) {
+) -> (Process, std::path::PathBuf, String) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let listen = ["--robot", robot, "--listen", &endpoint, "--no-multicast"];
+    let listen = ["--robot", robot, "--listen", &endpoint];
     let mut far = Process::start("bridge", &[command, &listen[..]].concat(), prefix);
     far.wait_for_line(ready, Duration::from_secs(30));
     let config = dir.join("run.toml");
@@ -291,12 +292,10 @@ fn far_bridge(
         .unwrap_or_default();
     std::fs::write(
         &config,
-        format!(
-            "[bridge]\nrobot = \"{robot}\"\nargs = [\"--connect={endpoint}\", \"--no-multicast\"]\n{samples}"
-        ),
+        format!("[bridge]\nrobot = \"{robot}\"\nargs = [\"--connect={endpoint}\"]\n{samples}"),
     )
     .unwrap();
-    (far, config)
+    (far, config, endpoint)
 }
 
 /// `bridge receive` as the far machine, with no shared memory, recording into `dir/far`.
@@ -307,7 +306,7 @@ fn far_receiver(
     samples_every: Option<u64>,
 ) -> (Process, std::path::PathBuf) {
     let far = dir.join("far");
-    far_bridge(
+    let (receiver, config, _) = far_bridge(
         dir,
         robot,
         &[
@@ -320,7 +319,8 @@ fn far_receiver(
         "unused",
         "bridge: recording",
         samples_every,
-    )
+    );
+    (receiver, config)
 }
 
 /// A run's readings as its recorder recorded them in `run.mcap`: values by stream and
@@ -1059,10 +1059,15 @@ fn ten_random_kills_are_each_named_and_leave_nothing_behind() {
     }
 }
 
-#[test]
-fn a_recorder_on_another_machine_takes_the_robots_predictions_back_through_its_own_shared_memory() {
-    let dir = scratch("zenoh-back");
-    let robot = format!("e2eback{}", std::process::id());
+/// The robot's run of `tour` republished on a far machine with its own recorder and its own
+/// shared memory, while `beside` (given the far endpoint) runs: the local and far output
+/// folders, and `bridge republish`'s stderr, once all have ended.
+fn republished_to_a_far_recorder(
+    dir: &std::path::Path,
+    robot: &str,
+    tour: &[&str],
+    beside: impl FnOnce(&str) -> Option<std::process::Child>,
+) -> (std::path::PathBuf, std::path::PathBuf, String) {
     let (prefix, far_prefix) = (unique_prefix("zenohrobot"), unique_prefix("zenohfar"));
     let (_cleanup, _far_cleanup) = (RunFiles(prefix.clone()), RunFiles(far_prefix.clone()));
     let shipped = shipped_model();
@@ -1075,42 +1080,45 @@ fn a_recorder_on_another_machine_takes_the_robots_predictions_back_through_its_o
         &far_prefix,
     );
     recorder.wait_for_line("waiting for a classifier", Duration::from_secs(30));
-    let (mut republisher, config) = far_bridge(
-        &dir,
-        &robot,
+    let (mut republisher, config, endpoint) = far_bridge(
+        dir,
+        robot,
         &["republish", "--model", model, "--silence-timeout", "30"],
         &far_prefix,
         "-> \"terrain/predictions\" of this machine",
         None,
     );
     let local = dir.join("local");
-    let tour = ["--max", "--walks-per-terrain", "1", "--walk-seconds", "2.5"];
     let args = [
         "--config",
         config.to_str().unwrap(),
         "--out",
         local.to_str().unwrap(),
     ];
-    run_to_completion(&prefix, &[&tour[..], &args[..]].concat());
+    let mut run = Process::start(
+        "pipeline",
+        &[&["run", "--prefix", prefix.as_str()][..], tour, &args[..]].concat(),
+        &prefix,
+    );
+    let beside = beside(&endpoint);
+    let status = run.wait(Duration::from_secs(300));
+    assert!(status.success(), "{}", run.stderr_text());
+    if let Some(mut beside) = beside {
+        let status = beside.wait().unwrap();
+        assert!(status.success(), "beside the run: {status}");
+    }
     let status = republisher.wait(Duration::from_secs(30));
     let stderr = republisher.stderr_text();
     assert!(status.success(), "{stderr}");
     // The far recorder ends by itself: the robot's ends of stream came through too.
     let status = recorder.wait(Duration::from_secs(30));
     assert!(status.success(), "{}", recorder.stderr_text());
+    (local, far, stderr)
+}
 
-    let (here, there) = (predictions_of(&local), predictions_of(&far));
-    assert!(here.len() > 50, "{} predictions", here.len());
-    assert_eq!(there, here);
-    assert!(
-        stderr.contains(&format!(
-            "{n} predictions received of {n} forwarded (0 dropped on the robot); {n} predictions and 4 ends of stream republished",
-            n = here.len()
-        )),
-        "{stderr}"
-    );
-    // The far report is the robot's: complete, every window accounted for, the same scores.
-    let (local_report, far_report) = (read_report(&local), read_report(&far));
+/// The far report is the robot's: complete, every window accounted for, the same scores.
+fn assert_far_report_is_the_robots(local: &std::path::Path, far: &std::path::Path) {
+    let (local_report, far_report) = (read_report(local), read_report(far));
     for field in [
         "complete",
         "lost",
@@ -1130,5 +1138,83 @@ fn a_recorder_on_another_machine_takes_the_robots_predictions_back_through_its_o
         (far_report["complete"].as_bool(), far_report["lost"].as_u64()),
         (Some(true), Some(0))
     );
+}
+
+#[test]
+fn a_recorder_on_another_machine_takes_the_robots_predictions_back_through_its_own_shared_memory() {
+    let dir = scratch("zenoh-back");
+    let robot = format!("e2eback{}", std::process::id());
+    let tour = ["--max", "--walks-per-terrain", "1", "--walk-seconds", "2.5"];
+    let (local, far, stderr) = republished_to_a_far_recorder(&dir, &robot, &tour, |_| None);
+    let (here, there) = (predictions_of(&local), predictions_of(&far));
+    assert!(here.len() > 50, "{} predictions", here.len());
+    assert_eq!(there, here);
+    assert!(
+        stderr.contains(&format!(
+            "{n} predictions received of {n} forwarded (0 dropped on the robot); {n} predictions and 4 ends of stream republished",
+            n = here.len()
+        )),
+        "{stderr}"
+    );
+    assert_far_report_is_the_robots(&local, &far);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_rogue_peers_forged_replayed_malformed_and_oversized_messages_never_reach_the_far_report() {
+    let python = e2e::clients_python();
+    let dir = scratch("zenoh-rogue");
+    let robot = format!("e2erogue{}", std::process::id());
+    // 20 s of stream at 4x: the rogue has the time to watch and to put.
+    let tour = [
+        "--walks-per-terrain",
+        "1",
+        "--walk-seconds",
+        "2.5",
+        "--speed",
+        "4",
+    ];
+    let rogue_out = dir.join("rogue.jsonl");
+    let (local, far, stderr) = republished_to_a_far_recorder(&dir, &robot, &tour, |endpoint| {
+        let script = repository().join("tests/python/rogue_peer.py");
+        let stdout = std::fs::File::create(&rogue_out).unwrap();
+        Some(
+            std::process::Command::new(&python)
+                .arg(script)
+                .args([robot.as_str(), endpoint])
+                .stdout(stdout)
+                .spawn()
+                .unwrap(),
+        )
+    });
+    let (here, there) = (predictions_of(&local), predictions_of(&far));
+    assert!(here.len() > 50, "{} predictions", here.len());
+    assert_eq!(there, here);
+    assert_far_report_is_the_robots(&local, &far);
+    // Every message it put was refused for the reason it was forged for, and counted.
+    let mut expected = std::collections::BTreeMap::<String, u64>::new();
+    for line in std::fs::read_to_string(&rogue_out).unwrap().lines() {
+        let put: serde_json::Value = serde_json::from_str(line).unwrap();
+        *expected
+            .entry(put["expect"].as_str().unwrap().to_owned())
+            .or_default() += 1;
+    }
+    assert_eq!(expected.values().sum::<u64>(), 12, "{expected:?}");
+    // In the order the bridge lists them (docs/bridge.md, what the far side admits).
+    let order = [
+        "oversized",
+        "malformed",
+        "out_of_range",
+        "not_finite",
+        "replayed",
+        "other_model",
+        "unknown_class",
+    ];
+    let reasons: Vec<String> = order
+        .iter()
+        .filter_map(|r| expected.get(*r).map(|n| format!("{n} {r}")))
+        .collect();
+    let refused = format!("; 12 refused ({}); ", reasons.join(", "));
+    assert!(stderr.contains(&refused), "{refused} in {stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -302,7 +302,7 @@ fn python_zenoh_subscribers_from_before_the_bridge_and_from_half_way_get_every_p
     let config = dir.join("run.toml");
     std::fs::write(
         &config,
-        format!("[bridge]\nrobot = \"{robot}\"\nargs = [\"--listen={endpoint}\", \"--no-multicast\"]\n"),
+        format!("[bridge]\nrobot = \"{robot}\"\nargs = [\"--listen={endpoint}\"]\n"),
     )
     .unwrap();
     let prefix = unique_prefix("py_zenoh");

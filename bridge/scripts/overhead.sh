@@ -37,10 +37,10 @@ for r in $(seq 1 "$ROUNDS"); do
       port=$((PORT + r))
       {
         printf '[bridge]\nrobot = "overhead%s"\n' "$r"
-        printf 'args = ["--connect=tcp/127.0.0.1:%s", "--no-multicast"]\n' "$port"
+        printf 'args = ["--connect=tcp/127.0.0.1:%s"]\n' "$port"
         [ "$SAMPLES_EVERY" -gt 0 ] && printf 'samples_every = %s\n' "$SAMPLES_EVERY"
       } > "$d/run.toml"
-      "$BIN/bridge" receive --robot "overhead$r" --listen "tcp/127.0.0.1:$port" --no-multicast \
+      "$BIN/bridge" receive --robot "overhead$r" --listen "tcp/127.0.0.1:$port" \
         --silence-timeout 30 --out "$d/far" > "$d/far.log" 2>&1 &
       far=$!
       for _ in $(seq 1 150); do grep -q "bridge: recording" "$d/far.log" && break; sleep 0.2; done

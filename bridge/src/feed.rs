@@ -2,6 +2,9 @@
 //! readings its bridge forwards, and its bridge's health, taken in the order the bridge sent them, until the bridge's last message
 //! (the feed ended) or the robot's silence (it, or the network, went away).
 //!
+//! Every message passes the [`Admission`] checks first: one that fails is counted by reason,
+//! the first of each reason named, and skipped.
+//!
 //! Zenoh delivers the messages of one session in the order they were put, but each key has its
 //! own subscriber, so a stream's end can be seen before the prediction put just ahead of it
 //! has been taken from its own subscriber. So the ends are taken first, then the predictions:
@@ -17,6 +20,7 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 
+use crate::admission::{self, Admission, Refusal, Refused};
 use crate::message::{
     BridgedEnd, BridgedPrediction, BridgedSample, Health, all_samples_key, ends_key, health_key,
     predictions_key,
@@ -65,8 +69,8 @@ pub enum FeedOver {
 pub struct FeedCounts {
     pub received: u64,
     pub ends_received: u64,
-    /// Messages that were not what the bridge writes (counted, not handed on).
-    pub malformed: u64,
+    /// Messages refused, by reason (counted, not handed on).
+    pub refused: Refused,
     /// The robot bridge's last health message, if one came.
     pub last_health: Option<Health>,
     /// Whether the bridge's last message came (it stopped cleanly).
@@ -102,6 +106,9 @@ impl FeedCounts {
                 forwarded(h.samples_forwarded, h.samples_dropped + h.samples_overwritten)
             );
         }
+        if let Some(refused) = self.refused.line() {
+            line += &format!("; {refused}");
+        }
         line
     }
 }
@@ -116,6 +123,7 @@ pub struct RobotFeed {
     heard: Instant,
     ended_at: Option<Instant>,
     counts: FeedCounts,
+    admission: Admission,
 }
 
 impl RobotFeed {
@@ -137,6 +145,7 @@ impl RobotFeed {
             heard: Instant::now(),
             ended_at: None,
             counts: FeedCounts::default(),
+            admission: Admission::default(),
         })
     }
 
@@ -144,17 +153,22 @@ impl RobotFeed {
         &self.counts
     }
 
-    /// Waits a moment for the robot and hands `handle` what came, each prediction before the
-    /// end of its stream; returns why the feed is over once it is. An error of `handle` stops
-    /// the poll at once.
-    pub fn poll<E>(&mut self, mut handle: impl FnMut(Heard) -> Result<(), E>) -> Result<Option<FeedOver>, E> {
+    /// Waits a moment for the robot and hands `handle` what came and was admitted, each
+    /// prediction before the end of its stream; returns why the feed is over once it is.
+    /// `handle` may refuse a message too (`Ok(Some(refusal))`), which is counted as the feed's
+    /// own refusals are; an error of `handle` stops the poll at once.
+    pub fn poll<E>(
+        &mut self,
+        mut handle: impl FnMut(Heard) -> Result<Option<Refusal>, E>,
+    ) -> Result<Option<FeedOver>, E> {
         if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
             return Ok(Some(FeedOver::Stopped));
         }
         let end_samples: Vec<Sample> = std::iter::from_fn(|| self.ends.try_recv().ok().flatten()).collect();
-        let ends: Vec<BridgedEnd> = end_samples
+        let ends: Vec<(BridgedEnd, &Sample)> = end_samples
             .iter()
-            .filter_map(|sample| self.parse(sample, "an end of stream"))
+            // Checked below, after the predictions put before them have been taken.
+            .filter_map(|sample| Some((self.parse(sample, |_, _| Ok(()))?, sample)))
             .collect();
         // Waiting on the predictions only when no end is waiting to be handed on.
         let first = if ends.is_empty() {
@@ -168,27 +182,43 @@ impl RobotFeed {
             .collect();
         for sample in predictions {
             let receive_ns = monotonic_ns();
-            if let Some(prediction) = self.parse(&sample, "a prediction") {
-                self.counts.received += 1;
-                handle(Heard::Prediction {
-                    prediction,
+            if let Some(prediction) = self.parse(&sample, Admission::check_prediction) {
+                let heard = Heard::Prediction {
+                    prediction: prediction.clone(),
                     receive_ns,
-                })?;
+                };
+                match handle(heard)? {
+                    None => {
+                        self.admission.took_prediction(&prediction);
+                        self.counts.received += 1;
+                    }
+                    Some(refusal) => self.refuse(&sample, refusal),
+                }
             }
         }
-        for end in ends {
-            self.counts.ends_received += 1;
-            handle(Heard::End(end))?;
+        for (end, sample) in ends {
+            let checked = self.admission.check_end(&end);
+            match checked.map_or_else(|refusal| Ok(Some(refusal)), |()| handle(Heard::End(end)))? {
+                None => {
+                    self.admission.took_end(&end);
+                    self.counts.ends_received += 1;
+                }
+                Some(refusal) => self.refuse(sample, refusal),
+            }
         }
         let readings: Vec<Sample> = std::iter::from_fn(|| self.samples.try_recv().ok().flatten()).collect();
         for sample in readings {
-            if let Some(reading) = self.parse(&sample, "a sensor reading") {
-                self.counts.samples_received += 1;
-                handle(Heard::Sample(reading))?;
+            if let Some(reading) = self.parse(&sample, Admission::check_reading) {
+                self.admission.took_reading(&reading);
+                match handle(Heard::Sample(reading))? {
+                    None => self.counts.samples_received += 1,
+                    Some(refusal) => self.refuse(&sample, refusal),
+                }
             }
         }
         while let Ok(Some(sample)) = self.health.try_recv() {
-            if let Some(h) = self.parse::<Health>(&sample, "a health message") {
+            if let Some(h) = self.parse(&sample, Admission::check_health) {
+                self.admission.took_health(&h);
                 self.counts.last_health = Some(h);
                 if h.last {
                     self.ended_at.get_or_insert_with(Instant::now);
@@ -198,21 +228,30 @@ impl RobotFeed {
         Ok(self.over())
     }
 
-    /// Parses one message; one that does not parse is counted, and the first one named.
-    fn parse<T: serde::de::DeserializeOwned>(&mut self, sample: &Sample, what: &str) -> Option<T> {
+    /// Parses one message and checks it; one refused is counted, and skipped.
+    fn parse<T: serde::de::DeserializeOwned>(
+        &mut self,
+        sample: &Sample,
+        check: fn(&Admission, &T) -> Result<(), Refusal>,
+    ) -> Option<T> {
         self.heard = Instant::now();
-        match serde_json::from_slice::<T>(&sample.payload().to_bytes()) {
-            Ok(message) => Some(message),
-            Err(e) => {
-                if self.counts.malformed == 0 {
-                    common::status!(
-                        "bridge: warning: a message on {} is not {what}: {e}",
-                        sample.key_expr()
-                    );
-                }
-                self.counts.malformed += 1;
-                None
-            }
+        let checked = admission::parse::<T>(&sample.payload().to_bytes())
+            .and_then(|message| check(&self.admission, &message).map(|()| message));
+        checked.map_err(|refusal| self.refuse(sample, refusal)).ok()
+    }
+
+    /// Counts a refused message; the first of each reason is named.
+    fn refuse(&mut self, sample: &Sample, refusal: Refusal) {
+        let refused = &mut self.counts.refused;
+        let first = refused.of(refusal.reason) == 0;
+        refused.count(refusal.reason);
+        if first {
+            common::status!(
+                "bridge: warning: refused a message on {} ({}): {}; the next ones refused for this reason are counted only",
+                sample.key_expr(),
+                refusal.reason.name(),
+                refusal.detail
+            );
         }
     }
 

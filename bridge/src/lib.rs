@@ -11,6 +11,7 @@
 //! - [`republish`]: the way back, on another machine: the predictions and their ends of stream
 //!   into that machine's own `terrain/predictions` service, for its `recorder`;
 //! - [`feed`]: what those two hear of one robot, in the order its bridge sent it;
+//! - [`admission`]: the checks every message passes before the far side takes it;
 //! - [`message`]: the key expressions and the JSON messages, readable by any Zenoh subscriber;
 //! - [`latest`]: the latest predictions of each stream, for a subscriber that joins late;
 //! - [`session`]: the Zenoh options both share and the session they open.
@@ -22,6 +23,7 @@
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
+pub mod admission;
 pub mod cli;
 pub mod feed;
 pub mod forward;

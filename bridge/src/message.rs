@@ -8,6 +8,8 @@ use common::messages::{
 };
 use common::model::ModelMetadata;
 use recorder::log::LoggedPrediction;
+
+use crate::admission::{Reason, Refusal};
 use serde::{Deserialize, Serialize};
 
 /// `terrain/<robot>/predictions`: one [`BridgedPrediction`] per message.
@@ -105,16 +107,19 @@ impl BridgedPrediction {
         }
     }
 
-    /// The prediction as the classifier sent it, with `model`'s class indices; every error
-    /// names the field and what was expected.
-    pub fn to_prediction(&self, model: ModelId, classes: &[String]) -> Result<Prediction, String> {
+    /// The prediction as the classifier sent it, with `model`'s class indices; a prediction of
+    /// another model, or naming a class `classes` has not, is refused.
+    pub fn to_prediction(&self, model: ModelId, classes: &[String]) -> Result<Prediction, Refusal> {
         let digest = model.digest_hex();
         if self.model != model.name() || self.model_digest != digest {
-            return Err(format!(
-                "a prediction of model {} ({}), but this machine's --model is {} ({digest}): give it the robot's model file",
-                self.model,
-                self.model_digest,
-                model.name()
+            return Err(Refusal::new(
+                Reason::OtherModel,
+                format!(
+                    "a prediction of model {} ({}), but this machine's --model is {} ({digest}): give it the robot's model file",
+                    self.model,
+                    self.model_digest,
+                    model.name()
+                ),
             ));
         }
         let index = |field: &str, name: &str| {
@@ -122,7 +127,12 @@ impl BridgedPrediction {
                 .iter()
                 .position(|c| c == name)
                 .and_then(|i| u16::try_from(i).ok())
-                .ok_or_else(|| format!("{field} {name:?} is not one of the model's classes {classes:?}"))
+                .ok_or_else(|| {
+                    Refusal::new(
+                        Reason::UnknownClass,
+                        format!("{field} {name:?} is not one of the model's classes {classes:?}"),
+                    )
+                })
         };
         let l = &self.logged;
         let terrain = match &l.true_class {
@@ -133,21 +143,20 @@ impl BridgedPrediction {
             Some(contact) => GroundTruth::stance(terrain, contact),
             None => GroundTruth::swing(terrain),
         };
+        // The admission bounded both; the model has its own class count.
+        let (p_count, w_count) = (l.probabilities.len(), self.modality_weights.len());
+        if p_count != classes.len() || p_count > MAX_CLASSES || w_count > MAX_MODALITIES {
+            return Err(Refusal::new(
+                Reason::OutOfRange,
+                format!(
+                    "{p_count} probabilities and {w_count} modality_weights: one per class of the model ({}) and at most {MAX_MODALITIES} expected",
+                    classes.len()
+                ),
+            ));
+        }
         let mut probabilities = [0.0; MAX_CLASSES];
-        if l.probabilities.len() > MAX_CLASSES {
-            return Err(format!(
-                "probabilities: {} values, at most {MAX_CLASSES} expected",
-                l.probabilities.len()
-            ));
-        }
-        probabilities[..l.probabilities.len()].copy_from_slice(&l.probabilities);
         let mut modality_weights = [0.0; MAX_MODALITIES];
-        if self.modality_weights.len() > MAX_MODALITIES {
-            return Err(format!(
-                "modality_weights: {} values, at most {MAX_MODALITIES} expected",
-                self.modality_weights.len()
-            ));
-        }
+        probabilities[..l.probabilities.len()].copy_from_slice(&l.probabilities);
         modality_weights[..self.modality_weights.len()].copy_from_slice(&self.modality_weights);
         Ok(Prediction {
             window_sequence: l.window,
@@ -410,21 +419,28 @@ mod tests {
     }
 
     #[test]
-    fn another_model_or_an_unknown_class_is_refused_by_name() {
+    fn another_model_or_an_unknown_class_is_refused_by_reason() {
         let p = prediction();
         let bridged = BridgedPrediction::new(&p, &classes(), 2, 0);
         let other = ModelId::new("haptr2-light", 1);
         let e = bridged.to_prediction(other, &classes()).unwrap_err();
+        assert_eq!(e.reason, Reason::OtherModel);
         assert!(
-            e.contains("haptr2-light (fedcba9876543210)") && e.contains("(0000000000000001)"),
-            "{e}"
+            e.detail.contains("haptr2-light (fedcba9876543210)") && e.detail.contains("(0000000000000001)"),
+            "{e:?}"
         );
         let e = bridged.to_prediction(p.model, &classes()[..2]).unwrap_err();
-        assert!(e.contains("true_class \"grass\" is not one of"), "{e}");
-        let mut too_many = bridged;
+        assert_eq!(e.reason, Reason::UnknownClass);
+        assert!(e.detail.contains("true_class \"grass\" is not one of"), "{e:?}");
+        let mut too_many = bridged.clone();
         too_many.modality_weights = vec![0.1; MAX_MODALITIES + 1];
         let e = too_many.to_prediction(p.model, &classes()).unwrap_err();
-        assert!(e.contains("modality_weights: 9 values"), "{e}");
+        assert_eq!(e.reason, Reason::OutOfRange);
+        assert!(e.detail.contains("9 modality_weights"), "{e:?}");
+        let mut short = bridged;
+        short.logged.probabilities.pop();
+        let e = short.to_prediction(p.model, &classes()).unwrap_err();
+        assert!(e.detail.contains("2 probabilities"), "{e:?}");
     }
 
     #[test]

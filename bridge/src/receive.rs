@@ -12,6 +12,7 @@ use recorder::log::JsonLinesLog;
 use serde::Serialize;
 use zenoh::Wait;
 
+use crate::admission::{Reason, Refusal};
 use crate::feed::{FeedCounts, FeedOver, Heard, RobotFeed, RobotSilent};
 use crate::message::predictions_key;
 use crate::session::ZenohOptions;
@@ -79,8 +80,13 @@ impl ReceiveSummary {
                 "ends of stream received".to_owned(),
                 feed.ends_received.to_string(),
             ],
-            vec!["malformed".to_owned(), feed.malformed.to_string()],
         ];
+        rows.extend(Reason::ALL.iter().map(|&reason| {
+            vec![
+                format!("refused: {}", reason.name()),
+                feed.refused.of(reason).to_string(),
+            ]
+        }));
         // Only when the robot's publisher handed readings to the bridge (`samples_every`).
         if feed.samples_received > 0 || health.samples_received > 0 {
             rows.extend([
@@ -158,7 +164,7 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
     )]
     let mut hop = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
     let over = loop {
-        let polled = feed.poll(|heard| -> Result<(), ReceiveError> {
+        let polled = feed.poll(|heard| -> Result<Option<Refusal>, ReceiveError> {
             match heard {
                 Heard::Prediction {
                     prediction,
@@ -171,7 +177,7 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
                 // The ends concern a recorder's accounting: `republish` hands them on.
                 Heard::End(_) => {}
             }
-            Ok(())
+            Ok(None)
         })?;
         if let Some(over) = polled {
             break over;

@@ -14,6 +14,7 @@ use common::model_file::read_metadata_and_id;
 use common::transport::{self, PREDICTION_TOPIC, PredictionTopics, WaitForReadersError};
 use zenoh::Wait;
 
+use crate::admission::Refusal;
 use crate::feed::{FeedCounts, FeedOver, Heard, RobotFeed, RobotSilent};
 use crate::message::predictions_key;
 use crate::session::ZenohOptions;
@@ -43,12 +44,6 @@ pub enum RepublishError {
     Readers(#[from] WaitForReadersError),
     #[error("{0}")]
     Zenoh(String),
-    #[error("{key}: {reason}; {summary}")]
-    Refused {
-        key: String,
-        reason: String,
-        summary: String,
-    },
     #[error(transparent)]
     Silent(#[from] RobotSilent),
 }
@@ -104,16 +99,14 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
 
     let (mut republished, mut ends_republished) = (0, 0);
     let over = loop {
-        let polled = feed.poll(|heard| -> Result<(), RepublishError> {
+        let polled = feed.poll(|heard| -> Result<Option<Refusal>, RepublishError> {
             match heard {
                 Heard::Prediction { prediction, .. } => {
-                    let prediction = prediction
-                        .to_prediction(model_id, &metadata.class_names)
-                        .map_err(|reason| RepublishError::Refused {
-                            key: predictions_key(robot),
-                            reason,
-                            summary: String::new(),
-                        })?;
+                    // Of another model, or naming a class it has not: counted by the feed.
+                    let prediction = match prediction.to_prediction(model_id, &metadata.class_names) {
+                        Ok(prediction) => prediction,
+                        Err(refusal) => return Ok(Some(refusal)),
+                    };
                     // A reader that died with a full buffer is removed, as by the classifier.
                     let cleaned = writer.send(&node, prediction)?;
                     if cleaned > 0 {
@@ -128,7 +121,7 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
                 // Counted by the feed; the way back carries predictions.
                 Heard::Sample(_) => {}
             }
-            Ok(())
+            Ok(None)
         });
         match polled {
             Ok(None) => {}
@@ -143,11 +136,6 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
     };
     let _ = session.close().wait();
     match over {
-        Err(RepublishError::Refused { key, reason, .. }) => Err(RepublishError::Refused {
-            key,
-            reason,
-            summary: summary.line(),
-        }),
         Err(e) => Err(e),
         Ok(FeedOver::Silent(silent)) => Err(RepublishError::Silent(RobotSilent {
             robot: robot.clone(),

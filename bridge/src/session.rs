@@ -21,14 +21,22 @@ pub struct ZenohOptions {
     /// An endpoint to connect to, `tcp/HOST:PORT` (repeatable): the other machine, or a router.
     #[arg(long)]
     pub connect: Vec<String>,
-    /// An endpoint to listen on, `tcp/HOST:PORT` (repeatable).
+    /// An endpoint to listen on, `tcp/HOST:PORT` (repeatable); without one, a peer listens on
+    /// loopback only, at a port of the system's choosing.
     #[arg(long)]
     pub listen: Vec<String>,
-    /// No multicast scouting: only the --connect and --listen endpoints (networks without
-    /// multicast, and tests that must not meet other peers).
+    /// Find peers by multicast scouting on the LAN, and answer theirs. Off by default: any
+    /// machine of the LAN would find the bridge.
     #[arg(long)]
-    pub no_multicast: bool,
+    pub multicast: bool,
 }
+
+/// Where a peer listens when no --listen is given: this machine only.
+const LOOPBACK_LISTEN: &str = "tcp/127.0.0.1:0";
+/// The longest message Zenoh reassembles for this end (its default is 1 GiB, which a peer
+/// could make it allocate); the bridge's messages are a few KB, and the far side refuses
+/// those above `admission::MAX_MESSAGE_BYTES` before parsing them.
+const MAX_ZENOH_MESSAGE_BYTES: usize = 1 << 20;
 
 impl ZenohOptions {
     /// The Zenoh configuration these options make; every error names the option.
@@ -54,12 +62,25 @@ impl ZenohOptions {
         if !self.connect.is_empty() {
             set("connect/endpoints", json(&self.connect), "--connect")?;
         }
-        if !self.listen.is_empty() {
-            set("listen/endpoints", json(&self.listen), "--listen")?;
+        // A client listens on nothing unless told to.
+        let listen = if self.listen.is_empty() && self.mode != "client" {
+            vec![LOOPBACK_LISTEN.to_owned()]
+        } else {
+            self.listen.clone()
+        };
+        if !listen.is_empty() {
+            set("listen/endpoints", json(&listen), "--listen")?;
         }
-        if self.no_multicast {
-            set("scouting/multicast/enabled", "false".into(), "--no-multicast")?;
-        }
+        set(
+            "scouting/multicast/enabled",
+            self.multicast.to_string(),
+            "--multicast",
+        )?;
+        set(
+            "transport/link/rx/max_message_size",
+            MAX_ZENOH_MESSAGE_BYTES.to_string(),
+            "the message size bound",
+        )?;
         Ok(config)
     }
 
@@ -84,14 +105,16 @@ impl ZenohOptions {
         if !self.connect.is_empty() {
             parts.push(format!("connecting to {}", self.connect.join(", ")));
         }
-        if !self.listen.is_empty() {
+        if self.listen.is_empty() && self.mode != "client" {
+            parts.push(format!("listening on {LOOPBACK_LISTEN} (loopback only)"));
+        } else if !self.listen.is_empty() {
             parts.push(format!("listening on {}", self.listen.join(", ")));
         }
         parts.push(
-            if self.no_multicast {
-                "no multicast scouting"
-            } else {
+            if self.multicast {
                 "multicast scouting"
+            } else {
+                "no multicast scouting"
             }
             .into(),
         );
@@ -132,7 +155,6 @@ mod tests {
         let client = ZenohOptions {
             mode: "client".into(),
             connect: vec!["tcp/127.0.0.1:9".into()],
-            no_multicast: true,
             ..options()
         };
         let e = client.open().err().unwrap_or_default();

@@ -21,36 +21,24 @@ fn bridge(args: &[&str]) -> (bool, String) {
 #[test]
 fn bad_options_and_a_missing_model_are_named() {
     let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/haptr2-light.onnx");
-    let (ok, stderr) = bridge(&["forward", "--model", shipped, "--robot", "a/b", "--no-multicast"]);
+    let (ok, stderr) = bridge(&["forward", "--model", shipped, "--robot", "a/b"]);
     assert!(!ok && stderr.contains("--robot \"a/b\""), "{stderr}");
-    let (ok, stderr) = bridge(&["forward", "--model", "/nonexistent/model.onnx", "--no-multicast"]);
+    let (ok, stderr) = bridge(&["forward", "--model", "/nonexistent/model.onnx"]);
     assert!(!ok && stderr.contains("/nonexistent/model.onnx"), "{stderr}");
-    let (ok, stderr) = bridge(&[
-        "republish",
-        "--model",
-        "/nonexistent/model.onnx",
-        "--no-multicast",
-    ]);
+    let (ok, stderr) = bridge(&["republish", "--model", "/nonexistent/model.onnx"]);
     assert!(!ok && stderr.contains("/nonexistent/model.onnx"), "{stderr}");
-    let (ok, stderr) = bridge(&["republish", "--silence-timeout=-1", "--no-multicast"]);
+    let (ok, stderr) = bridge(&["republish", "--silence-timeout=-1"]);
     assert!(
         !ok && stderr.contains("--silence-timeout -1: expected a positive number of seconds"),
         "{stderr}"
     );
-    let (ok, stderr) = bridge(&["receive", "--silence-timeout", "0", "--no-multicast"]);
+    let (ok, stderr) = bridge(&["receive", "--silence-timeout", "0"]);
     assert!(
         !ok && stderr.contains("--silence-timeout 0: expected a positive number of seconds"),
         "{stderr}"
     );
     let out = std::env::temp_dir().join(format!("bridge-cli-{}", std::process::id()));
-    let (ok, stderr) = bridge(&[
-        "receive",
-        "--connect",
-        "nowhere",
-        "--no-multicast",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let (ok, stderr) = bridge(&["receive", "--connect", "nowhere", "--out", out.to_str().unwrap()]);
     assert!(!ok && stderr.contains("--connect [\"nowhere\"]"), "{stderr}");
     assert!(!out.exists(), "nothing written for options that do not parse");
 }

@@ -299,3 +299,70 @@ fn mcap_recording() {
         }
     });
 }
+
+/// What a far bridge hears on a robot's key expressions, one message per line, each line's
+/// first byte picking (modulo 4) which key it came on: a prediction (`0`), an end of stream
+/// (`1`), a reading (`2`), a health message (`3`). Every line goes through one `Admission`, as in `bridge receive`, and each
+/// prediction admitted is turned back into the classifier's, as in `bridge republish`.
+#[test]
+fn bridge_messages() {
+    use bridge::admission::{self, Admission};
+    use bridge::message::{BridgedEnd, BridgedPrediction, BridgedSample, Health};
+    use common::messages::{MAX_CLASSES, MAX_STREAMS, ModelId};
+    let classes: Vec<String> = ["sand", "grass"].map(String::from).to_vec();
+    let model = ModelId::new("haptr2-light", 0x558d_a7b0_7a47_2295);
+    let lines = [
+        r#"0{"publisher_run":7,"classifier_run":8,"stream":1,"window":0,"first_sample":0,"last_sample":159,"class":"sand","true_class":"grass","true_contact":0,"probabilities":[0.75,0.25],"end_to_end_us":412.5,"inference_us":301.0,"model":"haptr2-light","model_digest":"558da7b07a472295","engine":"native","last_sample_publish_ns":1000,"last_sample_receive_ns":1100,"inference_start_ns":1200,"inference_end_ns":1500,"classifier_publish_ns":1600,"bridge_receive_ns":1700,"modality_weights":[0.5,0.5]}"#,
+        r#"2{"publisher_run":7,"stream":1,"sequence":20,"sensor_time_ns":5,"publish_time_ns":6,"values":[1.5,-2.0,9.81,0.0,0.1,-0.1]}"#,
+        r#"1{"publisher_run":7,"stream":1,"stream_count":2,"samples_sent":160,"samples_unheard":0,"contacts_announced":1,"publisher_end_ns":9,"classifier_run":8,"samples_received":160,"samples_missing":0,"windows_published":1,"windows_discarded":0}"#,
+        r#"3{"uptime_s":1,"received":1,"forwarded":1,"dropped":0,"overwritten":0,"ends_forwarded":1,"ends_dropped":0,"samples_received":1,"samples_forwarded":1,"samples_dropped":0,"samples_overwritten":0,"classifier_connected":true,"last":true}"#,
+    ];
+    let seeds = vec![lines.join("\n").into_bytes()];
+    fuzz("bridge_messages", seeds, |input| {
+        let mut admission = Admission::default();
+        for line in input.split(|&b| b == b'\n') {
+            let Some((&key, payload)) = line.split_first() else {
+                continue;
+            };
+            match key % 4 {
+                0 => {
+                    let checked = admission::parse::<BridgedPrediction>(payload)
+                        .and_then(|p| admission.check_prediction(&p).map(|()| p));
+                    if let Ok(p) = checked {
+                        let l = &p.logged;
+                        assert!((l.stream as usize) < MAX_STREAMS);
+                        assert!(!l.probabilities.is_empty() && l.probabilities.len() <= MAX_CLASSES);
+                        assert!(l.probabilities.iter().all(|v| (0.0..=1.0).contains(v)));
+                        if let Ok(prediction) = p.to_prediction(model, &classes) {
+                            assert!(usize::from(prediction.class) < classes.len());
+                            assert_eq!(usize::from(prediction.class_count), classes.len());
+                            admission.took_prediction(&p);
+                        }
+                    }
+                }
+                1 => {
+                    if let Ok(end) = admission::parse::<BridgedEnd>(payload) {
+                        let _ = admission.admit(&end, Admission::check_end, Admission::took_end);
+                    }
+                }
+                2 => {
+                    let admitted = admission::parse::<BridgedSample>(payload).and_then(|r| {
+                        admission.admit(&r, Admission::check_reading, Admission::took_reading)?;
+                        Ok(r)
+                    });
+                    if let Ok(reading) = admitted {
+                        assert!(
+                            reading.values.iter().all(|v| v.is_finite()),
+                            "a non-finite reading"
+                        );
+                    }
+                }
+                _ => {
+                    if let Ok(health) = admission::parse::<Health>(payload) {
+                        let _ = admission.admit(&health, Admission::check_health, Admission::took_health);
+                    }
+                }
+            }
+        }
+    });
+}

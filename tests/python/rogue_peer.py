@@ -1,0 +1,85 @@
+"""A rogue Zenoh peer for the end-to-end tests: it joins a far bridge's endpoint, watches the
+robot's predictions and health go by, then puts forged, replayed, malformed and oversized
+messages on the robot's key expressions, one of each kind the far side must refuse.
+
+    python tests/python/rogue_peer.py ROBOT ENDPOINT
+
+Prints one JSON line per message put, {"put": KEY, "expect": REASON}, and exits 0 once all
+are put; 1 when the robot's messages do not come within 60 s.
+"""
+
+import json
+import sys
+import time
+
+import zenoh
+
+
+def main() -> int:
+    robot, endpoint = sys.argv[1], sys.argv[2]
+    conf = zenoh.Config()
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    predictions, health = [], []
+    base = f"terrain/{robot}"
+    session.declare_subscriber(f"{base}/predictions", lambda s: predictions.append(json.loads(s.payload.to_bytes())))
+    session.declare_subscriber(f"{base}/health", lambda s: health.append(json.loads(s.payload.to_bytes())))
+    deadline = time.monotonic() + 60
+    while len(predictions) < 3 or not health:
+        if time.monotonic() > deadline:
+            print(f"rogue_peer: {len(predictions)} predictions and {len(health)} health messages in 60 s", file=sys.stderr)
+            return 1
+        time.sleep(0.05)
+
+    first = predictions[0]
+    ahead = first["window"] + 1_000_000
+
+    def variant(**changes) -> str:
+        forged = dict(first)
+        forged.update(changes)
+        return json.dumps(forged)
+
+    end = {
+        "publisher_run": first["publisher_run"],
+        "stream": first["stream"],
+        "stream_count": 4,
+        "samples_sent": 1,
+        "samples_unheard": 0,
+        "contacts_announced": 0,
+        "publisher_end_ns": 0,
+        "classifier_run": first["classifier_run"],
+        "samples_received": 1,
+        "samples_missing": 0,
+        "windows_published": first["window"],
+        "windows_discarded": 0,
+    }
+    forged_health = {key: 0 for key in health[-1]}
+    forged_health.update(classifier_connected=False, last=True)
+    messages = [
+        (f"{base}/predictions", json.dumps(first), "replayed"),
+        (f"{base}/predictions", variant(window=2**64 - 1), "out_of_range"),
+        (f"{base}/predictions", variant(window=ahead, probabilities=[1 / 17] * 17), "out_of_range"),
+        (f"{base}/predictions", variant(window=ahead, stream=70_000), "out_of_range"),
+        (f"{base}/predictions", variant(window=ahead, probabilities=[1e39] + first["probabilities"][1:]), "not_finite"),
+        (f"{base}/predictions", variant(window=ahead, **{"class": "lava"}), "unknown_class"),
+        (f"{base}/predictions", variant(window=ahead, model_digest="0" * 16), "other_model"),
+        (f"{base}/predictions", '{"window": 1, "class": ', "malformed"),
+        (f"{base}/predictions", "x" * 100_000, "oversized"),
+        # An end of a stream the run has not, and one that counts fewer windows than came.
+        (f"{base}/predictions/end", json.dumps(dict(end, stream=9)), "out_of_range"),
+        (f"{base}/predictions/end", json.dumps(end), "out_of_range"),
+        # The bridge's last message, with counts below those it sent.
+        (f"{base}/health", json.dumps(forged_health), "replayed"),
+    ]
+    for key, payload, expect in messages:
+        session.put(key, payload)
+        print(json.dumps({"put": key, "expect": expect}), flush=True)
+    # Zenoh writes from its own tasks: a moment for the last ones before the session closes.
+    time.sleep(0.5)
+    session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

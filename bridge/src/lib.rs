@@ -14,7 +14,8 @@
 //! - [`admission`]: the checks every message passes before the far side takes it;
 //! - [`message`]: the key expressions and the JSON messages, readable by any Zenoh subscriber;
 //! - [`latest`]: the latest predictions of each stream, for a subscriber that joins late;
-//! - [`session`]: the Zenoh options both share and the session they open.
+//! - [`session`]: the Zenoh options both share and the session they open;
+//! - [`exposure`]: what a session reaches beyond this machine, which takes `--insecure`.
 //!
 //! The bridge is its own binary, started by `pipeline run` when the run's configuration has a
 //! `[bridge]` table: no other process links Zenoh, and a bridge that fails or dies leaves the
@@ -25,6 +26,7 @@
 
 pub mod admission;
 pub mod cli;
+pub mod exposure;
 pub mod feed;
 pub mod forward;
 pub mod latest;

@@ -5,13 +5,16 @@ use std::path::PathBuf;
 use clap::Args;
 use zenoh::{Config, Session, Wait};
 
+use crate::exposure::beyond_loopback;
+
 /// How this end joins the Zenoh network.
 #[derive(Debug, Clone, Default, PartialEq, Args)]
 pub struct ZenohOptions {
     /// The robot's name: the key expressions are `terrain/<robot>/predictions` and `.../health`.
     #[arg(long, default_value = "robot")]
     pub robot: String,
-    /// A Zenoh configuration file (JSON5, Zenoh's own format); the options below apply on top.
+    /// A Zenoh configuration file (JSON5, Zenoh's own format); the options below apply on top,
+    /// and its listen endpoints and scouting are taken as they are.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
     /// Zenoh mode: peer (the default; peers find each other on the LAN) or client (through a
@@ -29,6 +32,12 @@ pub struct ZenohOptions {
     /// machine of the LAN would find the bridge.
     #[arg(long)]
     pub multicast: bool,
+    /// Open the session although it reaches beyond this machine (an endpoint off loopback, or
+    /// multicast scouting): the transport has no TLS or authentication, so anyone who reaches
+    /// it reads every message and may put on any key. For a network only the robot's own
+    /// machines reach.
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 /// Where a peer listens when no --listen is given: this machine only.
@@ -62,25 +71,37 @@ impl ZenohOptions {
         if !self.connect.is_empty() {
             set("connect/endpoints", json(&self.connect), "--connect")?;
         }
-        // A client listens on nothing unless told to.
-        let listen = if self.listen.is_empty() && self.mode != "client" {
-            vec![LOOPBACK_LISTEN.to_owned()]
-        } else {
-            self.listen.clone()
-        };
-        if !listen.is_empty() {
-            set("listen/endpoints", json(&listen), "--listen")?;
+        // The secure defaults, where neither an option nor a configuration file says: a peer
+        // listens on loopback, and nothing scouts.
+        let from_file = self.zenoh_config.is_some();
+        if !self.listen.is_empty() {
+            set("listen/endpoints", json(&self.listen), "--listen")?;
+        } else if !from_file && self.mode != "client" {
+            set(
+                "listen/endpoints",
+                json(&[LOOPBACK_LISTEN.to_owned()]),
+                "--listen",
+            )?;
         }
-        set(
-            "scouting/multicast/enabled",
-            self.multicast.to_string(),
-            "--multicast",
-        )?;
+        if self.multicast || !from_file {
+            set(
+                "scouting/multicast/enabled",
+                self.multicast.to_string(),
+                "--multicast",
+            )?;
+        }
         set(
             "transport/link/rx/max_message_size",
             MAX_ZENOH_MESSAGE_BYTES.to_string(),
             "the message size bound",
         )?;
+        let exposed = beyond_loopback(&config, &self.mode);
+        if !exposed.is_empty() && !self.insecure {
+            return Err(format!(
+                "refusing to open a Zenoh session that {}: the bridge's transport has no TLS or authentication, so anyone who reaches it reads every message and may put on any key; give --insecure to do so on a network only the robot's own machines reach (docs/bridge.md)",
+                exposed.join(", ")
+            ));
+        }
         Ok(config)
     }
 
@@ -105,19 +126,24 @@ impl ZenohOptions {
         if !self.connect.is_empty() {
             parts.push(format!("connecting to {}", self.connect.join(", ")));
         }
-        if self.listen.is_empty() && self.mode != "client" {
+        if self.listen.is_empty() && self.zenoh_config.is_none() && self.mode != "client" {
             parts.push(format!("listening on {LOOPBACK_LISTEN} (loopback only)"));
         } else if !self.listen.is_empty() {
             parts.push(format!("listening on {}", self.listen.join(", ")));
         }
-        parts.push(
-            if self.multicast {
-                "multicast scouting"
-            } else {
-                "no multicast scouting"
-            }
-            .into(),
-        );
+        if self.zenoh_config.is_none() || self.multicast {
+            parts.push(
+                if self.multicast {
+                    "multicast scouting"
+                } else {
+                    "no multicast scouting"
+                }
+                .into(),
+            );
+        }
+        if self.insecure {
+            parts.push("insecure: reachable beyond this machine without TLS".into());
+        }
         parts.join(", ")
     }
 }
@@ -147,6 +173,44 @@ mod tests {
         assert!(with(|o| o.connect = vec!["nowhere".into()]).contains("--connect [\"nowhere\"]"));
         let m = with(|o| o.zenoh_config = Some("/nonexistent/zenoh.json5".into()));
         assert!(m.contains("--zenoh-config /nonexistent/zenoh.json5"), "{m}");
+    }
+
+    #[test]
+    fn a_session_beyond_this_machine_needs_insecure() {
+        let refused = |edit: fn(&mut ZenohOptions)| {
+            let mut o = options();
+            edit(&mut o);
+            let refusal = o.config().err().unwrap_or_default();
+            o.insecure = true;
+            assert!(o.config().is_ok(), "{refusal}");
+            refusal
+        };
+        let e = refused(|o| o.listen = vec!["tcp/0.0.0.0:7447".into()]);
+        assert!(
+            e.contains("listens on tcp/0.0.0.0:7447") && e.contains("--insecure"),
+            "{e}"
+        );
+        let e = refused(|o| o.connect = vec!["tcp/192.168.1.10:7447".into()]);
+        assert!(e.contains("connects to tcp/192.168.1.10:7447"), "{e}");
+        let e = refused(|o| o.multicast = true);
+        assert!(e.contains("scouts by multicast"), "{e}");
+        // A configuration file is taken as it is: one that says nothing of listening or
+        // scouting gets Zenoh's defaults, all interfaces and multicast.
+        let file = std::env::temp_dir().join(format!("bridge-session-{}.json5", std::process::id()));
+        std::fs::write(&file, "{ mode: \"peer\" }").unwrap();
+        let mut from_file = options();
+        from_file.zenoh_config = Some(file.clone());
+        let e = from_file.config().err().unwrap_or_default();
+        assert!(
+            e.contains("listens on tcp/[::]") && e.contains("scouts by multicast"),
+            "{e}"
+        );
+        std::fs::remove_file(&file).unwrap();
+        // On loopback, nothing to refuse.
+        let mut here = options();
+        here.listen = vec!["tcp/127.0.0.1:7447".into()];
+        here.connect = vec!["tcp/[::1]:7448".into()];
+        assert!(here.config().is_ok());
     }
 
     #[test]

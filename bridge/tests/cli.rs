@@ -40,5 +40,18 @@ fn bad_options_and_a_missing_model_are_named() {
     let out = std::env::temp_dir().join(format!("bridge-cli-{}", std::process::id()));
     let (ok, stderr) = bridge(&["receive", "--connect", "nowhere", "--out", out.to_str().unwrap()]);
     assert!(!ok && stderr.contains("--connect [\"nowhere\"]"), "{stderr}");
+    // Beyond this machine without TLS: refused before anything is opened or written.
+    let (ok, stderr) = bridge(&[
+        "receive",
+        "--listen",
+        "tcp/0.0.0.0:7447",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && stderr.contains("refusing to open a Zenoh session that listens on tcp/0.0.0.0:7447")
+            && stderr.contains("--insecure"),
+        "{stderr}"
+    );
     assert!(!out.exists(), "nothing written for options that do not parse");
 }

@@ -1218,3 +1218,56 @@ fn a_rogue_peers_forged_replayed_malformed_and_oversized_messages_never_reach_th
     assert!(stderr.contains(&refused), "{refused} in {stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_far_receiver_gives_up_on_a_silent_robot_while_a_rogue_floods_it() {
+    let python = e2e::clients_python();
+    let dir = scratch("zenoh-flood");
+    let robot = format!("e2eflood{}", std::process::id());
+    let far = dir.join("far");
+    let (mut receiver, _, endpoint) = far_bridge(
+        &dir,
+        &robot,
+        &[
+            "receive",
+            "--silence-timeout",
+            "2",
+            "--out",
+            far.to_str().unwrap(),
+        ],
+        "unused",
+        "bridge: recording",
+        None,
+    );
+    // No robot at all; a rogue puts what is refused, every 50 ms for far longer than the
+    // silence timeout.
+    /// Stopped however the test ends.
+    struct Rogue(std::process::Child);
+    impl Drop for Rogue {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let mut rogue = Rogue(
+        std::process::Command::new(&python)
+            .arg(repository().join("tests/python/rogue_peer.py"))
+            .args([robot.as_str(), endpoint.as_str(), "--flood", "60"])
+            .spawn()
+            .unwrap(),
+    );
+    let status = receiver.wait(Duration::from_secs(50));
+    let stderr = receiver.stderr_text();
+    // It gave up on the robot while the flood went on.
+    let flooding = rogue.0.try_wait().unwrap().is_none();
+    drop(rogue);
+    assert!(flooding, "the flood ended before the receiver did: {stderr}");
+    assert!(!status.success(), "{stderr}");
+    assert!(stderr.contains(&format!("nothing from {robot:?}")), "{stderr}");
+    assert!(stderr.contains("(malformed)"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(far.join("receive.json")).unwrap()).unwrap();
+    assert_eq!(summary["received"], 0, "{summary}");
+    assert!(summary["refused"]["malformed"].as_u64().unwrap() > 0, "{summary}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -228,16 +228,26 @@ impl RobotFeed {
         Ok(self.over())
     }
 
-    /// Parses one message and checks it; one refused is counted, and skipped.
+    /// Parses one message and checks it; one refused is counted, and skipped. Only a message
+    /// that passes counts as word from the robot: a peer that keeps sending what is refused
+    /// does not hold the far side on a robot that went silent.
     fn parse<T: serde::de::DeserializeOwned>(
         &mut self,
         sample: &Sample,
         check: fn(&Admission, &T) -> Result<(), Refusal>,
     ) -> Option<T> {
-        self.heard = Instant::now();
         let checked = admission::parse::<T>(&sample.payload().to_bytes())
             .and_then(|message| check(&self.admission, &message).map(|()| message));
-        checked.map_err(|refusal| self.refuse(sample, refusal)).ok()
+        match checked {
+            Ok(message) => {
+                self.heard = Instant::now();
+                Some(message)
+            }
+            Err(refusal) => {
+                self.refuse(sample, refusal);
+                None
+            }
+        }
     }
 
     /// Counts a refused message; the first of each reason is named.

@@ -3,9 +3,11 @@ robot's predictions and health go by, then puts forged, replayed, malformed and 
 messages on the robot's key expressions, one of each kind the far side must refuse.
 
     python tests/python/rogue_peer.py ROBOT ENDPOINT
+    python tests/python/rogue_peer.py ROBOT ENDPOINT --flood SECONDS
 
 Prints one JSON line per message put, {"put": KEY, "expect": REASON}, and exits 0 once all
-are put; 1 when the robot's messages do not come within 60 s.
+are put; 1 when the robot's messages do not come within 60 s. With --flood it does not wait
+for the robot: it puts a malformed prediction every 50 ms for SECONDS, then exits 0.
 """
 
 import json
@@ -21,8 +23,15 @@ def main() -> int:
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
-    predictions, health = [], []
     base = f"terrain/{robot}"
+    if sys.argv[3:4] == ["--flood"]:
+        until = time.monotonic() + float(sys.argv[4])
+        while time.monotonic() < until:
+            session.put(f"{base}/predictions", "not a prediction")
+            time.sleep(0.05)
+        session.close()
+        return 0
+    predictions, health = [], []
     session.declare_subscriber(f"{base}/predictions", lambda s: predictions.append(json.loads(s.payload.to_bytes())))
     session.declare_subscriber(f"{base}/health", lambda s: health.append(json.loads(s.payload.to_bytes())))
     deadline = time.monotonic() + 60

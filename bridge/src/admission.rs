@@ -138,10 +138,6 @@ impl Refusal {
     }
 }
 
-fn refuse(reason: Reason, detail: impl Into<String>) -> Refusal {
-    Refusal::new(reason, detail)
-}
-
 /// A publisher run, a classifier run and a stream.
 type StreamOfRun = (u64, u64, u32);
 
@@ -158,17 +154,17 @@ pub struct Admission {
 /// Parses `payload` as a `T`, after the size bound.
 pub fn parse<T: serde::de::DeserializeOwned>(payload: &[u8]) -> Result<T, Refusal> {
     if payload.len() > MAX_MESSAGE_BYTES {
-        return Err(refuse(
+        return Err(Refusal::new(
             Reason::Oversized,
             format!("{} bytes, at most {MAX_MESSAGE_BYTES} expected", payload.len()),
         ));
     }
-    serde_json::from_slice(payload).map_err(|e| refuse(Reason::Malformed, e.to_string()))
+    serde_json::from_slice(payload).map_err(|e| Refusal::new(Reason::Malformed, e.to_string()))
 }
 
 fn count(field: &str, value: u64) -> Result<(), Refusal> {
     if value > MAX_COUNT {
-        return Err(refuse(
+        return Err(Refusal::new(
             Reason::OutOfRange,
             format!("{field} {value}: at most 2^53 - 1 expected"),
         ));
@@ -178,7 +174,7 @@ fn count(field: &str, value: u64) -> Result<(), Refusal> {
 
 fn stream(value: u32) -> Result<(), Refusal> {
     if value as usize >= MAX_STREAMS {
-        return Err(refuse(
+        return Err(Refusal::new(
             Reason::OutOfRange,
             format!("stream {value}: below {MAX_STREAMS} expected"),
         ));
@@ -188,7 +184,7 @@ fn stream(value: u32) -> Result<(), Refusal> {
 
 fn name(field: &str, value: &str) -> Result<(), Refusal> {
     if value.is_empty() || value.len() > MAX_NAME || value.chars().any(char::is_control) {
-        return Err(refuse(
+        return Err(Refusal::new(
             Reason::OutOfRange,
             format!("{field}: 1 to {MAX_NAME} bytes of printable text expected"),
         ));
@@ -204,16 +200,16 @@ fn values(
     range: std::ops::RangeInclusive<f32>,
 ) -> Result<(), Refusal> {
     if values.len() > at_most {
-        return Err(refuse(
+        return Err(Refusal::new(
             Reason::OutOfRange,
             format!("{field}: {} values, at most {at_most} expected", values.len()),
         ));
     }
     if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(refuse(Reason::NotFinite, format!("{field}[{i}] is {v}")));
+        return Err(Refusal::new(Reason::NotFinite, format!("{field}[{i}] is {v}")));
     }
     if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !range.contains(*v)) {
-        return Err(refuse(
+        return Err(Refusal::new(
             Reason::OutOfRange,
             format!(
                 "{field}[{i}] {v}: in [{}, {}] expected",
@@ -227,10 +223,10 @@ fn values(
 
 fn micros(field: &str, value: f64) -> Result<(), Refusal> {
     if !value.is_finite() {
-        return Err(refuse(Reason::NotFinite, format!("{field} is {value}")));
+        return Err(Refusal::new(Reason::NotFinite, format!("{field} is {value}")));
     }
     if value < 0.0 {
-        return Err(refuse(
+        return Err(Refusal::new(
             Reason::OutOfRange,
             format!("{field} {value}: not negative expected"),
         ));
@@ -260,7 +256,7 @@ impl Admission {
             count(field, value)?;
         }
         if l.first_sample > l.last_sample {
-            return Err(refuse(
+            return Err(Refusal::new(
                 Reason::OutOfRange,
                 format!(
                     "first_sample {} after last_sample {}",
@@ -269,7 +265,7 @@ impl Admission {
             ));
         }
         if l.probabilities.is_empty() {
-            return Err(refuse(Reason::OutOfRange, "probabilities: none"));
+            return Err(Refusal::new(Reason::OutOfRange, "probabilities: none"));
         }
         values("probabilities", &l.probabilities, MAX_CLASSES, 0.0..=1.0)?;
         values("modality_weights", &p.modality_weights, MAX_MODALITIES, 0.0..=1.0)?;
@@ -282,11 +278,14 @@ impl Admission {
         name("model", &p.model)?;
         let hex = p.model_digest.len() == 16 && p.model_digest.bytes().all(|b| b.is_ascii_hexdigit());
         if !hex {
-            return Err(refuse(Reason::OutOfRange, "model_digest: 16 hex digits expected"));
+            return Err(Refusal::new(
+                Reason::OutOfRange,
+                "model_digest: 16 hex digits expected",
+            ));
         }
         let key = (l.publisher_run, l.classifier_run, l.stream);
         if self.ended.contains(&key) {
-            return Err(refuse(
+            return Err(Refusal::new(
                 Reason::Replayed,
                 format!("stream {} window {}: after the stream's end", l.stream, l.window),
             ));
@@ -294,7 +293,7 @@ impl Admission {
         if let Some(&last) = self.windows.get(&key)
             && l.window <= last
         {
-            return Err(refuse(
+            return Err(Refusal::new(
                 Reason::Replayed,
                 format!(
                     "stream {} window {}: window {last} came already",
@@ -317,7 +316,7 @@ impl Admission {
     pub fn check_end(&self, e: &BridgedEnd) -> Result<(), Refusal> {
         stream(e.stream)?;
         if e.stream_count == 0 || e.stream_count as usize > MAX_STREAMS || e.stream >= e.stream_count {
-            return Err(refuse(
+            return Err(Refusal::new(
                 Reason::OutOfRange,
                 format!(
                     "stream {} of stream_count {}: 1 to {MAX_STREAMS} streams, the stream among them, expected",
@@ -338,7 +337,7 @@ impl Admission {
         }
         let key = (e.publisher_run, e.classifier_run, e.stream);
         if self.ended.contains(&key) {
-            return Err(refuse(
+            return Err(Refusal::new(
                 Reason::Replayed,
                 format!("stream {}: ended already", e.stream),
             ));
@@ -346,7 +345,7 @@ impl Admission {
         if let Some(&last) = self.windows.get(&key)
             && e.windows_published <= last
         {
-            return Err(refuse(
+            return Err(Refusal::new(
                 Reason::OutOfRange,
                 format!(
                     "stream {}: windows_published {} but window {last} came",
@@ -376,7 +375,7 @@ impl Admission {
         if let Some(&last) = self.readings.get(&key)
             && r.sequence <= last
         {
-            return Err(refuse(
+            return Err(Refusal::new(
                 Reason::Replayed,
                 format!(
                     "stream {} reading {}: reading {last} came already",
@@ -410,18 +409,21 @@ impl Admission {
             ]
         };
         if let Some(&value) = counts(h).iter().find(|&&v| v > MAX_COUNT) {
-            return Err(refuse(Reason::OutOfRange, format!("a count of {value}")));
+            return Err(Refusal::new(Reason::OutOfRange, format!("a count of {value}")));
         }
         if let Some(last) = &self.health {
             if last.last {
-                return Err(refuse(Reason::Replayed, "after the bridge's last message"));
+                return Err(Refusal::new(Reason::Replayed, "after the bridge's last message"));
             }
             if counts(h)
                 .iter()
                 .zip(counts(last))
                 .any(|(now, before)| *now < before)
             {
-                return Err(refuse(Reason::Replayed, "counts below the last health message's"));
+                return Err(Refusal::new(
+                    Reason::Replayed,
+                    "counts below the last health message's",
+                ));
             }
         }
         Ok(())

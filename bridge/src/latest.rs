@@ -29,7 +29,7 @@ impl LatestPredictions {
 
     /// Keeps `json`, the message of a prediction of `stream`, in place of that stream's
     /// oldest when it has `per_stream` already. A stream id of [`MAX_STREAMS`] or more is
-    /// beyond the contract (no classifier forms it) and is not kept; the caller counts it.
+    /// beyond the contract (no classifier forms it) and is not kept; the caller says so.
     pub fn keep(&mut self, stream: u32, json: Vec<u8>) -> bool {
         let Some(kept) = self.streams.get_mut(stream as usize) else {
             return false;

@@ -17,8 +17,8 @@ pub struct ZenohOptions {
     /// and its listen endpoints and scouting are taken as they are.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
-    /// Zenoh mode: peer (the default; peers find each other on the LAN) or client (through a
-    /// router given by --connect).
+    /// Zenoh mode: peer (the default; peers connect to each other's endpoints) or client
+    /// (through a router given by --connect).
     #[arg(long, default_value = "peer")]
     pub mode: String,
     /// An endpoint to connect to, `tcp/HOST:PORT` (repeatable): the other machine, or a router.
@@ -71,24 +71,11 @@ impl ZenohOptions {
         if !self.connect.is_empty() {
             set("connect/endpoints", json(&self.connect), "--connect")?;
         }
-        // The secure defaults, where neither an option nor a configuration file says: a peer
-        // listens on loopback, and nothing scouts.
-        let from_file = self.zenoh_config.is_some();
-        if !self.listen.is_empty() {
-            set("listen/endpoints", json(&self.listen), "--listen")?;
-        } else if !from_file && self.mode != "client" {
-            set(
-                "listen/endpoints",
-                json(&[LOOPBACK_LISTEN.to_owned()]),
-                "--listen",
-            )?;
+        if let Some(listen) = self.listen_endpoints() {
+            set("listen/endpoints", json(&listen), "--listen")?;
         }
-        if self.multicast || !from_file {
-            set(
-                "scouting/multicast/enabled",
-                self.multicast.to_string(),
-                "--multicast",
-            )?;
+        if let Some(multicast) = self.multicast_setting() {
+            set("scouting/multicast/enabled", multicast.to_string(), "--multicast")?;
         }
         set(
             "transport/link/rx/max_message_size",
@@ -103,6 +90,24 @@ impl ZenohOptions {
             ));
         }
         Ok(config)
+    }
+
+    /// Where this end listens: --listen, else loopback for a peer without a configuration
+    /// file (the secure default); `None` leaves it to the file, or a client to listen nowhere.
+    fn listen_endpoints(&self) -> Option<Vec<String>> {
+        if !self.listen.is_empty() {
+            Some(self.listen.clone())
+        } else if self.zenoh_config.is_none() && self.mode != "client" {
+            Some(vec![LOOPBACK_LISTEN.to_owned()])
+        } else {
+            None
+        }
+    }
+
+    /// Whether this end scouts by multicast: --multicast, else off without a configuration
+    /// file (the secure default); `None` leaves it to the file.
+    fn multicast_setting(&self) -> Option<bool> {
+        (self.multicast || self.zenoh_config.is_none()).then_some(self.multicast)
     }
 
     /// Opens the session (it listens and connects in the background; a peer that is not there
@@ -126,20 +131,13 @@ impl ZenohOptions {
         if !self.connect.is_empty() {
             parts.push(format!("connecting to {}", self.connect.join(", ")));
         }
-        if self.listen.is_empty() && self.zenoh_config.is_none() && self.mode != "client" {
-            parts.push(format!("listening on {LOOPBACK_LISTEN} (loopback only)"));
-        } else if !self.listen.is_empty() {
-            parts.push(format!("listening on {}", self.listen.join(", ")));
+        if let Some(listen) = self.listen_endpoints() {
+            parts.push(format!("listening on {}", listen.join(", ")));
         }
-        if self.zenoh_config.is_none() || self.multicast {
-            parts.push(
-                if self.multicast {
-                    "multicast scouting"
-                } else {
-                    "no multicast scouting"
-                }
-                .into(),
-            );
+        match self.multicast_setting() {
+            Some(true) => parts.push("multicast scouting".into()),
+            Some(false) => parts.push("no multicast scouting".into()),
+            None => {}
         }
         if self.insecure {
             parts.push("insecure: reachable beyond this machine without TLS".into());

@@ -32,8 +32,19 @@ def main() -> int:
         session.close()
         return 0
     predictions, health = [], []
-    session.declare_subscriber(f"{base}/predictions", lambda s: predictions.append(json.loads(s.payload.to_bytes())))
-    session.declare_subscriber(f"{base}/health", lambda s: health.append(json.loads(s.payload.to_bytes())))
+
+    def heard(into):
+        # Its own puts come back to it too, forged or not JSON at all: only the robot's count.
+        def take(sample):
+            try:
+                into.append(json.loads(sample.payload.to_bytes()))
+            except ValueError:
+                pass
+
+        return take
+
+    session.declare_subscriber(f"{base}/predictions", heard(predictions))
+    session.declare_subscriber(f"{base}/health", heard(health))
     deadline = time.monotonic() + 60
     while len(predictions) < 3 or not health:
         if time.monotonic() > deadline:
@@ -82,10 +93,12 @@ def main() -> int:
         (f"{base}/health", json.dumps(forged_health), "replayed"),
     ]
     for key, payload, expect in messages:
-        session.put(key, payload)
+        # Blocking, not Zenoh's default of dropping what a busy link cannot take: every
+        # message must reach the far side to be refused there.
+        session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         print(json.dumps({"put": key, "expect": expect}), flush=True)
     # Zenoh writes from its own tasks: a moment for the last ones before the session closes.
-    time.sleep(0.5)
+    time.sleep(1.0)
     session.close()
     return 0
 

@@ -46,6 +46,9 @@ pub enum Reason {
     OtherModel,
     /// `bridge republish`: a class its model does not have.
     UnknownClass,
+    /// Put by a peer other than the robot, refused by Zenoh's access control before it
+    /// reached the bridge (with mutual TLS; [`crate::access`]).
+    AccessControl,
 }
 
 /// Refused messages by reason.
@@ -58,10 +61,11 @@ pub struct Refused {
     pub replayed: u64,
     pub other_model: u64,
     pub unknown_class: u64,
+    pub access_control: u64,
 }
 
 impl Reason {
-    pub const ALL: [Reason; 7] = [
+    pub const ALL: [Reason; 8] = [
         Reason::Oversized,
         Reason::Malformed,
         Reason::OutOfRange,
@@ -69,6 +73,7 @@ impl Reason {
         Reason::Replayed,
         Reason::OtherModel,
         Reason::UnknownClass,
+        Reason::AccessControl,
     ];
 
     /// Its count's name in [`Refused`].
@@ -81,6 +86,7 @@ impl Reason {
             Reason::Replayed => "replayed",
             Reason::OtherModel => "other_model",
             Reason::UnknownClass => "unknown_class",
+            Reason::AccessControl => "access_control",
         }
     }
 }
@@ -95,6 +101,7 @@ impl Refused {
             Reason::Replayed => &mut self.replayed,
             Reason::OtherModel => &mut self.other_model,
             Reason::UnknownClass => &mut self.unknown_class,
+            Reason::AccessControl => &mut self.access_control,
         }
     }
 

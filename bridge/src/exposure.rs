@@ -1,15 +1,17 @@
-//! What a bridge's Zenoh session reaches beyond this machine: endpoints off loopback, and
-//! multicast scouting. The bridge's transport has neither TLS nor authentication, so anyone
-//! who reaches such an endpoint reads every message and may put on any key: a session that
-//! reaches further is opened only when `--insecure` says so (docs/bridge.md).
+//! What a bridge's Zenoh session reaches beyond this machine without mutual TLS: `tcp/`
+//! endpoints off loopback, and multicast scouting. Anyone who reaches such an endpoint reads
+//! every message and may put on any key: a session that reaches further is opened only when
+//! `--insecure` says so (docs/bridge.md). With mutual TLS, a `tls/` endpoint admits only the
+//! fleet's certificates, and scouting hands out only such endpoints.
 
 use std::net::IpAddr;
 
 use zenoh::Config;
 
-/// What `config`, in `mode`, reaches beyond loopback, each named (`listens on
-/// tcp/0.0.0.0:7447`); empty when it stays on this machine.
+/// What `config`, in `mode`, reaches beyond loopback without mutual TLS, each named (`listens
+/// on tcp/0.0.0.0:7447`); empty when it stays on this machine or is authenticated.
 pub fn beyond_loopback(config: &Config, mode: &str) -> Vec<String> {
+    let mtls = mutual_tls(config);
     let mut found = Vec::new();
     for (key, what) in [
         ("listen/endpoints", "listens on"),
@@ -28,19 +30,26 @@ pub fn beyond_loopback(config: &Config, mode: &str) -> Vec<String> {
             .flatten()
             .filter_map(|e| e.as_str())
         {
-            if !is_loopback(endpoint) {
+            let authenticated = mtls && endpoint.starts_with("tls/");
+            if !is_loopback(endpoint) && !authenticated {
                 found.push(format!("{what} {endpoint}"));
             }
         }
     }
-    if setting(config, "scouting/multicast/enabled") != serde_json::Value::Bool(false) {
+    if !mtls && setting(config, "scouting/multicast/enabled") != false {
         found.push("scouts by multicast on the LAN".to_owned());
     }
     found
 }
 
+/// Whether the TLS links are mutual, with a CA to check the peer's certificate.
+fn mutual_tls(config: &Config) -> bool {
+    setting(config, "transport/link/tls/enable_mtls") == true
+        && setting(config, "transport/link/tls/root_ca_certificate").is_string()
+}
+
 /// A setting as JSON; `null` when Zenoh has none.
-fn setting(config: &Config, key: &str) -> serde_json::Value {
+pub fn setting(config: &Config, key: &str) -> serde_json::Value {
     config
         .get_json(key)
         .ok()

@@ -20,6 +20,7 @@ use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 
+use crate::access_log;
 use crate::admission::{self, Admission, Refusal, Refused};
 use crate::message::{
     BridgedEnd, BridgedPrediction, BridgedSample, Health, all_samples_key, ends_key, health_key,
@@ -149,8 +150,11 @@ impl RobotFeed {
         })
     }
 
-    pub fn counts(&self) -> &FeedCounts {
-        &self.counts
+    /// The counts so far, with what Zenoh's access control refused.
+    pub fn counts(&self) -> FeedCounts {
+        let mut counts = self.counts.clone();
+        counts.refused.access_control = access_log::refused();
+        counts
     }
 
     /// Waits a moment for the robot and hands `handle` what came and was admitted, each

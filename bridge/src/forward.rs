@@ -30,6 +30,7 @@ use zenoh::Wait;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
+use crate::access::Side;
 use crate::latest::LatestPredictions;
 use crate::message::{
     BridgedEnd, BridgedPrediction, BridgedSample, Health, ModelDescription, all_samples_key, ends_key,
@@ -85,7 +86,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         let what = what.to_owned();
         move |e: zenoh::Error| ForwardError::Zenoh(format!("{what}: {e}"))
     };
-    let session = settings.zenoh.open().map_err(ForwardError::Zenoh)?;
+    let session = settings.zenoh.open(Side::Robot).map_err(ForwardError::Zenoh)?;
     let robot = &settings.zenoh.robot;
     let predictions_publisher = session
         .declare_publisher(predictions_key(robot))

@@ -15,7 +15,10 @@
 //! - [`message`]: the key expressions and the JSON messages, readable by any Zenoh subscriber;
 //! - [`latest`]: the latest predictions of each stream, for a subscriber that joins late;
 //! - [`session`]: the Zenoh options both share and the session they open;
-//! - [`exposure`]: what a session reaches beyond this machine, which takes `--insecure`.
+//! - [`exposure`]: what a session reaches beyond this machine, which takes `--insecure`;
+//! - [`tls`]: mutual TLS with the fleet's certificates;
+//! - [`access`]: who may put, subscribe and query on the robot's keys, given mutual TLS;
+//! - [`access_log`]: each peer that access control refused, by name.
 //!
 //! The bridge is its own binary, started by `pipeline run` when the run's configuration has a
 //! `[bridge]` table: no other process links Zenoh, and a bridge that fails or dies leaves the
@@ -24,6 +27,8 @@
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
 
+pub mod access;
+pub mod access_log;
 pub mod admission;
 pub mod cli;
 pub mod exposure;
@@ -34,3 +39,4 @@ pub mod message;
 pub mod receive;
 pub mod republish;
 pub mod session;
+pub mod tls;

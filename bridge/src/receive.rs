@@ -12,6 +12,7 @@ use recorder::log::JsonLinesLog;
 use serde::Serialize;
 use zenoh::Wait;
 
+use crate::access::Side;
 use crate::admission::{Reason, Refusal};
 use crate::feed::{FeedCounts, FeedOver, Heard, RobotFeed, RobotSilent};
 use crate::message::predictions_key;
@@ -141,7 +142,7 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
         move |source| ReceiveError::Io { path, source }
     };
     // The session first: options that do not parse leave nothing behind.
-    let session = settings.zenoh.open().map_err(ReceiveError::Zenoh)?;
+    let session = settings.zenoh.open(Side::Far).map_err(ReceiveError::Zenoh)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let log_path = out.join("predictions.jsonl");
     let mut log = JsonLinesLog::create(&log_path).map_err(io(&log_path))?;
@@ -186,7 +187,7 @@ pub fn receive(settings: &ReceiveSettings) -> Result<ReceiveSummary, ReceiveErro
     let quantile = |q: f64| hop.value_at_quantile(q) as f64 / 1e3;
     let summary = ReceiveSummary {
         robot: robot.clone(),
-        feed: feed.counts().clone(),
+        feed: feed.counts(),
         hop: HopLatency {
             p50_us: quantile(0.5),
             p90_us: quantile(0.9),

@@ -14,6 +14,7 @@ use common::model_file::read_metadata_and_id;
 use common::transport::{self, PREDICTION_TOPIC, PredictionTopics, WaitForReadersError};
 use zenoh::Wait;
 
+use crate::access::Side;
 use crate::admission::Refusal;
 use crate::feed::{FeedCounts, FeedOver, Heard, RobotFeed, RobotSilent};
 use crate::message::predictions_key;
@@ -73,7 +74,7 @@ impl RepublishSummary {
 /// `Err`, naming what came), or SIGINT / SIGTERM.
 pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, RepublishError> {
     let (metadata, model_id) = read_metadata_and_id(&settings.model)?;
-    let session = settings.zenoh.open().map_err(RepublishError::Zenoh)?;
+    let session = settings.zenoh.open(Side::Far).map_err(RepublishError::Zenoh)?;
     let node = transport::process_node("bridge", &settings.prefix)?;
     let topics = PredictionTopics::open(&node)?;
     let writer = topics.writer(STALLED_READER)?;
@@ -130,7 +131,7 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
         }
     };
     let summary = RepublishSummary {
-        feed: feed.counts().clone(),
+        feed: feed.counts(),
         republished,
         ends_republished,
     };

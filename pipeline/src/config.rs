@@ -100,6 +100,11 @@ pub struct BridgeConfig {
     /// The readings of one tick in this many also on `terrain/<robot>/samples/<stream>`: the
     /// publisher hands them to a lossy service that the bridge reads (`--monitor-every`).
     pub samples_every: Option<u64>,
+    /// Mutual TLS: the fleet's CA certificate, the robot's certificate (its common name the
+    /// robot's name) and its key, all PEM (`--tls-ca`, `--tls-cert`, `--tls-key`).
+    pub tls_ca: Option<PathBuf>,
+    pub tls_cert: Option<PathBuf>,
+    pub tls_key: Option<PathBuf>,
 }
 
 impl Default for BridgeConfig {
@@ -108,6 +113,9 @@ impl Default for BridgeConfig {
             robot: "robot".into(),
             args: Vec::new(),
             samples_every: None,
+            tls_ca: None,
+            tls_cert: None,
+            tls_key: None,
         }
     }
 }
@@ -200,6 +208,15 @@ impl PipelineConfig {
                 format!("--robot={}", b.robot),
                 format!("--model={}", self.classifier.model.display()),
             ];
+            for (option, path) in [
+                ("tls-ca", &b.tls_ca),
+                ("tls-cert", &b.tls_cert),
+                ("tls-key", &b.tls_key),
+            ] {
+                if let Some(path) = path {
+                    args.push(format!("--{option}={}", path.display()));
+                }
+            }
             args.extend(b.args.iter().cloned());
             args
         });
@@ -323,7 +340,7 @@ mod tests {
     #[test]
     fn a_bridge_table_starts_bridge_forward_with_the_classifier_s_model() {
         let config: PipelineConfig = toml::from_str(
-            "[classifier]\nmodel = \"m.onnx\"\n[bridge]\nrobot = \"anymal-1\"\nargs = [\"--connect=tcp/10.0.0.2:7447\"]\n",
+            "[classifier]\nmodel = \"m.onnx\"\n[bridge]\nrobot = \"anymal-1\"\nargs = [\"--connect=tls/10.0.0.2:7447\"]\ntls_ca = \"ca.pem\"\ntls_cert = \"anymal-1.pem\"\ntls_key = \"anymal-1.key\"\n",
         )
         .unwrap();
         assert_eq!(
@@ -332,7 +349,10 @@ mod tests {
                 "forward",
                 "--robot=anymal-1",
                 "--model=m.onnx",
-                "--connect=tcp/10.0.0.2:7447"
+                "--tls-ca=ca.pem",
+                "--tls-cert=anymal-1.pem",
+                "--tls-key=anymal-1.key",
+                "--connect=tls/10.0.0.2:7447"
             ]
         );
         assert_eq!(PipelineConfig::default().commands().bridge, None);
@@ -418,5 +438,24 @@ mod tests {
         let config = PipelineConfig::from_file(&path).unwrap();
         assert_eq!(config.publisher.replay.duration, Some(30.0));
         assert_eq!(config.out, PathBuf::from("runs/example"));
+        // Its [bridge] table, commented out, parses once uncommented.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let (before, bridge) = text.split_once("# [bridge]").unwrap();
+        let bridge: Vec<&str> = bridge
+            .lines()
+            .skip(1)
+            .map_while(|line| line.strip_prefix("# "))
+            .collect();
+        let with_bridge = format!("{before}[bridge]\n{}\n", bridge.join("\n"));
+        let config: PipelineConfig = toml::from_str(&with_bridge).unwrap();
+        let args = config.commands().bridge.unwrap();
+        assert!(
+            args.contains(&"--tls-ca=/etc/terrain/fleet-ca.pem".to_owned()),
+            "{args:?}"
+        );
+        assert!(
+            args.contains(&"--connect=tls/192.168.1.10:7447".to_owned()),
+            "{args:?}"
+        );
     }
 }

@@ -2,14 +2,19 @@
 robot's predictions and health go by, then puts forged, replayed, malformed and oversized
 messages on the robot's key expressions, one of each kind the far side must refuse.
 
-    python tests/python/rogue_peer.py ROBOT ENDPOINT
+    python tests/python/rogue_peer.py ROBOT ENDPOINT [--ca CA] [--cert CERT --key KEY]
     python tests/python/rogue_peer.py ROBOT ENDPOINT --flood SECONDS
+    python tests/python/rogue_peer.py ROBOT ENDPOINT --expect-refused [--ca CA] [--cert ...]
 
 Prints one JSON line per message put, {"put": KEY, "expect": REASON}, and exits 0 once all
 are put; 1 when the robot's messages do not come within 60 s. With --flood it does not wait
-for the robot: it puts a malformed prediction every 50 ms for SECONDS, then exits 0.
+for the robot: it puts a malformed prediction every 50 ms for SECONDS, then exits 0. A `tls/`
+ENDPOINT (or several, comma-separated) is joined with the given CA to check the far side and, when given, a certificate of
+its own. With --expect-refused it only tries to join, as a client: it exits 0 when refused
+(and prints why), 1 when let in.
 """
 
+import argparse
 import json
 import sys
 import time
@@ -18,14 +23,37 @@ import zenoh
 
 
 def main() -> int:
-    robot, endpoint = sys.argv[1], sys.argv[2]
+    parser = argparse.ArgumentParser()
+    parser.add_argument("robot")
+    parser.add_argument("endpoint")
+    parser.add_argument("--flood", type=float)
+    parser.add_argument("--expect-refused", action="store_true")
+    parser.add_argument("--ca")
+    parser.add_argument("--cert")
+    parser.add_argument("--key")
+    args = parser.parse_args()
+    robot, endpoint = args.robot, args.endpoint
     conf = zenoh.Config()
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("connect/endpoints", json.dumps(endpoint.split(",")))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    tls = {"root_ca_certificate": args.ca}
+    if args.cert:
+        tls.update(connect_certificate=args.cert, connect_private_key=args.key, enable_mtls=True)
+    if args.ca:
+        conf.insert_json5("transport/link/tls", json.dumps(tls))
+    if args.expect_refused:
+        conf.insert_json5("mode", '"client"')
+        try:
+            zenoh.open(conf).close()
+        except zenoh.ZError as refused:
+            print(json.dumps({"refused": str(refused)}), flush=True)
+            return 0
+        print("rogue_peer: let in", file=sys.stderr)
+        return 1
     session = zenoh.open(conf)
     base = f"terrain/{robot}"
-    if sys.argv[3:4] == ["--flood"]:
-        until = time.monotonic() + float(sys.argv[4])
+    if args.flood is not None:
+        until = time.monotonic() + args.flood
         while time.monotonic() < until:
             session.put(f"{base}/predictions", "not a prediction")
             time.sleep(0.05)

@@ -4,6 +4,8 @@
 //! The binaries are the workspace's, in the test executable's profile (they sit two
 //! directories above it), built by [`binary`] when this package's tests run alone.
 
+pub mod fleet;
+
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -108,7 +110,10 @@ pub fn run_waiting_for_an_outside_writer(prefix: &str, out: &Path) -> Process {
 
 /// A prefix no other test (or run) uses.
 pub fn unique_prefix(test: &str) -> String {
-    format!("trne2e_{test}_{}_", std::process::id())
+    // Tests of one executable run side by side and may share a name: a count tells them apart.
+    static MADE: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    format!("trne2e_{test}_{}_{n}_", std::process::id())
 }
 
 /// A scratch directory, emptied first.
@@ -219,7 +224,11 @@ impl Process {
                         return line;
                     }
                 }
-                Err(_) => panic!("{} printed no line with {needle:?} within {timeout:?}", self.name),
+                Err(_) => panic!(
+                    "{} printed no line with {needle:?} within {timeout:?}:\n{}",
+                    self.name,
+                    self.stderr_lines.join("\n")
+                ),
             }
             assert!(
                 Instant::now() < deadline,
@@ -320,4 +329,47 @@ pub fn free_port() -> u16 {
         .local_addr()
         .expect("a bound listener has an address")
         .port()
+}
+
+/// A run's predictions, window for window: what must not change when its readings are
+/// replayed.
+pub fn predictions_of(out: &Path) -> Vec<(u64, u64, u64, u64, String, Vec<f64>)> {
+    let text = std::fs::read_to_string(out.join("predictions.jsonl")).unwrap();
+    let mut predictions: Vec<_> = text
+        .lines()
+        .map(|line| {
+            let p: serde_json::Value = serde_json::from_str(line).unwrap();
+            let n = |key: &str| p[key].as_u64().unwrap();
+            let probabilities = p["probabilities"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            (
+                n("stream"),
+                n("window"),
+                n("first_sample"),
+                n("last_sample"),
+                p["class"].as_str().unwrap().to_owned(),
+                probabilities,
+            )
+        })
+        .collect();
+    // Streams interleave in arrival order; each stream's own order is the window order.
+    predictions.sort_by_key(|p| (p.0, p.1));
+    predictions
+}
+
+/// `pipeline run --prefix PREFIX ARGS...` to its end, which must be a success: its stderr.
+pub fn run_to_completion(prefix: &str, args: &[&str]) -> String {
+    let mut run = Process::start(
+        "pipeline",
+        &[&["run", "--prefix", prefix][..], args].concat(),
+        prefix,
+    );
+    let status = run.wait(Duration::from_secs(300));
+    let stderr = run.stderr_text();
+    assert!(status.success(), "{stderr}");
+    stderr
 }

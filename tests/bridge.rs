@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use e2e::fleet::{Fleet, Identity};
 use e2e::{
-    Process, RunFiles, free_port, kill, predictions_of, read_report, repository, run_to_completion, scratch,
-    send_signal, shipped_model, unique_prefix,
+    KilledOnDrop, Process, RunFiles, free_port, kill, predictions_of, read_report, repository,
+    run_to_completion, scratch, send_signal, shipped_model, unique_prefix,
 };
 
 /// The far machine's and the robot's certificates, for a bridge over mutual TLS.
@@ -19,9 +19,8 @@ struct FleetTls {
 /// only (no multicast scouting, so it meets no other test's peers), on the far machine's own
 /// iceoryx2 `prefix`, over mutual TLS with `tls`. Returns it once it printed `ready`, the
 /// run's TOML file whose `[bridge]` connects to it (and forwards one tick's readings in
-/// `samples_every`), and the endpoints another peer joins, comma-separated: the far one,
-/// and with `tls` the robot's too (a far side over TLS hands the robot's messages to no
-/// other peer).
+/// `samples_every`), and the endpoints another peer joins, comma-separated: the far one
+/// and the robot's (a far side over TLS hands the robot's messages to no other peer).
 fn far_bridge(
     dir: &std::path::Path,
     robot: &str,
@@ -36,13 +35,11 @@ fn far_bridge(
     let mut args: Vec<String> = command.iter().map(|a| a.to_string()).collect();
     args.extend(["--robot", robot, "--listen", &endpoint].map(String::from));
     let mut robot_tls = String::new();
-    let mut robot_args = format!("\"--connect={endpoint}\"");
-    let mut endpoints = endpoint.clone();
+    let robot_endpoint = format!("{scheme}/127.0.0.1:{}", free_port());
+    let robot_args = format!("\"--connect={endpoint}\", \"--listen={robot_endpoint}\"");
+    let endpoints = format!("{endpoint},{robot_endpoint}");
     if let Some(tls) = tls {
         args.extend(tls.far.args());
-        let robot_endpoint = format!("tls/127.0.0.1:{}", free_port());
-        robot_args += &format!(", \"--listen={robot_endpoint}\"");
-        endpoints += &format!(",{robot_endpoint}");
         let path = |p: &std::path::Path| p.display().to_string();
         robot_tls = format!(
             "tls_ca = {:?}\ntls_cert = {:?}\ntls_key = {:?}\n",
@@ -66,15 +63,16 @@ fn far_bridge(
     (far, config, endpoints)
 }
 
-/// `bridge receive` as the far machine, with no shared memory, recording into `dir/far`.
+/// `bridge receive` as the far machine, with no shared memory, recording into `dir/far`; as
+/// [`far_bridge`].
 fn far_receiver(
     dir: &std::path::Path,
     robot: &str,
     silence_timeout: &str,
     samples_every: Option<u64>,
-) -> (Process, std::path::PathBuf) {
+) -> (Process, std::path::PathBuf, String) {
     let far = dir.join("far");
-    let (receiver, config, _) = far_bridge(
+    far_bridge(
         dir,
         robot,
         &[
@@ -88,8 +86,7 @@ fn far_receiver(
         "bridge: recording",
         samples_every,
         None,
-    );
-    (receiver, config)
+    )
 }
 
 /// A run's readings as its recorder recorded them in `run.mcap`: values by stream and
@@ -116,7 +113,7 @@ fn a_zenoh_peer_in_another_process_receives_every_prediction_the_recorder_logged
 {
     let dir = scratch("zenoh");
     let robot = format!("e2e{}", std::process::id());
-    let (mut receiver, config) = far_receiver(&dir, &robot, "30", Some(50));
+    let (mut receiver, config, _) = far_receiver(&dir, &robot, "30", Some(50));
     let prefix = unique_prefix("zenoh");
     let _cleanup = RunFiles(prefix.clone());
     let local = dir.join("local");
@@ -200,7 +197,7 @@ fn a_bridge_killed_mid_run_leaves_the_local_run_whole_and_the_far_side_its_predi
     let robot = format!("e2ekilled{}", std::process::id());
     // Every reading to the bridge's monitor service: it overflows within milliseconds of the
     // bridge's stop below.
-    let (mut receiver, config) = far_receiver(&dir, &robot, "2", Some(1));
+    let (mut receiver, config, _) = far_receiver(&dir, &robot, "2", Some(1));
     let prefix = unique_prefix("zenohkilled");
     let _cleanup = RunFiles(prefix.clone());
     let local = dir.join("local");
@@ -460,15 +457,7 @@ fn a_far_receiver_gives_up_on_a_silent_robot_while_a_rogue_floods_it() {
     );
     // No robot at all; a rogue puts what is refused, every 50 ms for far longer than the
     // silence timeout.
-    /// Stopped however the test ends.
-    struct Rogue(std::process::Child);
-    impl Drop for Rogue {
-        fn drop(&mut self) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-    let mut rogue = Rogue(
+    let mut rogue = KilledOnDrop(
         std::process::Command::new(&python)
             .arg(repository().join("tests/python/rogue_peer.py"))
             .args([robot.as_str(), endpoint.as_str(), "--flood", "60"])
@@ -577,6 +566,59 @@ fn over_mutual_tls_only_the_robots_certificate_puts_and_a_peer_without_the_fleet
     assert!(
         refused >= 12 && stderr.contains(&format!("; {refused} refused ({refused} access_control); ")),
         "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_subscriber_that_stalls_costs_the_other_subscribers_of_the_robot_nothing() {
+    let python = e2e::clients_python();
+    let dir = scratch("zenoh-stalled");
+    let robot = format!("e2estalled{}", std::process::id());
+    // Every tick's readings too: what backs up behind a stalled link grows fastest.
+    let (mut receiver, config, endpoints) = far_receiver(&dir, &robot, "30", Some(1));
+    let prefix = unique_prefix("zenohstalled");
+    let _cleanup = RunFiles(prefix.clone());
+    let local = dir.join("local");
+    let stalled_out = dir.join("stalled.txt");
+    let _stalled = KilledOnDrop(
+        std::process::Command::new(&python)
+            .arg(repository().join("tests/python/stalled_subscriber.py"))
+            .args([robot.as_str(), endpoints.as_str()])
+            .stdout(std::fs::File::create(&stalled_out).unwrap())
+            .spawn()
+            .unwrap(),
+    );
+    let args = [
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        local.to_str().unwrap(),
+    ];
+    let stderr = run_to_completion(&prefix, &[&ROGUE_TOUR[..], &args[..]].concat());
+    let status = receiver.wait(Duration::from_secs(30));
+    assert!(status.success(), "{}", receiver.stderr_text());
+    assert_eq!(std::fs::read_to_string(&stalled_out).unwrap(), "stalled\n");
+    let far = dir.join("far");
+    let (here, there) = (predictions_of(&local), predictions_of(&far));
+    assert!(here.len() > 50, "{} predictions", here.len());
+    assert_eq!(there, here);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(far.join("receive.json")).unwrap()).unwrap();
+    let health = &summary["last_health"];
+    assert_eq!(
+        (
+            &summary["lost"],
+            &summary["samples_lost"],
+            &health["dropped"],
+            &health["samples_dropped"]
+        ),
+        (&0.into(), &0.into(), &0.into(), &0.into()),
+        "{summary}\n{stderr}"
+    );
+    assert!(
+        health["samples_forwarded"].as_u64().unwrap() > 10_000,
+        "{summary}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }

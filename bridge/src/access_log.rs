@@ -13,15 +13,13 @@
 
 use std::cell::Cell;
 use std::collections::{BTreeMap, BTreeSet};
-use std::fmt;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use tracing::field::{Field, Visit};
 use tracing::{Event, Level, Subscriber};
 use tracing_subscriber::filter::Targets;
-use tracing_subscriber::layer::{Context, Layer, SubscriberExt};
-use tracing_subscriber::util::SubscriberInitExt;
+use tracing_subscriber::layer::{Context, Layer};
+use tracing_subscriber::registry::LookupSpan;
 
 /// Where Zenoh's access control traces its decisions.
 const TARGET: &str = "zenoh::net::routing::interceptor::access_control";
@@ -59,11 +57,19 @@ pub fn refused() -> u64 {
     REFUSED.load(Ordering::Relaxed)
 }
 
-/// Listens to Zenoh's access-control traces (and nothing else of Zenoh's), once per process.
-pub fn install() {
-    let layer = Listener.with_filter(Targets::new().with_target(TARGET, Level::TRACE));
-    // Fails only when a subscriber is installed already: the first one stays.
-    let _ = tracing_subscriber::registry().with(layer).try_init();
+/// The name access control learnt for a peer's Zenoh id, if it did.
+pub fn name_of(zid: &str) -> Option<String> {
+    lock().names.get(zid).cloned()
+}
+
+/// What reads Zenoh's access-control traces, and only those.
+pub fn layer<S: Subscriber + for<'a> LookupSpan<'a>>() -> impl Layer<S> {
+    Listener.with_filter(Targets::new().with_target(TARGET, Level::TRACE))
+}
+
+/// The log; a poisoned one still holds what it learnt.
+fn lock() -> std::sync::MutexGuard<'static, AccessLog> {
+    LOG.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// One of Zenoh's access-control traces.
@@ -210,24 +216,10 @@ struct Listener;
 
 impl<S: Subscriber> Layer<S> for Listener {
     fn on_event(&self, event: &Event<'_>, _: Context<'_, S>) {
-        let mut message = Message(String::new());
-        event.record(&mut message);
-        let trace = Trace::of(&message.0);
+        let message = crate::traces::message_of(event);
+        let trace = Trace::of(&message);
         if trace != Trace::Other {
-            // A poisoned log still holds what it learnt.
-            let mut log = LOG.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-            log.take(trace);
-        }
-    }
-}
-
-/// The `message` field of an event.
-struct Message(String);
-
-impl Visit for Message {
-    fn record_debug(&mut self, field: &Field, value: &dyn fmt::Debug) {
-        if field.name() == "message" {
-            self.0 = format!("{value:?}");
+            lock().take(trace);
         }
     }
 }

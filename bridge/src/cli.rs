@@ -117,14 +117,15 @@ fn run(args: Args) -> Result<(), String> {
             transport::leave_prefix("bridge", &settings.prefix);
             let health = outcome.map_err(|e| e.to_string())?;
             common::status!(
-                "bridge: forwarded {} of {} predictions ({} dropped: Zenoh could not keep up); {} of {} monitor readings ({} dropped, {} overwritten before the bridge took them)",
+                "bridge: forwarded {} of {} predictions ({} dropped: Zenoh could not keep up); {} of {} monitor readings ({} dropped, {} overwritten before the bridge took them); {} links closed for a stalled subscriber",
                 health.forwarded,
                 health.received,
                 health.dropped,
                 health.samples_forwarded,
                 health.samples_received + health.samples_overwritten,
                 health.samples_dropped,
-                health.samples_overwritten
+                health.samples_overwritten,
+                crate::stalls::closed()
             );
             Ok(())
         }

@@ -18,7 +18,9 @@
 //! - [`exposure`]: what a session reaches beyond this machine, which takes `--insecure`;
 //! - [`tls`]: mutual TLS with the fleet's certificates;
 //! - [`access`]: who may put, subscribe and query on the robot's keys, given mutual TLS;
-//! - [`access_log`]: each peer that access control refused, by name.
+//! - [`access_log`]: each peer that access control refused, by name;
+//! - [`stalls`]: each link closed for a subscriber that stalled;
+//! - [`traces`]: the traces of Zenoh's those two read.
 //!
 //! The bridge is its own binary, started by `pipeline run` when the run's configuration has a
 //! `[bridge]` table: no other process links Zenoh, and a bridge that fails or dies leaves the
@@ -39,4 +41,6 @@ pub mod message;
 pub mod receive;
 pub mod republish;
 pub mod session;
+pub mod stalls;
 pub mod tls;
+pub mod traces;

@@ -42,6 +42,12 @@ pub struct ZenohOptions {
     /// machines reach.
     #[arg(long)]
     pub insecure: bool,
+    /// Seconds a link may take nothing while its queue is full before Zenoh closes it (its
+    /// `wait_before_close`, 5 s by default): a subscriber that stalls then holds up the
+    /// others, and the robot's readings and predictions behind it, this long at most. The
+    /// queue holds megabytes first, so a healthy but slow link is not cut by it.
+    #[arg(long, default_value_t = 0.05)]
+    pub stall_timeout: f64,
     #[command(flatten)]
     pub tls: TlsOptions,
 }
@@ -100,6 +106,12 @@ impl ZenohOptions {
             MAX_ZENOH_MESSAGE_BYTES.to_string(),
             "the message size bound",
         )?;
+        let stall = common::error::positive_seconds("stall-timeout", self.stall_timeout)?;
+        set(
+            "transport/link/tx/queue/congestion_control/block/wait_before_close",
+            stall.as_micros().to_string(),
+            "--stall-timeout",
+        )?;
         self.tls.apply(&mut config)?;
         // With mutual TLS each peer has a name, and the robot's keys get a policy; a file's
         // own access control stays.
@@ -144,7 +156,7 @@ impl ZenohOptions {
     /// is not there yet is connected to when it comes).
     pub fn open(&self, side: Side) -> Result<Session, String> {
         let config = self.config(side)?;
-        crate::access_log::install();
+        crate::traces::install();
         zenoh::open(config).wait().map_err(|e| {
             // Zenoh's default for a client: one attempt, then fail (a peer retries by itself).
             let hint = if self.mode == "client" {
@@ -188,6 +200,7 @@ mod tests {
         ZenohOptions {
             robot: "anymal-1".into(),
             mode: "peer".into(),
+            stall_timeout: 0.05,
             ..ZenohOptions::default()
         }
     }

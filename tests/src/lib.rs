@@ -108,6 +108,16 @@ pub fn run_waiting_for_an_outside_writer(prefix: &str, out: &Path) -> Process {
     run
 }
 
+/// A child process (not one of the workspace's binaries) killed however the test ends.
+pub struct KilledOnDrop(pub Child);
+
+impl Drop for KilledOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// A prefix no other test (or run) uses.
 pub fn unique_prefix(test: &str) -> String {
     // Tests of one executable run side by side and may share a name: a count tells them apart.

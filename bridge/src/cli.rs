@@ -67,6 +67,11 @@ enum Command {
         /// Seconds between health messages.
         #[arg(long, default_value_t = 1.0)]
         health_every: f64,
+        /// The niceness of the bridge's threads and Zenoh's: 10 by default, so that the
+        /// classifier (at 0) wins the robot's cores when both are ready; 0 for the same
+        /// priority, below 0 (with CAP_SYS_NICE) for a higher one.
+        #[arg(long, default_value_t = 10, allow_hyphen_values = true)]
+        nice: i32,
     },
     /// On another machine: the robot's predictions into OUT/predictions.jsonl (as its recorder
     /// logs them), until its bridge stops; then OUT/receive.json and receive.md.
@@ -104,6 +109,7 @@ fn run(args: Args) -> Result<(), String> {
             queue,
             latest,
             health_every,
+            nice,
         } => {
             let settings = ForwardSettings {
                 prefix: transport::resolve_prefix(shared_memory.prefix.as_deref()),
@@ -112,6 +118,7 @@ fn run(args: Args) -> Result<(), String> {
                 queue,
                 latest,
                 health_every: positive_seconds("health-every", health_every)?,
+                nice,
             };
             let outcome = forward(&settings);
             transport::leave_prefix("bridge", &settings.prefix);

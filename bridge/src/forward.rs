@@ -49,6 +49,8 @@ pub struct ForwardSettings {
     /// Predictions of each stream kept for `terrain/<robot>/predictions/latest`.
     pub latest: usize,
     pub health_every: Duration,
+    /// The niceness of the bridge's threads and Zenoh's (`--nice`).
+    pub nice: i32,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -61,6 +63,8 @@ pub enum ForwardError {
     Zenoh(String),
     #[error("the WaitSet failed: {0}")]
     WaitSet(String),
+    #[error("--nice {nice}: cannot set the bridge's priority: {detail}")]
+    Nice { nice: i32, detail: String },
 }
 
 /// What goes from the reader to the sender.
@@ -86,6 +90,8 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
         let what = what.to_owned();
         move |e: zenoh::Error| ForwardError::Zenoh(format!("{what}: {e}"))
     };
+    // Before any thread starts, Zenoh's runtime among them: each inherits the niceness.
+    yield_to_the_pipeline(settings.nice)?;
     let session = settings.zenoh.open(Side::Robot).map_err(ForwardError::Zenoh)?;
     let robot = &settings.zenoh.robot;
     let predictions_publisher = session
@@ -325,6 +331,25 @@ struct Publishers<'s> {
     latest: &'s Mutex<LatestPredictions>,
 }
 
+/// Lowers the calling thread's priority to niceness `nice` (Linux's niceness is per thread, and
+/// a thread starts with its creator's): on the robot's cores the classifier, at niceness 0,
+/// then wins over the bridge when both are ready, as when a window closes while a prediction
+/// is being forwarded. A negative niceness (above the pipeline's) needs CAP_SYS_NICE.
+fn yield_to_the_pipeline(nice: i32) -> Result<(), ForwardError> {
+    let refused = |detail: String| ForwardError::Nice { nice, detail };
+    if !(-20..=19).contains(&nice) {
+        return Err(refused("a niceness from -20 to 19 was expected".into()));
+    }
+    rustix::process::setpriority_process(None, nice).map_err(|e| {
+        let hint = if nice < 0 {
+            " (below 0 takes CAP_SYS_NICE)"
+        } else {
+            ""
+        };
+        refused(format!("{e}{hint}"))
+    })
+}
+
 /// The sender thread: until the reader closes the queue.
 fn send(taken: &Receiver<Outgoing>, publishers: &Publishers<'_>, sent: &Sent) {
     for message in taken {
@@ -376,4 +401,27 @@ fn keep(publishers: &Publishers<'_>, stream: u32, bytes: Vec<u8>) {
 /// taken as it is.
 fn lock(latest: &Mutex<LatestPredictions>) -> std::sync::MutexGuard<'_, LatestPredictions> {
     latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bridge_lowers_its_threads_priority_and_names_a_niceness_out_of_range() {
+        // Niceness is per thread: a thread of its own, and the one it starts, keep the test's.
+        let (own, inherited) = std::thread::spawn(|| {
+            yield_to_the_pipeline(7).unwrap();
+            let started = std::thread::spawn(|| rustix::process::getpriority_process(None).unwrap());
+            (
+                rustix::process::getpriority_process(None).unwrap(),
+                started.join().unwrap(),
+            )
+        })
+        .join()
+        .unwrap();
+        assert_eq!((own, inherited), (7, 7));
+        let e = yield_to_the_pipeline(20).unwrap_err().to_string();
+        assert!(e.starts_with("--nice 20: ") && e.contains("-20 to 19"), "{e}");
+    }
 }

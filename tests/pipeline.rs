@@ -780,3 +780,61 @@ fn ten_random_kills_are_each_named_and_leave_nothing_behind() {
         assert!(output.contains(victim), "{victim}: {output}");
     }
 }
+
+/// A recording the recorder went on in new files (here every second, `[recorder] args`)
+/// replays from its first file as one: every file whole, the same predictions window for
+/// window.
+#[test]
+fn a_recording_split_into_files_replays_from_its_first_as_one() {
+    let prefix = unique_prefix("split");
+    let _cleanup = RunFiles(prefix.clone());
+    let (recorded, replayed) = (scratch("split-recorded"), scratch("split-replayed"));
+    let config = recorded.join("run.toml");
+    std::fs::write(&config, "[recorder]\nargs = [\"--split-seconds\", \"1\"]\n").unwrap();
+    let stderr = run_to_completion(
+        &prefix,
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--speed",
+            "8",
+            "--walks-per-terrain",
+            "1",
+            "--walk-seconds",
+            "2.5",
+            "--record-samples",
+            "--out",
+            recorded.to_str().unwrap(),
+        ],
+    );
+    let files = common::recording_files::recording_set(&recorded.join("run.mcap"));
+    assert!(files.len() >= 2, "{files:?}\n{stderr}");
+    let mut readings = 0;
+    for file in &files {
+        let bytes = std::fs::read(file).unwrap();
+        let summary = mcap::Summary::read(&bytes)
+            .unwrap()
+            .expect("each file whole, with a summary");
+        let stats = summary.stats.expect("statistics");
+        readings += summary
+            .channels
+            .values()
+            .filter(|c| c.topic.ends_with("/sample"))
+            .map(|c| stats.channel_message_counts.get(&c.id).copied().unwrap_or(0))
+            .sum::<u64>();
+    }
+    assert_eq!(readings, 8 * 1000 * 4);
+    let stderr = run_to_completion(
+        &prefix,
+        &[
+            "--max",
+            "--mcap",
+            recorded.join("run.mcap").to_str().unwrap(),
+            "--out",
+            replayed.to_str().unwrap(),
+        ],
+    );
+    assert!(stderr.contains("32000 readings on 4 streams"), "{stderr}");
+    assert_eq!(predictions_of(&replayed), predictions_of(&recorded));
+    assert_eq!(read_report(&replayed)["complete"], true);
+}

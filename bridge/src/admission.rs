@@ -12,7 +12,7 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use common::messages::{MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES, MAX_STREAMS};
+use common::messages::{EndReason, MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES, MAX_STREAMS};
 use serde::Serialize;
 
 use crate::message::{BridgedEnd, BridgedPrediction, BridgedSample, Health};
@@ -339,8 +339,21 @@ impl Admission {
             ("samples_missing", e.samples_missing),
             ("windows_published", e.windows_published),
             ("windows_discarded", e.windows_discarded),
+            ("ticks_replayed", e.ticks_replayed),
+            ("source_ticks", e.source_ticks),
         ] {
             count(field, value)?;
+        }
+        if EndReason::from_code(e.end_reason).is_none() {
+            return Err(Refusal::new(
+                Reason::OutOfRange,
+                format!(
+                    "stream {}: end_reason {}: 0 to {} expected",
+                    e.stream,
+                    e.end_reason,
+                    EndReason::ALL.len() - 1
+                ),
+            ));
         }
         let key = (e.publisher_run, e.classifier_run, e.stream);
         if self.ended.contains(&key) {
@@ -500,6 +513,9 @@ mod tests {
             samples_missing: 0,
             windows_published,
             windows_discarded: 0,
+            ticks_replayed: 100,
+            source_ticks: 100,
+            end_reason: 0,
         }
     }
 
@@ -580,6 +596,11 @@ mod tests {
         assert_eq!(why(a.end(&e)), Reason::OutOfRange);
         e.stream_count = 65;
         assert_eq!(why(a.end(&e)), Reason::OutOfRange);
+        let mut e = end(1, 1);
+        e.end_reason = 5;
+        assert_eq!(why(a.end(&e)), Reason::OutOfRange);
+        e.end_reason = EndReason::CutShort as u32;
+        assert_eq!(a.end(&e), Ok(()));
     }
 
     #[test]

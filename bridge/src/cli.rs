@@ -101,6 +101,9 @@ enum Command {
     },
 }
 
+/// The most predictions `--queue` may hold: the queue is allocated whole at start-up.
+const MAX_QUEUE: usize = 1 << 20;
+
 fn run(args: Args) -> Result<(), String> {
     match args.command {
         Command::Forward {
@@ -111,6 +114,11 @@ fn run(args: Args) -> Result<(), String> {
             health_every,
             nice,
         } => {
+            if !(1..=MAX_QUEUE).contains(&queue) {
+                return Err(format!(
+                    "--queue {queue}: expected 1 to {MAX_QUEUE} predictions held for Zenoh"
+                ));
+            }
             let settings = ForwardSettings {
                 prefix: transport::resolve_prefix(shared_memory.prefix.as_deref()),
                 model: shared_memory.model,
@@ -150,6 +158,7 @@ fn run(args: Args) -> Result<(), String> {
             readers,
             silence,
         } => {
+            transport::PREDICTION_TOPIC.check_readers(readers)?;
             let settings = RepublishSettings {
                 prefix: transport::resolve_prefix(shared_memory.prefix.as_deref()),
                 model: shared_memory.model,

@@ -165,7 +165,7 @@ impl RobotFeed {
         &mut self,
         mut handle: impl FnMut(Heard) -> Result<Option<Refusal>, E>,
     ) -> Result<Option<FeedOver>, E> {
-        if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+        if common::transport::termination_requested() {
             return Ok(Some(FeedOver::Stopped));
         }
         let end_samples: Vec<Sample> = std::iter::from_fn(|| self.ends.try_recv().ok().flatten()).collect();

@@ -231,7 +231,7 @@ pub fn forward(settings: &ForwardSettings) -> Result<Health, ForwardError> {
             }
             Ok(())
         };
-        let outcome = waitset.wait_and_process(|id| {
+        let outcome = transport::stop::wait_and_process(&waitset, |id| {
             let step = if id.has_event_from(&wakeup) {
                 take(&mut health, &mut gaps)
             } else if id.has_event_from(&monitor_wakeup) {

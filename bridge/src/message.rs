@@ -261,6 +261,10 @@ pub struct BridgedEnd {
     pub samples_missing: u64,
     pub windows_published: u64,
     pub windows_discarded: u64,
+    pub ticks_replayed: u64,
+    pub source_ticks: u64,
+    /// The publisher's [`common::messages::EndReason`] code: why the stream ended.
+    pub end_reason: u32,
 }
 
 impl From<&PredictionsEnd> for BridgedEnd {
@@ -278,6 +282,9 @@ impl From<&PredictionsEnd> for BridgedEnd {
             samples_missing: e.samples_missing,
             windows_published: e.windows_published,
             windows_discarded: e.windows_discarded,
+            ticks_replayed: e.stream.ticks_replayed,
+            source_ticks: e.stream.source_ticks,
+            end_reason: e.stream.end_reason,
         }
     }
 }
@@ -293,6 +300,10 @@ impl From<&BridgedEnd> for PredictionsEnd {
                 publisher_run: RunId(e.publisher_run),
                 stream_id: e.stream,
                 stream_count: e.stream_count,
+                ticks_replayed: e.ticks_replayed,
+                source_ticks: e.source_ticks,
+                end_reason: e.end_reason,
+                reserved: 0,
             },
             classifier_run: RunId(e.classifier_run),
             samples_received: e.samples_received,
@@ -338,6 +349,7 @@ pub struct Health {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use common::messages::EndReason;
 
     #[test]
     fn key_expressions_name_the_robot_and_bad_names_are_refused() {
@@ -454,6 +466,10 @@ mod tests {
                 publisher_run: RunId(4),
                 stream_id: 5,
                 stream_count: 6,
+                ticks_replayed: 13,
+                source_ticks: 14,
+                end_reason: EndReason::CutShort as u32,
+                reserved: 0,
             },
             classifier_run: RunId(7),
             samples_received: 8,

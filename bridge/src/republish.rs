@@ -85,7 +85,7 @@ pub fn republish(settings: &RepublishSettings) -> Result<RepublishSummary, Repub
             PREDICTION_TOPIC.name
         );
     }
-    writer.wait_for_readers(&node, settings.readers, None)?;
+    writer.wait_for_readers(settings.readers, None)?;
     let robot = &settings.zenoh.robot;
     let mut feed =
         RobotFeed::subscribe(&session, robot, settings.silence_timeout).map_err(RepublishError::Zenoh)?;

@@ -82,7 +82,7 @@ fn check_pem(option: &str, path: &Path, what: &str) -> Result<(), String> {
             "{size} bytes; a PEM file of at most {MAX_PEM_BYTES} was expected"
         )));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| named(e.to_string()))?;
+    let text = common::input_file::read_to_string(path).map_err(|e| named(e.to_string()))?;
     let holds = text.lines().any(|line| {
         line.strip_prefix("-----BEGIN ")
             .and_then(|rest| rest.strip_suffix("-----"))

@@ -27,6 +27,17 @@ fn bad_options_and_a_missing_model_are_named() {
     assert!(!ok && stderr.contains("/nonexistent/model.onnx"), "{stderr}");
     let (ok, stderr) = bridge(&["republish", "--model", "/nonexistent/model.onnx"]);
     assert!(!ok && stderr.contains("/nonexistent/model.onnx"), "{stderr}");
+    let (ok, stderr) = bridge(&["forward", "--model", shipped, "--queue", "0"]);
+    assert!(
+        !ok && stderr.contains("--queue 0: expected 1 to 1048576 predictions held for Zenoh"),
+        "{stderr}"
+    );
+    let (ok, stderr) = bridge(&["republish", "--model", shipped, "--readers", "100"]);
+    assert!(
+        !ok && stderr
+            .contains("--readers 100: expected at most 8 (the readers \"terrain/predictions\" has room for)"),
+        "{stderr}"
+    );
     let (ok, stderr) = bridge(&["republish", "--silence-timeout=-1"]);
     assert!(
         !ok && stderr.contains("--silence-timeout -1: expected a positive number of seconds"),

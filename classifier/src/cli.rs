@@ -70,6 +70,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     };
     let settings = (|| -> Result<ClassifierSettings, String> {
         let status_every = seconds("status-every", args.status_every)?;
+        transport::PREDICTION_TOPIC.check_readers(args.readers)?;
         Ok(ClassifierSettings {
             prefix: transport::resolve_prefix(args.prefix.as_deref()),
             model: args.model.clone(),

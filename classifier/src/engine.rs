@@ -553,6 +553,10 @@ mod tests {
             publisher_run: run,
             stream_id: 0,
             stream_count: 1,
+            ticks_replayed: 0,
+            source_ticks: 0,
+            end_reason: common::messages::EndReason::SourceEnd as u32,
+            reserved: 0,
         };
         let end = engine.on_end(end_of(RunId(2)));
         assert_eq!(

@@ -157,7 +157,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             LIVE_PREDICTION_TOPIC.name
         );
     }
-    predictions.wait_for_readers(&node, settings.readers, None)?;
+    predictions.wait_for_readers(settings.readers, None)?;
     let sensor_services = SensorServices::open(&node, SENSOR_TOPIC)?;
     let readings = sensor_services.reader()?;
     if sensor_services.writer_count() == 0 {
@@ -177,7 +177,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             common::status!("classifier: a publisher connected");
             // A new run may come with a new recorder: attach it before the first prediction.
             // The publisher's readings wait in the buffer meanwhile.
-            if let Err(e) = predictions.wait_for_readers(&node, settings.readers, Some(RECORDER_GRACE)) {
+            if let Err(e) = predictions.wait_for_readers(settings.readers, Some(RECORDER_GRACE)) {
                 common::status!("classifier: warning: {e}; predictions go nowhere until a recorder connects");
             }
         }
@@ -207,7 +207,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
 
     if settings.spin {
         let mut connected = Instant::now();
-        while node.wait(Duration::ZERO).is_ok() {
+        while !transport::termination_requested() {
             drain(&mut engine)?;
             status.maybe_print(&engine);
             if connected.elapsed() >= LATE_READERS_EVERY {
@@ -229,7 +229,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             .attach_interval(LATE_READERS_EVERY)
             .map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
         let mut failure = None;
-        let outcome = waitset.wait_and_process(|id| {
+        let outcome = transport::stop::wait_and_process(&waitset, |id| {
             if id.has_event_from(&wakeup)
                 && let Err(e) = drain(&mut engine)
             {

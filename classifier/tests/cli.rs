@@ -34,6 +34,23 @@ fn a_file_that_is_not_a_model_is_refused() {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
+/// A FIFO blocks the open of a file until a writer comes, and SIGINT cannot interrupt it: the
+/// classifier refuses it at once instead.
+#[test]
+fn a_model_path_that_is_no_regular_file_or_more_readers_than_fit_are_refused() {
+    let fifo = std::env::temp_dir().join(format!("classifier-cli-fifo-{}", std::process::id()));
+    let _ = std::fs::remove_file(&fifo);
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let (ok, stderr) = classifier(&["--model", fifo.to_str().unwrap()]);
+    std::fs::remove_file(&fifo).unwrap();
+    assert!(!ok);
+    assert!(stderr.contains("not a regular file (a FIFO)"), "{stderr}");
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/haptr2-light.onnx");
+    let (ok, stderr) = classifier(&["--model", model, "--readers", "100"]);
+    assert!(!ok);
+    assert!(stderr.contains("--readers 100: expected at most 8"), "{stderr}");
+}
+
 #[test]
 fn impossible_thresholds_are_refused_by_name() {
     let model = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/haptr2-light.onnx");

@@ -21,7 +21,7 @@ extern "C" {
 #endif
 
 #define TERRAIN_CONTRACT_KEY "terrain.contract"
-#define TERRAIN_CONTRACT_VERSION "1"
+#define TERRAIN_CONTRACT_VERSION "2"
 
 #define TERRAIN_MAX_CHANNELS 24
 #define TERRAIN_MAX_CLASSES 16
@@ -36,6 +36,13 @@ extern "C" {
 #define TERRAIN_TYPE_NAME_END_OF_STREAM "terrain::EndOfStream"
 #define TERRAIN_TYPE_NAME_PREDICTION "terrain::Prediction"
 #define TERRAIN_TYPE_NAME_PREDICTIONS_END "terrain::PredictionsEnd"
+
+/* Why a stream ended (terrain_end_of_stream.end_reason). */
+#define TERRAIN_END_SOURCE_END 0    /* the source had no more readings */
+#define TERRAIN_END_DURATION 1      /* the run's duration was reached */
+#define TERRAIN_END_STOPPED 2       /* a stop request (SIGINT, SIGTERM) */
+#define TERRAIN_END_CUT_SHORT 3     /* the source was cut short or damaged */
+#define TERRAIN_END_SOURCE_FAILED 4 /* the source failed */
 
 /* Event ids a writer notifies on a topic's event service. */
 #define TERRAIN_EVENT_DATA 0
@@ -92,7 +99,7 @@ typedef struct terrain_prediction {
     uint32_t reserved;               /* 0 */
 } terrain_prediction;
 
-/* A stream's end, from its writer: "terrain/samples/end". 48 bytes, align 8. */
+/* A stream's end, from its writer: "terrain/samples/end". 72 bytes, align 8. */
 typedef struct terrain_end_of_stream {
     uint64_t samples_sent;
     uint64_t samples_unheard;    /* of samples_sent, those no reader was connected for */
@@ -101,10 +108,14 @@ typedef struct terrain_end_of_stream {
     uint64_t publisher_run;
     uint32_t stream_id;
     uint32_t stream_count;       /* streams of the run: a reader knows when all ended */
+    uint64_t ticks_replayed;     /* ticks of the source sent */
+    uint64_t source_ticks;       /* ticks the source holds, 0 when not known beforehand */
+    uint32_t end_reason;         /* a TERRAIN_END_* code: why the stream ended */
+    uint32_t reserved;           /* 0 */
 } terrain_end_of_stream;
 
 /* A stream's end, from the classifier: "terrain/predictions/end" and
- * "terrain/predictions/live/end". 88 bytes, align 8. */
+ * "terrain/predictions/live/end". 112 bytes, align 8. */
 typedef struct terrain_predictions_end {
     terrain_end_of_stream stream; /* the writer's end, as it came */
     uint64_t classifier_run;

@@ -1,7 +1,7 @@
 //! The dataset vocabulary every tool shares: labelled windows, splits, modalities and the
 //! per-channel normalisation statistics.
 
-use std::ops::Range;
+use std::ops::{Range, RangeInclusive};
 
 use ndarray::{Array3, ArrayView2, Axis};
 use serde::{Deserialize, Serialize};
@@ -92,10 +92,27 @@ impl DatasetInfo {
     }
 }
 
+/// The sample rates a stream may have, from a slow IMU to a fast F/T sensor with room on both
+/// sides. A rate far below would pace a replay at one reading per eternity, and round a data
+/// set's window lengths to 0 samples.
+pub const SENSOR_RATES_HZ: RangeInclusive<f64> = 0.1..=1e6;
+
+/// Refuses a sample rate outside [`SENSOR_RATES_HZ`], naming the range.
+pub fn check_sample_rate(sample_rate_hz: f64) -> Result<(), String> {
+    if SENSOR_RATES_HZ.contains(&sample_rate_hz) {
+        Ok(())
+    } else {
+        Err(format!(
+            "sample rate {sample_rate_hz} Hz (expected {} to {} Hz)",
+            SENSOR_RATES_HZ.start(),
+            SENSOR_RATES_HZ.end()
+        ))
+    }
+}
+
 /// What windows must be, wherever it is declared (a data set's manifest, a model file's
 /// metadata): at least one channel and a window of one sample, two classes, each modality a
-/// non-empty range of the channels, and a positive, finite sample rate (a rate of 0 would pace
-/// a replay at one reading per eternity).
+/// non-empty range of the channels, and a sample rate a sensor can have ([`SENSOR_RATES_HZ`]).
 pub fn check_layout(
     channels: usize,
     classes: usize,
@@ -117,12 +134,7 @@ pub fn check_layout(
             m.name, m.channels
         ));
     }
-    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
-        return Err(format!(
-            "sample rate {sample_rate_hz} Hz (expected a positive rate)"
-        ));
-    }
-    Ok(())
+    check_sample_rate(sample_rate_hz)
 }
 
 /// Labelled windows of one split: `windows[[i, t, c]]` is channel `c` at time step `t` of

@@ -10,9 +10,12 @@
 //! - [`metrics`]: Acc, Acc_min, confusion matrices and latency summaries, as JSON and Markdown;
 //! - [`model`]: what a model file declares about itself (classes, channels, window);
 //! - [`model_file`]: that declaration read from a model file, without loading the model;
+//! - [`input_file`]: a file a user names as input, refused at once if it is none (a FIFO);
+//! - [`output_file`]: a file written whole or not at all;
 //! - [`transport`]: the iceoryx2 services the processes talk over, opened the same way by all;
 //! - [`prediction_gaps`]: what a reader of the lossy live predictions missed;
 //! - [`random`]: seeded random draws that give the same bits on every machine;
+//! - [`recording_files`]: the names of a run's MCAP recording, one file or a set;
 //! - [`mod@panic`]: a panic ends the whole process, as a supervisor expects.
 //!
 //! Every robot-side binary links this crate, so it holds no training framework and no file
@@ -28,13 +31,16 @@ pub mod dataset;
 pub mod engine;
 pub mod error;
 pub mod ft_sensor;
+pub mod input_file;
 pub mod messages;
 pub mod metrics;
 pub mod model;
 pub mod model_file;
+pub mod output_file;
 pub mod panic;
 pub mod prediction_gaps;
 pub mod random;
+pub mod recording_files;
 pub mod run_report;
 pub mod segmentation;
 pub mod transport;

@@ -224,6 +224,74 @@ pub struct EndOfStream {
     pub stream_id: u32,
     /// How many streams the run has, so that a reader knows when every one has ended.
     pub stream_count: u32,
+    /// Ticks of the source the run replayed (its streams share the source's clock).
+    pub ticks_replayed: u64,
+    /// Ticks the source holds; 0 when it has no end known beforehand (a live sensor, an
+    /// outside writer).
+    pub source_ticks: u64,
+    /// Why the stream ended: an [`EndReason`] code ([`EndOfStream::end_reason`]).
+    pub end_reason: u32,
+    /// Keeps the layout explicit (no implicit padding); always 0.
+    pub reserved: u32,
+}
+
+impl EndOfStream {
+    /// Why the stream ended; `Err` with the code when it is none this build knows.
+    pub fn end_reason(&self) -> Result<EndReason, u32> {
+        EndReason::from_code(self.end_reason).ok_or(self.end_reason)
+    }
+}
+
+/// Why a stream ended, as its writer says in [`EndOfStream::end_reason`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+#[repr(u32)]
+pub enum EndReason {
+    /// The source had no more readings: all of it was sent.
+    SourceEnd = 0,
+    /// The run's `--duration` was reached.
+    Duration = 1,
+    /// A termination request (SIGINT, SIGTERM) ended it early, as asked.
+    Stopped = 2,
+    /// The source ends before its end: a file cut short or damaged, replayed up to the damage
+    /// because the user allowed it (`--allow-truncated`).
+    CutShort = 3,
+    /// The source failed (a sensor that reported an error); the writer exits with it.
+    SourceFailed = 4,
+}
+
+impl EndReason {
+    pub const ALL: [EndReason; 5] = [
+        EndReason::SourceEnd,
+        EndReason::Duration,
+        EndReason::Stopped,
+        EndReason::CutShort,
+        EndReason::SourceFailed,
+    ];
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|reason| *reason as u32 == code)
+    }
+
+    /// The name reports give it (`source_end`, `cut_short`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            EndReason::SourceEnd => "source_end",
+            EndReason::Duration => "duration",
+            EndReason::Stopped => "stopped",
+            EndReason::CutShort => "cut_short",
+            EndReason::SourceFailed => "source_failed",
+        }
+    }
+
+    /// Whether the stream holds what was asked of its source: all of it, or up to the
+    /// duration or the stop the user asked for. A stream cut short or failed does not.
+    pub fn is_as_asked(self) -> bool {
+        matches!(
+            self,
+            EndReason::SourceEnd | EndReason::Duration | EndReason::Stopped
+        )
+    }
 }
 
 /// Sent once per stream by the classifier when the publisher's [`EndOfStream`] arrives, after
@@ -299,8 +367,11 @@ mod tests {
         assert_eq!(offset_of!(Prediction, probabilities), 136);
         assert_eq!(offset_of!(Prediction, modality_weights), 200);
 
-        assert_eq!(size_of::<EndOfStream>(), 5 * 8 + 2 * 4);
-        assert_eq!(size_of::<PredictionsEnd>(), 48 + 5 * 8);
+        assert_eq!(size_of::<EndOfStream>(), 5 * 8 + 2 * 4 + 2 * 8 + 2 * 4);
+        assert_eq!(size_of::<EndOfStream>(), 72);
+        assert_eq!(offset_of!(EndOfStream, stream_count), 44);
+        assert_eq!(offset_of!(EndOfStream, end_reason), 64);
+        assert_eq!(size_of::<PredictionsEnd>(), 72 + 5 * 8);
     }
 
     #[test]
@@ -313,6 +384,17 @@ mod tests {
             assert_eq!(EndOfStream::type_name(), "terrain::EndOfStream");
             assert_eq!(PredictionsEnd::type_name(), "terrain::PredictionsEnd");
         }
+    }
+
+    #[test]
+    fn end_reasons_keep_their_codes_and_names() {
+        for (code, reason) in EndReason::ALL.into_iter().enumerate() {
+            assert_eq!(EndReason::from_code(code as u32), Some(reason));
+            assert_eq!(serde_json::to_value(reason).unwrap(), reason.name());
+        }
+        assert_eq!(EndReason::from_code(5), None);
+        let asked: Vec<bool> = EndReason::ALL.into_iter().map(EndReason::is_as_asked).collect();
+        assert_eq!(asked, [true, true, true, false, false]);
     }
 
     #[test]

@@ -113,6 +113,15 @@ impl ModelMetadata {
                 self.modalities.len()
             ));
         }
+        if let Windowing::Sliding { hop } = self.windowing {
+            crate::segmentation::SlidingWindowerConfig {
+                channels,
+                window_length: self.window_length,
+                hop,
+            }
+            .validate()
+            .map_err(|e| format!("segmentation: {e}"))?;
+        }
         self.normalisation.check(&self.channel_names)?;
         Ok(())
     }
@@ -175,5 +184,20 @@ mod tests {
         let mut meta = example();
         meta.format_version = 9;
         assert!(meta.validate().unwrap_err().contains("version 9"));
+        // A sliding model the classifier could not window: every tool refuses it alike.
+        let mut meta = example();
+        meta.windowing = Windowing::Sliding { hop: 0 };
+        let err = meta.validate().unwrap_err();
+        assert!(
+            err.starts_with("segmentation: invalid hop = 0: expected 1..="),
+            "{err}"
+        );
+        let mut meta = example();
+        meta.sample_rate_hz = 1e-300;
+        assert!(
+            meta.validate()
+                .unwrap_err()
+                .contains("expected 0.1 to 1000000 Hz")
+        );
     }
 }

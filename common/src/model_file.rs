@@ -87,7 +87,7 @@ pub fn read_metadata_and_id(path: &Path) -> Result<(ModelMetadata, ModelId), Mod
 
 /// Reads a model file whole.
 pub fn read(path: &Path) -> Result<Vec<u8>, ModelFileError> {
-    std::fs::read(path).map_err(|source| ModelFileError::Read {
+    crate::input_file::read(path).map_err(|source| ModelFileError::Read {
         path: path.to_owned(),
         source,
     })
@@ -96,7 +96,10 @@ pub fn read(path: &Path) -> Result<Vec<u8>, ModelFileError> {
 /// The metadata of the model file `path` whose bytes are `bytes`, checked
 /// ([`ModelMetadata::validate`]).
 pub fn metadata(path: &Path, bytes: &[u8]) -> Result<ModelMetadata, ModelFileError> {
-    let entry = if looks_like_safetensors(bytes) {
+    // A file named .safetensors is one, however short it was cut (the first 9 bytes are
+    // what tells the formats apart).
+    let named_safetensors = path.extension().is_some_and(|e| e == "safetensors");
+    let entry = if named_safetensors || looks_like_safetensors(bytes) {
         safetensors_entry(bytes).map_err(|reason| ModelFileError::NotSafetensors {
             path: path.to_owned(),
             reason,
@@ -223,6 +226,9 @@ mod tests {
         cut[..8].copy_from_slice(&header_length.to_le_bytes());
         assert!(looks_like_safetensors(&cut));
         let err = metadata(Path::new("m.safetensors"), &cut).unwrap_err();
+        assert!(matches!(err, ModelFileError::NotSafetensors { .. }), "{err}");
+        // Cut within its header's length: too short to tell by its bytes, so by its name.
+        let err = metadata(Path::new("m.safetensors"), &cut[..5]).unwrap_err();
         assert!(matches!(err, ModelFileError::NotSafetensors { .. }), "{err}");
     }
 

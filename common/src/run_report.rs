@@ -3,12 +3,13 @@
 //! received, lost), and latency percentiles. The recorder writes it; the launcher, the benchmark
 //! and the offline tool read it, without linking the recorder.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Windowing;
 use crate::metrics::{ClassificationReport, LatencySummary, markdown_table};
+use crate::output_file::{OutputError, write_atomically};
 
 /// Latency percentiles of the run, in microseconds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,6 +54,10 @@ pub struct StreamAccount {
     /// The publisher's end of the stream arrived; without it the counts below but the
     /// predictions are unknown (0).
     pub ended: bool,
+    /// Why the stream ended ([`crate::messages::EndReason`]'s name, or `unknown (N)` for a
+    /// code this build does not know); `null` without an end.
+    #[serde(default)]
+    pub end_reason: Option<String>,
     pub samples_sent: u64,
     /// Sent while no classifier was connected.
     pub samples_unheard: u64,
@@ -90,6 +95,15 @@ impl StreamAccount {
             )];
         }
         let mut why = Vec::new();
+        match self.end_reason.as_deref() {
+            Some("source_end" | "duration" | "stopped") => {}
+            Some("cut_short") => why.push(
+                "its source was cut short or damaged (a file that ends early or stops being readable): replayed up to the damage only".to_owned(),
+            ),
+            Some("source_failed") => why.push("its source failed (a sensor that reported an error)".to_owned()),
+            Some(other) => why.push(format!("it ended for a reason this build does not know: {other}")),
+            None => why.push("its end says no reason".to_owned()),
+        }
         if self.samples_unheard > 0 {
             why.push(format!(
                 "{} readings were sent while no classifier was connected",
@@ -131,6 +145,13 @@ pub struct PublisherRunAccount {
     /// When the recorder started after the run began, by how much (its earlier windows are
     /// not in this report).
     pub recorder_started_after_s: Option<f64>,
+    /// Ticks of the source the run sent, from its ends; `null` when none arrived.
+    #[serde(default)]
+    pub ticks_replayed: Option<u64>,
+    /// Ticks its source holds; `null` when not known beforehand (a live sensor, an outside
+    /// writer) or when no end arrived.
+    #[serde(default)]
+    pub source_ticks: Option<u64>,
     pub streams: Vec<StreamAccount>,
 }
 
@@ -150,6 +171,10 @@ pub struct RunReport {
     /// Why the report is not complete, one line per shortfall; empty when it is.
     #[serde(default)]
     pub incomplete: Vec<String>,
+    /// Why the streams ended: each reason once, comma-separated (`source_end`, `duration`,
+    /// `stopped`, `cut_short`, `source_failed`); `none` when no stream ended.
+    #[serde(default)]
+    pub end_reason: String,
     pub streams: u32,
     /// The model's windowing: with sliding windows a stream is one recording on one terrain
     /// and the contact accounting does not apply.
@@ -199,6 +224,18 @@ pub struct RunReport {
 pub struct ModalityWeight {
     pub modality: String,
     pub mean: f64,
+}
+
+/// The distinct end reasons of `streams`, in order, comma-separated; `none` when none ended.
+fn end_reasons<'a>(streams: impl Iterator<Item = &'a StreamAccount>) -> String {
+    let mut reasons: Vec<&str> = streams.filter_map(|s| s.end_reason.as_deref()).collect();
+    reasons.sort_unstable();
+    reasons.dedup();
+    if reasons.is_empty() {
+        "none".to_owned()
+    } else {
+        reasons.join(", ")
+    }
 }
 
 impl LatencyReport {
@@ -339,6 +376,11 @@ impl RunReport {
     }
 
     /// The table of publisher runs, one row per stream.
+    /// Why the streams of the report ended, each reason once (`none` without an end).
+    pub fn end_reasons(&self) -> String {
+        end_reasons(self.publisher_runs.iter().flat_map(|run| &run.streams))
+    }
+
     fn runs_markdown(&self) -> String {
         let mut out = String::from("\n### Publisher runs\n\n");
         for run in &self.publisher_runs {
@@ -346,6 +388,16 @@ impl RunReport {
                 out.push_str(&format!(
                     "The recorder started {after:.3} s after publisher run {} began: windows published before are not in this report.\n\n",
                     run.run
+                ));
+            }
+            if let Some(replayed) = run.ticks_replayed {
+                let of = run
+                    .source_ticks
+                    .map_or(String::new(), |all| format!(" of the {all} its source holds"));
+                out.push_str(&format!(
+                    "Publisher run {} sent {replayed} ticks{of}; its streams ended: {}.\n\n",
+                    run.run,
+                    end_reasons(run.streams.iter())
                 ));
             }
         }
@@ -395,21 +447,16 @@ impl RunReport {
         out
     }
 
-    /// Writes `report.json` and `report.md` into `dir`, each through a temporary file and a
-    /// rename, so neither is ever seen half-written.
-    /// A failure names the file (a full disk, or a directory removed under the run).
-    pub fn write(&self, dir: &Path) -> Result<(), (PathBuf, std::io::Error)> {
-        let path = dir.join("report.json");
-        let json =
-            serde_json::to_string_pretty(self).map_err(|e| (path.clone(), std::io::Error::other(e)))?;
-        write_atomically(&path, json.as_bytes())?;
+    /// Writes `report.json` and `report.md` into `dir`, each whole or not at all
+    /// ([`write_atomically`]). A failure names the file (a full disk, or a directory removed
+    /// under the run).
+    pub fn write(&self, dir: &Path) -> Result<(), OutputError> {
+        #[expect(
+            clippy::expect_used,
+            reason = "a report of plain fields and finite numbers serialises"
+        )]
+        let json = serde_json::to_string_pretty(self).expect("the report serialises");
+        write_atomically(&dir.join("report.json"), json.as_bytes())?;
         write_atomically(&dir.join("report.md"), self.to_markdown().as_bytes())
     }
-}
-
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), (PathBuf, std::io::Error)> {
-    let temporary = path.with_extension("tmp");
-    std::fs::write(&temporary, bytes)
-        .and_then(|()| std::fs::rename(&temporary, path))
-        .map_err(|e| (path.to_owned(), e))
 }

@@ -8,8 +8,8 @@ use std::path::Path;
 use std::process::Command;
 
 use common::messages::{
-    EndOfStream, GroundTruth, MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES, MAX_STREAMS, ModelId, Prediction,
-    PredictionsEnd, SensorSample,
+    EndOfStream, EndReason, GroundTruth, MAX_CHANNELS, MAX_CLASSES, MAX_MODALITIES, MAX_STREAMS, ModelId,
+    Prediction, PredictionsEnd, SensorSample,
 };
 use common::transport::{CONTRACT_KEY, CONTRACT_VERSION};
 use iceoryx2::prelude::ZeroCopySend;
@@ -110,6 +110,10 @@ fn expected() -> Vec<(String, String)> {
             ("publisher_run", offset_of!(EndOfStream, publisher_run)),
             ("stream_id", offset_of!(EndOfStream, stream_id)),
             ("stream_count", offset_of!(EndOfStream, stream_count)),
+            ("ticks_replayed", offset_of!(EndOfStream, ticks_replayed)),
+            ("source_ticks", offset_of!(EndOfStream, source_ticks)),
+            ("end_reason", offset_of!(EndOfStream, end_reason)),
+            ("reserved", offset_of!(EndOfStream, reserved)),
         ],
     );
     layout(
@@ -132,6 +136,11 @@ fn expected() -> Vec<(String, String)> {
         ("TERRAIN_MAX_STREAMS", MAX_STREAMS),
         ("TERRAIN_NO_CONTACT", GroundTruth::NO_CONTACT as usize),
         ("TERRAIN_NO_TERRAIN", GroundTruth::NO_TERRAIN as usize),
+        ("TERRAIN_END_SOURCE_END", EndReason::SourceEnd as usize),
+        ("TERRAIN_END_DURATION", EndReason::Duration as usize),
+        ("TERRAIN_END_STOPPED", EndReason::Stopped as usize),
+        ("TERRAIN_END_CUT_SHORT", EndReason::CutShort as usize),
+        ("TERRAIN_END_SOURCE_FAILED", EndReason::SourceFailed as usize),
     ] {
         lines.push((format!("(size_t) {name}"), value.to_string()));
     }

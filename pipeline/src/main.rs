@@ -61,8 +61,9 @@ enum Commands {
         #[arg(long, default_value = "runs/stress")]
         out: PathBuf,
     },
-    /// A long run at real time (the held-out walks looped): nothing lost, each process's
-    /// memory flat after the first minute, the last minutes' latency as the first's.
+    /// A long run at real time (the held-out walks looped, every reading recorded): nothing
+    /// lost, each process's memory flat after the first minute, the last minutes' latency as
+    /// the first's.
     Soak {
         /// Seconds of stream.
         #[arg(long, default_value_t = 3600.0)]
@@ -143,6 +144,13 @@ fn launch(config: PipelineConfig) -> Result<(), String> {
         .map_err(|e| format!("cannot handle Ctrl-C: {e}"))?;
     let outcome = run_pipeline(&config, &stop).map_err(|e| e.to_string())?;
     print_outcome(&outcome);
+    // A run the user stopped reports what came; any other incomplete run failed.
+    if !outcome.report.complete && !outcome.interrupted {
+        return Err(format!(
+            "the report is incomplete: {}",
+            outcome.report.incomplete.join("; ")
+        ));
+    }
     Ok(())
 }
 

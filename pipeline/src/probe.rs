@@ -5,7 +5,7 @@
 use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
-use common::messages::{EndOfStream, GroundTruth, MAX_CHANNELS, RunId, SensorSample};
+use common::messages::{EndOfStream, EndReason, GroundTruth, MAX_CHANNELS, RunId, SensorSample};
 use common::metrics::{LatencySummary, latency_histogram};
 use common::transport::{self, SENSOR_TOPIC, SensorServices};
 use iceoryx2::prelude::*;
@@ -21,7 +21,7 @@ pub fn send(prefix: &str, rate_hz: f64, count: u64) -> Result<(), String> {
     let services = SensorServices::open(&node, SENSOR_TOPIC).map_err(failure)?;
     let writer = services.writer(Duration::from_secs(2)).map_err(failure)?;
     writer
-        .wait_for_readers(&node, 1, Some(Duration::from_secs(30)))
+        .wait_for_readers(1, Some(Duration::from_secs(30)))
         .map_err(failure)?;
     println!("ready");
     let period = Duration::from_secs_f64(1.0 / rate_hz);
@@ -56,6 +56,10 @@ pub fn send(prefix: &str, rate_hz: f64, count: u64) -> Result<(), String> {
             publisher_run: run,
             stream_id: 0,
             stream_count: 1,
+            ticks_replayed: count,
+            source_ticks: count,
+            end_reason: EndReason::SourceEnd as u32,
+            reserved: 0,
         })
         .map_err(failure)
 }
@@ -75,7 +79,7 @@ pub fn receive(prefix: &str) -> Result<LatencySummary, String> {
         .map_err(|e| format!("{e:?}"))?;
     let mut histogram = latency_histogram();
     let mut error = None;
-    let outcome = waitset.wait_and_process(|id| {
+    let outcome = transport::stop::wait_and_process(&waitset, |id| {
         if !id.has_event_from(&guard) {
             return CallbackProgression::Continue;
         }

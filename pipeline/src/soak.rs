@@ -378,6 +378,9 @@ pub fn soak(settings: &SoakSettings) -> Result<SoakReport, String> {
         format!("--duration={}", settings.duration_s),
         format!("--speed={}", settings.speed),
         format!("--out={}", run_out.display()),
+        // Every reading into run.mcap too: the recorder's heaviest work, and the memory the
+        // MCAP writer's summary takes until it goes on in a new file.
+        "--record-samples".to_owned(),
     ];
     let command = format!("pipeline run {}", args.join(" "));
     let prefix = format!("trnsoak{}_", std::process::id());

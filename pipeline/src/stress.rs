@@ -1,10 +1,19 @@
-//! `pipeline stress --kills N`: a kill storm. Each round starts a run of this launcher with a
-//! prefix of its own, SIGKILLs one of its processes (publisher, classifier, recorder, or the
-//! launcher itself) at a random moment, start-up included, and checks what a robot needs after
-//! a crash: the death named within [`NAMED_WITHIN`] (for the launcher: every process of the run
-//! gone within it), a non-zero exit, no process of the run left, no shared-memory file of its
-//! prefix left, every line of the predictions log whole JSON, and every prediction the
-//! recorder counted in its log.
+//! `pipeline stress --kills N`: a storm of kills and pauses. Each round starts a run of this
+//! launcher with a prefix of its own and the Zenoh bridge, and at a random moment, start-up
+//! included, SIGKILLs one of its processes (publisher, classifier, recorder, bridge, or the
+//! launcher itself) or pauses it (SIGSTOP, then SIGCONT after [`SHORT_PAUSE`], or after
+//! [`LONG_PAUSE`], beyond every stall bound). It checks what a robot needs:
+//!
+//! - a kill: the death named within [`NAMED_WITHIN`] (for the launcher: every process of the
+//!   run gone within it) and a non-zero exit; a killed bridge is named and the run goes on to a
+//!   complete report;
+//! - a short pause: nothing happened, the run ends complete;
+//! - a long pause: the run ends complete, or it fails naming the stalled process, never with
+//!   exit 0 and a report that is not complete;
+//! - always: no process of the run left, no shared-memory file of its prefix left, every line
+//!   of the predictions log whole JSON, every prediction the recorder counted in its log, and a
+//!   report that claims no more than was counted (complete only with every window published
+//!   received once, none lost).
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -17,8 +26,12 @@ use crate::watched_run::{find_line, processes_of, start_run, started_pid};
 
 /// How soon a death must be named.
 pub const NAMED_WITHIN: Duration = Duration::from_secs(3);
-/// A run that has not ended this long after the kill counts as hung.
+/// A run that has not ended this long after the kill or the pause counts as hung.
 const HUNG_AFTER: Duration = Duration::from_secs(30);
+/// A pause within every stall bound: it must change nothing.
+pub const SHORT_PAUSE: Duration = Duration::from_millis(200);
+/// A pause beyond every stall bound (the publisher's 2 s for a reader that takes nothing).
+pub const LONG_PAUSE: Duration = Duration::from_secs(3);
 
 #[derive(Debug, Clone)]
 pub struct StressSettings {
@@ -31,25 +44,71 @@ pub struct StressSettings {
     pub out: PathBuf,
 }
 
-/// Whom a round kills.
+/// Whom a round kills or pauses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Victim {
     Publisher,
     Classifier,
     Recorder,
+    Bridge,
     Launcher,
 }
 
 impl Victim {
-    const ALL: [Victim; 4] = [Self::Publisher, Self::Classifier, Self::Recorder, Self::Launcher];
+    const ALL: [Victim; 5] = [
+        Self::Publisher,
+        Self::Classifier,
+        Self::Recorder,
+        Self::Bridge,
+        Self::Launcher,
+    ];
 
     fn name(self) -> &'static str {
         match self {
             Self::Publisher => "publisher",
             Self::Classifier => "classifier",
             Self::Recorder => "recorder",
+            Self::Bridge => "bridge",
             Self::Launcher => "launcher",
         }
+    }
+}
+
+/// What a round does to its victim.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// SIGKILL.
+    Kill,
+    /// SIGSTOP, then SIGCONT after this long.
+    Pause(Duration),
+}
+
+impl Fault {
+    fn name(self) -> String {
+        match self {
+            Self::Kill => "kill".to_owned(),
+            Self::Pause(d) => format!("pause {:.1} s", d.as_secs_f64()),
+        }
+    }
+}
+
+/// What the report said, where the recorder lived to write it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Claims {
+    pub complete: bool,
+    pub predictions_received: u64,
+    pub windows_published: u64,
+    pub lost: u64,
+    pub duplicate_windows: u64,
+}
+
+impl Claims {
+    /// Complete only if every window published was received, once.
+    pub fn honest(&self) -> bool {
+        !self.complete
+            || (self.predictions_received == self.windows_published
+                && self.lost == 0
+                && self.duplicate_windows == 0)
     }
 }
 
@@ -57,9 +116,11 @@ impl Victim {
 #[derive(Debug, Clone)]
 pub struct Round {
     pub victim: Victim,
-    /// When the kill was sent, from the launcher's start.
-    pub killed_at: Duration,
-    /// Kill -> the launcher named the death (for the launcher: its processes were all gone).
+    pub fault: Fault,
+    /// When the kill or the pause was sent, from the launcher's start.
+    pub struck_at: Duration,
+    /// Kill -> the launcher named the death (for the launcher: its processes were all gone);
+    /// for a pause, resume -> the launcher named the stalled process, if it did.
     pub named_after: Option<Duration>,
     pub exit: String,
     pub exit_nonzero: bool,
@@ -67,18 +128,36 @@ pub struct Round {
     pub files_left: usize,
     pub log_lines: usize,
     pub torn_lines: usize,
-    /// The report's `predictions_received`, when the recorder lived to write it.
-    pub reported: Option<u64>,
+    /// What the report said, when the recorder lived to write it.
+    pub claims: Option<Claims>,
 }
 
 impl Round {
     pub fn survived(&self) -> bool {
-        self.named_after.is_some_and(|t| t <= NAMED_WITHIN)
-            && self.exit_nonzero
+        let named = self.named_after.is_some_and(|t| t <= NAMED_WITHIN);
+        let complete = self.claims.is_some_and(|c| c.complete);
+        let outcome = match (self.fault, self.victim) {
+            // The run goes on without a dead bridge.
+            (Fault::Kill, Victim::Bridge) => named && !self.exit_nonzero && complete,
+            (Fault::Kill, _) => named && self.exit_nonzero,
+            (Fault::Pause(d), _) if d <= SHORT_PAUSE => !self.exit_nonzero && complete,
+            // Beyond a bound: the run caught up, or it failed and said whom it stalled on.
+            (Fault::Pause(_), _) => {
+                (!self.exit_nonzero && complete) || (self.exit_nonzero && named && !complete)
+            }
+        };
+        outcome
             && self.processes_left == 0
             && self.files_left == 0
             && self.torn_lines == 0
-            && self.reported.is_none_or(|n| n == self.log_lines as u64)
+            && self
+                .claims
+                .is_none_or(|c| c.honest() && c.predictions_received == self.log_lines as u64)
+    }
+
+    /// A report that said complete and was not.
+    pub fn false_complete(&self) -> bool {
+        self.claims.is_some_and(|c| !c.honest())
     }
 }
 
@@ -141,12 +220,27 @@ fn is_of_run(pid: i32, prefix: &str) -> bool {
     u32::try_from(pid).is_ok_and(|pid| processes_of(prefix).contains(&pid))
 }
 
-/// One round: a run, one kill at `at` after its start, the checks; `None` when the victim had
-/// already ended at that moment (the publisher at the end of its replay).
+/// The report's claims, if the recorder wrote one.
+fn read_claims(path: &Path) -> Option<Claims> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let report: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let n = |v: &serde_json::Value| v.as_u64().unwrap_or(u64::MAX);
+    Some(Claims {
+        complete: report["complete"].as_bool()?,
+        predictions_received: n(&report["predictions_received"]),
+        windows_published: n(&report["windows_published"]),
+        lost: n(&report["lost"]),
+        duplicate_windows: n(&report["contacts"]["duplicate_windows"]),
+    })
+}
+
+/// One round: a run, one kill or pause at `at` after its start, the checks; `None` when the
+/// victim had already ended at that moment (the publisher at the end of its replay).
 fn round(
     settings: &StressSettings,
     index: usize,
     victim: Victim,
+    fault: Fault,
     at: Duration,
 ) -> Result<Option<Round>, String> {
     let prefix = format!("trnstress{}_{index}_", std::process::id());
@@ -160,6 +254,7 @@ fn round(
             format!("--duration={}", settings.duration_s),
             format!("--speed={}", settings.speed),
             format!("--out={}", out.display()),
+            format!("--bridge=stress{index}"),
         ],
     )?;
     // The moment, or the victim's start if it comes later (a kill during start-up).
@@ -188,24 +283,38 @@ fn round(
         transport::remove_run_files(&config).map_err(|e| e.to_string())?;
         return Ok(None);
     };
-    kill(pid);
-    let killed = Instant::now();
-    let killed_at = killed - started;
-    let named = format!("{} (pid {pid}) killed by signal 9", victim.name());
+    let struck_at = started.elapsed();
+    let named = match fault {
+        Fault::Kill => {
+            kill(pid);
+            format!("{} (pid {pid}) killed by signal 9", victim.name())
+        }
+        Fault::Pause(pause) => {
+            std::thread::sleep(pause);
+            signal(pid, rustix::process::Signal::CONT);
+            // A stall is named by the writer that gave up on it.
+            format!(
+                "stopped taking messages (it may have stalled or died): node \"{}\" (pid {pid})",
+                victim.name()
+            )
+        }
+    };
+    let struck = Instant::now();
     let mut named_after = None;
     let exit = loop {
         if named_after.is_none() {
-            named_after = match victim {
-                Victim::Launcher => processes_of(&prefix).is_empty().then(|| killed.elapsed()),
-                _ => find_line(&lines, |l| l.contains(&named)).map(|(t, _)| t - killed),
+            named_after = match (fault, victim) {
+                (Fault::Kill, Victim::Launcher) => processes_of(&prefix).is_empty().then(|| struck.elapsed()),
+                _ => find_line(&lines, |l| l.contains(&named))
+                    .map(|(t, _)| t.saturating_duration_since(struck)),
             };
         }
         if let Some(status) = launcher.try_wait().map_err(|e| e.to_string())?
-            && (named_after.is_some() || killed.elapsed() > HUNG_AFTER)
+            && (named_after.is_some() || fault != Fault::Kill || struck.elapsed() > HUNG_AFTER)
         {
             break status;
         }
-        if killed.elapsed() > HUNG_AFTER {
+        if struck.elapsed() > HUNG_AFTER {
             let _ = launcher.kill();
         }
         std::thread::sleep(Duration::from_millis(5));
@@ -224,13 +333,10 @@ fn round(
     // A round leaves nothing behind for the next one, whatever it found.
     transport::remove_run_files(&config).map_err(|e| e.to_string())?;
     let (log_lines, torn_lines) = check_log(&out.join("predictions.jsonl"));
-    let reported = std::fs::read_to_string(out.join("report.json"))
-        .ok()
-        .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-        .and_then(|report| report["predictions_received"].as_u64());
     Ok(Some(Round {
         victim,
-        killed_at,
+        fault,
+        struck_at,
         named_after,
         exit: describe_exit(exit),
         exit_nonzero: !exit.success(),
@@ -238,38 +344,45 @@ fn round(
         files_left: files.len(),
         log_lines,
         torn_lines,
-        reported,
+        claims: read_claims(&out.join("report.json")),
     }))
 }
 
-/// The storm: `settings.kills` rounds, one table row each as it ends.
+/// The storm: `settings.kills` rounds, one table row each as it ends. Half the rounds kill,
+/// a quarter pause for [`SHORT_PAUSE`], a quarter for [`LONG_PAUSE`].
 pub fn stress(settings: &StressSettings) -> Result<Vec<Round>, String> {
     let mut noise = Noise::new(settings.seed, 0);
-    // A run lasts about a second of start-up and its replay; the kills spread over that.
+    // A run lasts about a second of start-up and its replay; the faults spread over that.
     let span_s = 1.0 + settings.duration_s / settings.speed;
     println!(
-        "pipeline stress: {} kills, seed {}, runs of {} s at speed {} (kills within {span_s:.1} s of a run's start)\n",
+        "pipeline stress: {} rounds, seed {}, runs of {} s at speed {} with the bridge (faults within {span_s:.1} s of a run's start)\n",
         settings.kills, settings.seed, settings.duration_s, settings.speed
     );
     println!(
-        "| round | victim | killed at s | named after s | exit | processes left | files left | log lines | torn | reported | survived |"
+        "| round | victim | fault | at s | named after s | exit | processes left | files left | log lines | torn | reported | complete | survived |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut rounds = Vec::new();
     for index in 0..settings.kills {
-        let victim = Victim::ALL[((noise.unit() * 4.0) as usize).min(3)];
+        let victim = Victim::ALL[((noise.unit() * 5.0) as usize).min(4)];
+        let fault = match noise.unit() {
+            u if u < 0.5 => Fault::Kill,
+            u if u < 0.75 => Fault::Pause(SHORT_PAUSE),
+            _ => Fault::Pause(LONG_PAUSE),
+        };
         let mut at = Duration::from_secs_f64(noise.uniform(0.0, span_s));
         // A victim that had ended by then is tried again earlier in a new run.
         let r = loop {
-            if let Some(r) = round(settings, index, victim, at)? {
+            if let Some(r) = round(settings, index, victim, fault, at)? {
                 break r;
             }
             at /= 2;
         };
         println!(
-            "| {index} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {index} | {} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.victim.name(),
-            r.killed_at.as_secs_f64(),
+            r.fault.name(),
+            r.struck_at.as_secs_f64(),
             r.named_after
                 .map_or("never".to_owned(), |t| format!("{:.3}", t.as_secs_f64())),
             r.exit,
@@ -277,13 +390,17 @@ pub fn stress(settings: &StressSettings) -> Result<Vec<Round>, String> {
             r.files_left,
             r.log_lines,
             r.torn_lines,
-            r.reported.map_or("-".to_owned(), |n| n.to_string()),
+            r.claims
+                .map_or("-".to_owned(), |c| c.predictions_received.to_string()),
+            r.claims.map_or("-", |c| if c.complete { "yes" } else { "no" }),
             if r.survived() { "yes" } else { "NO" }
         );
         rounds.push(r);
     }
     let survived = rounds.iter().filter(|r| r.survived()).count();
-    println!("\nsurvived {survived}/{}", rounds.len());
+    let false_complete = rounds.iter().filter(|r| r.false_complete()).count();
+    println!("\n{false_complete} reports claimed complete and were not");
+    println!("survived {survived}/{}", rounds.len());
     Ok(rounds)
 }
 
@@ -291,10 +408,21 @@ pub fn stress(settings: &StressSettings) -> Result<Vec<Round>, String> {
 mod tests {
     use super::*;
 
+    fn claims(complete: bool, received: u64) -> Option<Claims> {
+        Some(Claims {
+            complete,
+            predictions_received: received,
+            windows_published: 12,
+            lost: 12 - received.min(12),
+            duplicate_windows: 0,
+        })
+    }
+
     fn round() -> Round {
         Round {
             victim: Victim::Classifier,
-            killed_at: Duration::from_millis(700),
+            fault: Fault::Kill,
+            struck_at: Duration::from_millis(700),
             named_after: Some(Duration::from_millis(20)),
             exit: "exited with status 1".into(),
             exit_nonzero: true,
@@ -302,7 +430,7 @@ mod tests {
             files_left: 0,
             log_lines: 12,
             torn_lines: 0,
-            reported: Some(12),
+            claims: claims(false, 12),
         }
     }
 
@@ -311,11 +439,34 @@ mod tests {
         assert!(round().survived());
         assert!(
             Round {
-                reported: None,
+                claims: None,
                 ..round()
             }
             .survived()
         );
+        let paused = |pause, exit_nonzero, named_after, claims: Option<Claims>| Round {
+            fault: Fault::Pause(pause),
+            exit_nonzero,
+            named_after,
+            claims,
+            log_lines: claims.map_or(12, |c| c.predictions_received as usize),
+            ..round()
+        };
+        let named = Some(Duration::from_millis(600));
+        for survived in [
+            paused(SHORT_PAUSE, false, None, claims(true, 12)),
+            paused(LONG_PAUSE, false, None, claims(true, 12)),
+            paused(LONG_PAUSE, true, named, claims(false, 7)),
+            paused(LONG_PAUSE, true, named, None),
+            Round {
+                victim: Victim::Bridge,
+                exit_nonzero: false,
+                claims: claims(true, 12),
+                ..round()
+            },
+        ] {
+            assert!(survived.survived(), "{survived:?}");
+        }
         for failed in [
             Round {
                 named_after: None,
@@ -342,12 +493,34 @@ mod tests {
                 ..round()
             },
             Round {
-                reported: Some(13),
+                claims: claims(false, 13),
+                ..round()
+            },
+            // A pause within the bounds that changed the run.
+            paused(SHORT_PAUSE, true, named, claims(false, 7)),
+            // Exit 0 with a report that is not complete, and a stall nobody named.
+            paused(LONG_PAUSE, false, None, claims(false, 7)),
+            paused(LONG_PAUSE, true, None, claims(false, 7)),
+            // A killed bridge that ended the run.
+            Round {
+                victim: Victim::Bridge,
                 ..round()
             },
         ] {
             assert!(!failed.survived(), "{failed:?}");
         }
+        // A report that says complete with a window lost, or one received twice.
+        let lying = Round {
+            claims: claims(true, 11),
+            log_lines: 11,
+            ..round()
+        };
+        assert!(lying.false_complete() && !lying.survived());
+        let twice = Claims {
+            duplicate_windows: 1,
+            ..claims(true, 12).unwrap()
+        };
+        assert!(!twice.honest());
     }
 
     #[test]

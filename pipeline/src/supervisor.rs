@@ -420,10 +420,11 @@ fn supervise(
                     }
                     continue;
                 }
-                // A recorder stopped before every stream ended reports incomplete (status 3).
-                let stopped_recorder = stopping.is_some() && p.name == "recorder" && status.code() == Some(3);
-                let expected_end =
-                    (status.success() && (p.name == "publisher" || p.name == "recorder")) || stopped_recorder;
+                // A recorder whose report is incomplete exits with status 3 once it wrote it (a
+                // source cut short, a run stopped before every stream ended): the report says why.
+                let reported_incomplete = p.name == "recorder" && status.code() == Some(3);
+                let expected_end = (status.success() && (p.name == "publisher" || p.name == "recorder"))
+                    || reported_incomplete;
                 if !expected_end {
                     return Err(LaunchError::Died(announce_death(
                         p.name,

@@ -15,7 +15,6 @@ use common::model_file::read_metadata_and_id;
 use common::prediction_gaps::PredictionGaps;
 use common::transport::{self, LIVE_PREDICTION_TOPIC, PREDICTION_TOPIC, PredictionServices};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use serde::Serialize;
 
 #[derive(Debug, Clone)]
@@ -134,23 +133,16 @@ pub fn watch(settings: &WatchSettings, out: &mut impl Write) -> Result<WatchSumm
         }
         out.flush().map_err(|e| format!("cannot write the output: {e}"))
     };
-    loop {
-        let outcome = waitset.wait_and_process(|id| {
-            if id.has_event_from(&wakeup)
-                && let Err(e) = take(out)
-            {
-                failure = Some(e);
-                return CallbackProgression::Stop;
-            }
-            CallbackProgression::Continue
-        });
-        match outcome {
-            // A signal that is no stop request (SIGCONT after a pause, SIGWINCH): go on.
-            Ok(WaitSetRunResult::Interrupt) if !transport::termination_requested() => {}
-            Ok(_) => break,
-            Err(e) => return Err(format!("the WaitSet failed: {e:?}")),
+    transport::stop::wait_and_process(&waitset, |id| {
+        if id.has_event_from(&wakeup)
+            && let Err(e) = take(out)
+        {
+            failure = Some(e);
+            return CallbackProgression::Stop;
         }
-    }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| format!("the WaitSet failed: {e:?}"))?;
     if let Some(e) = failure {
         return Err(e);
     }

@@ -14,6 +14,7 @@ use crate::source::{
 };
 use clap::Parser;
 use common::error::positive_seconds;
+use common::messages::EndReason;
 use common::transport;
 use terrain_data::published::putany::read_putany;
 
@@ -63,7 +64,7 @@ fn open_source(options: &ReplayOptions) -> Result<Box<dyn SampleSource>, SourceE
             silence,
         })?)
     } else if let Some(path) = &options.mcap {
-        Box::new(McapReadings::open(path)?)
+        Box::new(McapReadings::open(path, options.allow_truncated)?)
     } else if let Some(dir) = &options.data {
         Box::new(StitchedWindows::open(dir, split()?, streams, gap)?)
     } else if let Some(path) = &options.putany {
@@ -153,9 +154,14 @@ fn run(args: Args) -> Result<(), String> {
             summary.samples_unheard
         );
     }
+    let ended = match summary.end_reason {
+        EndReason::SourceEnd | EndReason::Duration => "",
+        EndReason::Stopped => "stopped by a termination request; ",
+        EndReason::CutShort => "the source was cut short (--allow-truncated): the report is incomplete; ",
+        EndReason::SourceFailed => "the source failed; ",
+    };
     common::status!(
-        "publisher: {}sent {} readings ({} ticks) and {} contacts in {seconds:.2} s ({:.0} readings/s)",
-        if summary.interrupted { "interrupted; " } else { "" },
+        "publisher: {ended}sent {} readings ({} ticks) and {} contacts in {seconds:.2} s ({:.0} readings/s)",
         summary.samples_sent,
         summary.ticks,
         summary.contacts_announced,

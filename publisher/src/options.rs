@@ -20,6 +20,7 @@
 //! assert_eq!((merged.seed, merged.max, merged.bias.len()), (3, true, 1));
 //! ```
 
+use std::ops::RangeInclusive;
 use std::path::PathBuf;
 
 use clap::parser::ValueSource;
@@ -74,6 +75,10 @@ pub struct ReplayOptions {
     /// An MCAP file the recorder wrote with --record-samples: its readings replayed.
     #[arg(long)]
     pub mcap: Option<PathBuf>,
+    /// --mcap: replay a file that stops being MCAP part-way (a recorder killed mid-chunk, or
+    /// damage) up to where it stops; its streams end as cut short and the report is incomplete.
+    #[arg(long)]
+    pub allow_truncated: bool,
     /// A live F/T sensor speaking ATI's Net F/T RDT protocol over UDP at HOST or HOST:PORT (port
     /// 49152 when absent): one stream of Fx, Fy, Fz in N, Tx, Ty, Tz in N·m, at the sensor's pace.
     #[arg(long, value_name = "HOST[:PORT]")]
@@ -144,6 +149,12 @@ pub struct ReplayOptions {
     #[arg(long, default_value_t = 80)]
     pub gap: usize,
 }
+
+/// Replay speeds: from a hundredth of real time (5 s of stream in under 9 minutes) to 10,000
+/// times; a slower pace would send nothing for as long as anyone waits.
+const SPEEDS: RangeInclusive<f64> = 0.01..=10_000.0;
+/// Swing between stitched windows, in samples: 2,500 s at 400 Hz.
+const MAX_GAP: usize = 1_000_000;
 
 /// An empty command line, parsed: the defaults.
 #[derive(Parser)]
@@ -223,11 +234,29 @@ impl ReplayOptions {
         if self.r#loop && self.duration.is_none() {
             return Err("--loop needs --duration SECONDS: the looped replay would never end".into());
         }
-        if !(self.speed.is_finite() && self.speed > 0.0) {
-            return Err(format!("--speed {}: expected a positive factor", self.speed));
+        self.check_values()
+    }
+
+    /// Refuses a number out of range, naming it. A value that is not a number (`nan` on the
+    /// command line or in a file) is refused here, before a merge would turn it into a JSON
+    /// null.
+    fn check_values(&self) -> Result<(), String> {
+        if !SPEEDS.contains(&self.speed) {
+            return Err(format!(
+                "--speed {}: expected a factor from {} to {} of real time (--max replays as fast as the readers take it)",
+                self.speed,
+                SPEEDS.start(),
+                SPEEDS.end()
+            ));
         }
         if self.streams == 0 {
             return Err("--streams 0: expected at least one stream".into());
+        }
+        if self.gap > MAX_GAP {
+            return Err(format!(
+                "--gap {}: expected at most {MAX_GAP} samples of swing between windows",
+                self.gap
+            ));
         }
         for (name, value) in [("duration", self.duration), ("walk-seconds", self.walk_seconds)] {
             if let Some(v) = value
@@ -242,6 +271,8 @@ impl ReplayOptions {
     /// These options (a file's, or the defaults) with every one that `matches` says was given
     /// on the command line replaced by its value in `given` (parsed from those matches).
     pub fn overridden_by(&self, given: &ReplayOptions, matches: &ArgMatches) -> Result<Self, String> {
+        self.check_values()?;
+        given.check_values()?;
         let (mut merged, given) = (self.table(), given.table());
         for arg in Defaults::command().get_arguments() {
             let id = arg.get_id().as_str();
@@ -307,6 +338,18 @@ mod tests {
     }
 
     #[test]
+    fn a_number_that_is_not_one_is_named_before_the_merge() {
+        let (given, matches) = parse(&["--speed", "nan"]);
+        let err = ReplayOptions::default()
+            .overridden_by(&given, &matches)
+            .unwrap_err();
+        assert!(
+            err.starts_with("--speed NaN: expected a factor from 0.01"),
+            "{err}"
+        );
+    }
+
+    #[test]
     fn the_command_line_replaces_what_it_gives_and_keeps_the_rest_of_the_file() {
         let file: ReplayOptions = toml::from_str(
             "seed = 7\nsplit = \"validation\"\nspeed = 4.0\nbias = [\"force=0.5\"]\nnoise = [\"torque=0.1\"]",
@@ -359,6 +402,15 @@ mod tests {
             ("borealtc = \"b\"", "--borealtc needs --runs NAMES or --fold K"),
             ("data = \"a\"\nsplit = \"all\"", "--split all"),
             ("speed = -1.0", "--speed -1"),
+            (
+                "speed = 1e-6",
+                "--speed 0.000001: expected a factor from 0.01 to 10000",
+            ),
+            ("speed = nan", "--speed NaN: expected a factor"),
+            (
+                "gap = 1000000000000000",
+                "--gap 1000000000000000: expected at most 1000000",
+            ),
             ("streams = 0", "--streams 0"),
             ("duration = 0.0", "--duration 0"),
             ("loop = true", "--loop needs --duration"),

@@ -3,7 +3,7 @@
 use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
-use common::messages::{EndOfStream, RunId, SensorSample};
+use common::messages::{EndOfStream, EndReason, RunId, SensorSample};
 use common::transport::{
     self, SAMPLE_MONITOR_TOPIC, SENSOR_TOPIC, SensorServices, TransportError, WaitForReadersError,
 };
@@ -53,8 +53,9 @@ pub struct ReplaySummary {
     pub contacts_announced: u64,
     pub ticks: u64,
     pub elapsed: Duration,
-    /// The replay was stopped by a termination request before the source's end.
-    pub interrupted: bool,
+    /// Why the streams ended: the source's end, the duration, a termination request, a source
+    /// cut short (what its ends say too).
+    pub end_reason: EndReason,
     /// How far behind its pace a paced replay fell at worst (readers that cannot keep up
     /// hold the sends back); zero for `--max`.
     pub max_behind: Duration,
@@ -92,7 +93,7 @@ pub fn replay(
         SENSOR_TOPIC.name,
         settings.prefix
     );
-    writer.wait_for_readers(&node, settings.readers, settings.reader_timeout)?;
+    writer.wait_for_readers(settings.readers, settings.reader_timeout)?;
     // Not waited for: a monitor that comes late misses the first readings, one that stalls
     // or dies loses the oldest (the topic is lossy), and the replay never waits for either.
     let monitor_services = match settings.monitor_every {
@@ -158,7 +159,7 @@ pub fn replay(
                 if wait.is_zero() {
                     break;
                 }
-                if node.wait(wait.min(MAX_SLEEP)).is_err() {
+                if transport::stop::sleep(&node, wait.min(MAX_SLEEP)).is_err() {
                     interrupted = true;
                     break 'ticks;
                 }
@@ -166,7 +167,7 @@ pub fn replay(
             // Back-pressure from a classifier slower than the pace holds the sends back.
             max_behind = max_behind.max(started.elapsed().saturating_sub(due));
         }
-        if node.wait(Duration::ZERO).is_err() {
+        if transport::termination_requested() {
             interrupted = true;
             break;
         }
@@ -227,27 +228,37 @@ pub fn replay(
     bar.finish_and_clear();
     // A live source stops on a termination request by itself, while it waits for a reading.
     interrupted |= source.is_live() && transport::termination_requested();
+    let end_reason = if source.failure().is_some() {
+        EndReason::SourceFailed
+    } else if interrupted {
+        EndReason::Stopped
+    } else if max_ticks.is_some_and(|max| sequence as f64 >= max) {
+        EndReason::Duration
+    } else if source.cut_short().is_some() {
+        EndReason::CutShort
+    } else {
+        EndReason::SourceEnd
+    };
+    // A live source's end is not known beforehand.
+    let source_ticks = if source.is_live() { 0 } else { source.tick_count() };
+    let end = |stream: usize, samples_sent: u64, samples_unheard: u64, contacts_announced: u64| EndOfStream {
+        samples_sent,
+        samples_unheard,
+        contacts_announced,
+        publish_time_ns: monotonic_ns(),
+        publisher_run: run,
+        stream_id: stream as u32,
+        stream_count: streams as u32,
+        ticks_replayed: sequence,
+        source_ticks,
+        end_reason: end_reason as u32,
+        reserved: 0,
+    };
     for (stream, &contacts) in contacts.iter().enumerate() {
-        writer.send_end(EndOfStream {
-            samples_sent: sent[stream],
-            samples_unheard: unheard[stream],
-            contacts_announced: contacts,
-            publish_time_ns: monotonic_ns(),
-            publisher_run: run,
-            stream_id: stream as u32,
-            stream_count: streams as u32,
-        })?;
+        writer.send_end(end(stream, sent[stream], unheard[stream], contacts))?;
         // What a monitor needs to count the readings it lost.
         if let Some(monitor) = &monitor {
-            monitor.send_end(EndOfStream {
-                samples_sent: monitored[stream],
-                samples_unheard: 0,
-                contacts_announced: 0,
-                publish_time_ns: monotonic_ns(),
-                publisher_run: run,
-                stream_id: stream as u32,
-                stream_count: streams as u32,
-            })?;
+            monitor.send_end(end(stream, monitored[stream], 0, 0))?;
         }
     }
     if let Some(failure) = source.failure() {
@@ -259,7 +270,7 @@ pub fn replay(
         contacts_announced: contacts.iter().sum(),
         ticks: sequence,
         elapsed: started.elapsed(),
-        interrupted,
+        end_reason,
         max_behind,
     })
 }

@@ -61,18 +61,28 @@ fn without_a_reader_it_gives_up_after_its_timeout() {
     assert!(stderr.contains("no reader of \"terrain/samples\""), "{stderr}");
 }
 
+/// A pace slower than a hundredth of real time would send nothing for as long as anyone
+/// waits: refused. At the slowest pace allowed, the replay still stops on SIGTERM at once,
+/// says so, and ends its streams as stopped.
 #[test]
-fn a_replay_paced_to_a_crawl_still_stops_on_sigterm() {
+fn a_replay_at_the_slowest_pace_still_stops_on_sigterm_and_a_slower_one_is_refused() {
     use std::process::Stdio;
     use std::time::{Duration, Instant};
+    let (ok, stderr) = publisher(&["--speed", "1e-300", "--readers", "0"]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("--speed 0.000")
+            && stderr.contains("expected a factor from 0.01 to 10000 of real time"),
+        "{stderr}"
+    );
     let prefix = format!("trn_cli_crawl{}_", std::process::id());
     let mut child = Command::new(env!("CARGO_BIN_EXE_publisher"))
-        .args(["--speed", "1e-300", "--readers", "0"])
+        .args(["--speed", "0.01", "--readers", "0"])
         .env("TERRAIN_IOX2_PREFIX", &prefix)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // The first reading goes at once, the second is due in centuries.
+    // A reading every 0.25 s: the replay is asleep between two of them most of the time.
     std::thread::sleep(Duration::from_secs(1));
     let killed = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
@@ -97,7 +107,10 @@ fn a_replay_paced_to_a_crawl_still_stops_on_sigterm() {
     common::transport::remove_run_files(&common::transport::config(&prefix).unwrap()).unwrap();
     let status = status.expect("the publisher was still asleep 10 s after SIGTERM");
     assert!(status.success(), "{status:?}: {stderr}");
-    assert!(stderr.contains("interrupted; sent"), "{stderr}");
+    assert!(
+        stderr.contains("stopped by a termination request; sent"),
+        "{stderr}"
+    );
 }
 
 #[test]

@@ -180,12 +180,13 @@ impl RunAccumulator {
         let windows_published = sum(|s| s.windows_published);
         let found = self.contacts.found();
         let s = LatencySummary::from_nanos;
-        RunReport {
+        let mut report = RunReport {
             model: self.model.name().to_owned(),
             model_digest: self.model.digest_hex(),
             engine: self.engine_names(),
             complete: incomplete.is_empty(),
             incomplete,
+            end_reason: String::new(),
             streams: self.runs.stream_count(),
             windowing: self.windowing,
             classification: ClassificationReport::new(&self.classes, &self.confusion),
@@ -226,7 +227,9 @@ impl RunAccumulator {
                 })
                 .collect(),
             publisher_runs,
-        }
+        };
+        report.end_reason = report.end_reasons();
+        report
     }
 }
 
@@ -269,6 +272,10 @@ mod tests {
                 publisher_run: RunId(1),
                 stream_id: stream,
                 stream_count: 2,
+                ticks_replayed: 0,
+                source_ticks: 0,
+                end_reason: common::messages::EndReason::SourceEnd as u32,
+                reserved: 0,
             },
             classifier_run: RunId(2),
             samples_received: 1000,
@@ -398,9 +405,12 @@ mod tests {
         )
         .report();
         let dir = std::path::Path::new("/nonexistent/run");
-        let (path, error) = report.write(dir).unwrap_err();
-        assert_eq!(path, dir.join("report.json"));
-        assert_eq!(error.kind(), std::io::ErrorKind::NotFound);
+        let error = report.write(dir).unwrap_err();
+        assert_eq!(error.path, dir.join("report.json.tmp"));
+        assert_eq!(
+            error.to_string(),
+            "/nonexistent/run/report.json.tmp: cannot create it: No such file or directory (os error 2)"
+        );
     }
 
     #[test]

@@ -5,8 +5,10 @@ use std::ffi::OsString;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use crate::mcap_recording::Split;
 use crate::run::{RecorderSettings, run};
 use clap::Parser;
+use common::error::positive_seconds;
 use common::transport;
 
 /// Logs the classifier's predictions and writes the run's report at the end of the stream.
@@ -26,6 +28,14 @@ struct Args {
     /// iceoryx2 prefix of the run (default: $TERRAIN_IOX2_PREFIX, else iceoryx2's).
     #[arg(long)]
     prefix: Option<String>,
+    /// Go on in a new MCAP file (run_1.mcap, run_2.mcap, ...) after this many seconds of the
+    /// run in one file (0: never). A file's summary indexes its every chunk, so the writer's
+    /// memory grows with the file until it is finished.
+    #[arg(long, default_value_t = 300.0)]
+    split_seconds: f64,
+    /// Go on in a new MCAP file once one holds this many MiB (0: never).
+    #[arg(long, default_value_t = 1024)]
+    split_mib: u64,
 }
 
 /// Parses `args` (the first is the program name) and runs the process.
@@ -33,11 +43,26 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     transport::handle_termination_requests();
     transport::quiet_iceoryx2_log();
     let args = Args::parse_from(args);
+    let every = if args.split_seconds == 0.0 {
+        None
+    } else {
+        match positive_seconds("split-seconds", args.split_seconds) {
+            Ok(every) => Some(every),
+            Err(message) => {
+                common::status!("recorder: error: {message}");
+                return ExitCode::FAILURE;
+            }
+        }
+    };
     let settings = RecorderSettings {
         prefix: transport::resolve_prefix(args.prefix.as_deref()),
         model: args.model,
         out: args.out,
         record_samples: args.record_samples,
+        split: Split {
+            every,
+            bytes: (args.split_mib > 0).then(|| args.split_mib.saturating_mul(1 << 20)),
+        },
     };
     let outcome = run(&settings);
     transport::leave_prefix("recorder", &settings.prefix);

@@ -10,7 +10,8 @@
 //!   tools;
 //! - [`publisher_runs`]: the account of every publisher run and stream, and why a report is
 //!   incomplete;
-//! - [`run`]: the process around them.
+//! - [`run`]: the process around them;
+//! - [`write_back`]: a file of the run removed under it, written back from the open file.
 
 // A robot-side crate (see [workspace.lints] in Cargo.toml).
 #![warn(clippy::unwrap_used, clippy::expect_used)]
@@ -22,3 +23,4 @@ pub mod log;
 pub mod mcap_recording;
 pub mod publisher_runs;
 pub mod run;
+pub mod write_back;

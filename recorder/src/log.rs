@@ -2,7 +2,7 @@
 //! prediction arrives, so a crash of the recorder loses nothing it had received.
 
 use std::fs::{File, OpenOptions};
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use common::messages::{GroundTruth, Prediction};
@@ -110,21 +110,9 @@ impl JsonLinesLog {
     /// copied to a new file at the path, its directory re-created if needed. Returns the bytes
     /// restored, `None` when the path still is this log.
     pub fn restore(&mut self) -> std::io::Result<Option<u64>> {
-        use std::os::unix::fs::MetadataExt;
-        let open = self.file.metadata()?;
-        match std::fs::metadata(&self.path) {
-            Ok(on_disk) if (on_disk.dev(), on_disk.ino()) == (open.dev(), open.ino()) => return Ok(None),
-            Ok(_) => {}
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => return Err(e),
-        }
-        if let Some(dir) = self.path.parent() {
-            std::fs::create_dir_all(dir)?;
-        }
-        let mut copy = File::create(&self.path)?;
-        self.file.seek(SeekFrom::Start(0))?;
-        let restored = std::io::copy(&mut (&self.file).take(self.whole), &mut copy)?;
-        copy.sync_all()?;
+        let Some(restored) = crate::write_back::write_back(&self.file, &self.path, self.whole)? else {
+            return Ok(None);
+        };
         self.file = OpenOptions::new().read(true).write(true).open(&self.path)?;
         self.file.seek(SeekFrom::Start(self.whole))?;
         Ok(Some(restored))

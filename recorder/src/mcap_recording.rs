@@ -10,6 +10,9 @@
 //!   of it); the `clock` metadata record pairs one monotonic instant with the wall-clock time
 //!   (`unix_ns`) to convert.
 //!
+//! A long run's recording is a set of files (`run.mcap`, `run_1.mcap`, ...; [`Split`]), each
+//! whole, so that the writer's memory, which grows with a file's summary, stays bounded.
+//!
 //! A recorder killed by SIGKILL leaves a file without summary or footer, which the `mcap` crate
 //! still reads up to its last whole chunk: a chunk is finished at least once a second
 //! ([`McapRecording::finish_chunk`] on the recorder's one-second tick), so at most the last
@@ -17,7 +20,7 @@
 //!
 //! ```
 //! use common::messages::{GroundTruth, ModelId, Prediction, RunId, MAX_CLASSES, MAX_MODALITIES};
-//! use recorder::mcap_recording::{McapRecording, RecordingNames};
+//! use recorder::mcap_recording::{McapRecording, RecordingNames, Split};
 //!
 //! let path = std::env::temp_dir().join(format!("doc-{}.mcap", std::process::id()));
 //! let names = RecordingNames {
@@ -26,7 +29,7 @@
 //!     modalities: vec![("force".into(), 0..3), ("torque".into(), 3..6)],
 //!     attention: true,
 //! };
-//! let mut recording = McapRecording::create(&path, names).unwrap();
+//! let mut recording = McapRecording::create(&path, names, Split::NEVER).unwrap();
 //! let (mut probabilities, mut modality_weights) = ([0.0; MAX_CLASSES], [0.0; MAX_MODALITIES]);
 //! probabilities[..2].copy_from_slice(&[0.25, 0.75]);
 //! modality_weights[..2].copy_from_slice(&[0.6, 0.4]);
@@ -52,7 +55,7 @@
 //!     reserved: 0,
 //! };
 //! recording.add_prediction(&prediction, 8_000).unwrap();
-//! recording.finish().unwrap();
+//! assert_eq!(recording.finish().unwrap(), [path.clone()]);
 //!
 //! let file = std::io::BufReader::new(std::fs::File::open(&path).unwrap());
 //! let messages: Vec<_> = mcap::io::MessageReader::new(file).collect::<Result<_, _>>().unwrap();
@@ -68,12 +71,14 @@
 
 use std::borrow::Cow;
 use std::collections::BTreeMap;
-use std::fs::File;
+use std::fs::{File, OpenOptions};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
 use common::messages::{GroundTruth, Prediction, SensorSample};
+use common::recording_files::split_path;
 use mcap::records::{MessageHeader, Metadata};
 use serde::Serialize;
 use serde_json::{Map, Value, json};
@@ -92,11 +97,21 @@ pub struct RecordingNames {
 
 /// Why the recording cannot go on: the file, and what failed.
 #[derive(Debug, thiserror::Error)]
-#[error("{path}: {source}")]
+#[error("{}: {}", path.display(), cause(source))]
 pub struct RecordingError {
     pub path: PathBuf,
     #[source]
     pub source: mcap::McapError,
+}
+
+/// What failed, said by the system where it was the system: mcap's own message for an I/O
+/// error ("I/O error from writing, or reading a compression stream") hides whether the disk
+/// is full or the folder gone.
+fn cause(error: &mcap::McapError) -> String {
+    match error {
+        mcap::McapError::Io(io) => io.to_string(),
+        other => other.to_string(),
+    }
 }
 
 /// Topic of a stream's predictions.
@@ -109,18 +124,48 @@ pub fn sample_topic(stream: u32) -> String {
     format!("/terrain/stream/{stream}/sample")
 }
 
-/// The recorder's MCAP file, written as predictions (and readings) arrive.
+/// When a recording goes on in a new file: MCAP's summary indexes every chunk of a file, so
+/// the writer's memory grows with the file until it is finished. A long run's recording is a
+/// set of whole files, as rosbag2 splits a bag by duration and size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Split {
+    /// A file holds at most this much of the run (`None`: no bound).
+    pub every: Option<Duration>,
+    /// A file is finished once it holds this many bytes (`None`: no bound).
+    pub bytes: Option<u64>,
+}
+
+impl Split {
+    /// One file, however long the run.
+    pub const NEVER: Split = Split {
+        every: None,
+        bytes: None,
+    };
+}
+
+/// The recorder's MCAP recording, written as predictions (and readings) arrive: one file, or
+/// a set of them ([`Split`]).
 pub struct McapRecording {
     file: McapFile,
-    classes: Vec<String>,
+    names: RecordingNames,
     /// The modalities a prediction weighs (none without a Modality Attention Layer).
     weights: Vec<String>,
+    split: Split,
+    /// The set's first file, which names the others.
+    first: PathBuf,
+    /// The set's files finished so far.
+    finished: Vec<PathBuf>,
+    /// When the file under way was started.
+    started: Instant,
 }
 
 /// The writer and what it has written, apart from the names, so that a message can borrow
 /// the names while the file is written.
 struct McapFile {
     writer: mcap::Writer<BufWriter<File>>,
+    /// The file the writer writes, opened for reading too: written back from it if it is
+    /// removed under the run.
+    held: File,
     path: PathBuf,
     prediction_schema: u16,
     sample_schema: u16,
@@ -275,23 +320,27 @@ impl McapFile {
     }
 }
 
-impl McapRecording {
-    /// Creates (or truncates) `path` and writes the header and the `clock` and `run` metadata.
-    pub fn create(path: &Path, names: RecordingNames) -> Result<Self, RecordingError> {
+impl McapFile {
+    /// Creates (or truncates) `path` and writes the header, the schemas and the `clock` and
+    /// `run` metadata.
+    fn create(path: &Path, names: &RecordingNames, weights: &[String]) -> Result<Self, RecordingError> {
         let error = |source| RecordingError {
             path: path.to_owned(),
             source,
         };
-        let file = File::create(path).map_err(|e| error(e.into()))?;
+        let held = OpenOptions::new()
+            .create(true)
+            .read(true)
+            .write(true)
+            .truncate(true)
+            .open(path)
+            .map_err(|e| error(e.into()))?;
+        let file = held.try_clone().map_err(|e| error(e.into()))?;
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             // Compression on the recorder's own thread: no threads of its own on the robot.
             .compression_threads(0);
         let mut writer = options.create(BufWriter::new(file)).map_err(error)?;
-        let weights: Vec<String> = match names.attention {
-            true => names.modalities.iter().map(|(name, _)| name.clone()).collect(),
-            false => Vec::new(),
-        };
         let prediction_schema = json!({
             "title": "terrain prediction",
             "type": "object",
@@ -303,7 +352,7 @@ impl McapRecording {
                 "class": { "type": "string" },
                 "class_index": integer(),
                 "probability": numbers_named(&names.classes),
-                "modality_weight": numbers_named(&weights),
+                "modality_weight": numbers_named(weights),
                 "latency_us": numbers_named(&[
                     "end_to_end", "transport", "wait", "inference", "publish", "prediction_transport",
                 ].map(String::from)),
@@ -357,26 +406,63 @@ impl McapRecording {
             .map(|(name, range)| format!("{name}={}..{}", range.start, range.end))
             .collect();
         Ok(Self {
-            file: McapFile {
-                writer,
-                path: path.to_owned(),
-                prediction_schema,
-                sample_schema,
-                modalities: modalities.join(","),
-                channels: BTreeMap::new(),
-                buffer: Vec::new(),
-                unchunked: 0,
-            },
-            classes: names.classes,
+            writer,
+            held,
+            path: path.to_owned(),
+            prediction_schema,
+            sample_schema,
+            modalities: modalities.join(","),
+            channels: BTreeMap::new(),
+            buffer: Vec::new(),
+            unchunked: 0,
+        })
+    }
+
+    /// Writes the summary and the footer, and the file back to its path if it was removed
+    /// under the run.
+    fn finish(&mut self) -> Result<(), RecordingError> {
+        self.writer.finish().map_err(|e| self.error(e))?;
+        let written = self
+            .held
+            .metadata()
+            .and_then(|m| crate::write_back::write_back(&self.held, &self.path, m.len()))
+            .map_err(|e| self.error(e.into()))?;
+        if let Some(bytes) = written {
+            common::status!(
+                "recorder: warning: {} was removed during the run; its {bytes} bytes were written back from the open file",
+                self.path.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+impl McapRecording {
+    /// Creates (or truncates) `path`, the recording's first file, and writes its header and
+    /// the `clock` and `run` metadata; the recording goes on in `path`'s `_1`, `_2`, ... files
+    /// as `split` says ([`common::recording_files::split_path`]).
+    pub fn create(path: &Path, names: RecordingNames, split: Split) -> Result<Self, RecordingError> {
+        let weights: Vec<String> = match names.attention {
+            true => names.modalities.iter().map(|(name, _)| name.clone()).collect(),
+            false => Vec::new(),
+        };
+        Ok(Self {
+            file: McapFile::create(path, &names, &weights)?,
+            names,
             weights,
+            split,
+            first: path.to_owned(),
+            finished: Vec::new(),
+            started: Instant::now(),
         })
     }
 
     /// Adds a prediction received at `receive_ns` (its `log_time`).
     pub fn add_prediction(&mut self, p: &Prediction, receive_ns: u64) -> Result<(), RecordingError> {
         let us = |from: u64, to: u64| to.saturating_sub(from) as f64 / 1e3;
-        let class = class_name(&self.classes, p.class);
-        let terrain = truth_terrain(&self.classes, p.evaluation_truth);
+        let classes = &self.names.classes;
+        let class = class_name(classes, p.class);
+        let terrain = truth_terrain(classes, p.evaluation_truth);
         let message = PredictionMessage {
             stream: p.stream_id,
             window: p.window_sequence,
@@ -384,7 +470,7 @@ impl McapRecording {
             last_sample: p.last_sample_sequence,
             class: &class,
             class_index: p.class,
-            probability: NamedNumbers(&self.classes, p.probabilities()),
+            probability: NamedNumbers(classes, p.probabilities()),
             modality_weight: NamedNumbers(&self.weights, &p.modality_weights),
             latency_us: LatencyMessage {
                 end_to_end: us(p.last_sample_publish_ns, receive_ns),
@@ -405,7 +491,7 @@ impl McapRecording {
 
     /// Adds a reading received at `receive_ns` (its `log_time`).
     pub fn add_sample(&mut self, s: &SensorSample, receive_ns: u64) -> Result<(), RecordingError> {
-        let terrain = truth_terrain(&self.classes, s.evaluation_truth);
+        let terrain = truth_terrain(&self.names.classes, s.evaluation_truth);
         let message = SampleMessage {
             stream: s.stream_id,
             sequence: s.sequence,
@@ -420,20 +506,56 @@ impl McapRecording {
     }
 
     /// Finishes the chunk under way and hands it to the OS, so that a SIGKILL from now on
-    /// loses none of it. Called once a second; a second without a message costs nothing.
+    /// loses none of it, and goes on in the set's next file once [`Split`] says so. Called once
+    /// a second; a second without a message costs nothing.
     pub fn finish_chunk(&mut self) -> Result<(), RecordingError> {
         if self.file.unchunked == 0 {
             return Ok(());
         }
         self.file.writer.flush().map_err(|e| self.file.error(e))?;
         self.file.unchunked = 0;
+        let long = self
+            .split
+            .every
+            .is_some_and(|every| self.started.elapsed() >= every);
+        let large = match self.split.bytes {
+            Some(bytes) => {
+                self.file
+                    .held
+                    .metadata()
+                    .map_err(|e| self.file.error(e.into()))?
+                    .len()
+                    >= bytes
+            }
+            None => false,
+        };
+        if long || large {
+            let next = split_path(&self.first, self.finished.len() + 1);
+            let next = McapFile::create(&next, &self.names, &self.weights)?;
+            let mut done = std::mem::replace(&mut self.file, next);
+            done.finish()?;
+            self.finished.push(done.path);
+            self.started = Instant::now();
+        }
         Ok(())
     }
 
-    /// Writes the summary and the footer: the file is whole.
-    pub fn finish(mut self) -> Result<(), RecordingError> {
-        self.file.writer.finish().map_err(|e| self.file.error(e))?;
-        Ok(())
+    /// Finishes the file under way: every file of the set is whole. Returns the set's files,
+    /// in order; a file finished earlier that is gone is an error, naming it.
+    pub fn finish(mut self) -> Result<Vec<PathBuf>, RecordingError> {
+        self.file.finish()?;
+        if let Some(gone) = self.finished.iter().find(|path| !path.is_file()) {
+            return Err(RecordingError {
+                path: gone.clone(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    "removed during the run, after it was finished (its recording is lost)",
+                )
+                .into(),
+            });
+        }
+        self.finished.push(self.file.path);
+        Ok(self.finished)
     }
 }
 
@@ -455,5 +577,28 @@ fn truth(truth: GroundTruth, terrain: Option<&str>) -> TruthMessage<'_> {
         terrain_index: terrain.is_some().then_some(truth.terrain),
         in_stance: truth.in_stance,
         contact: truth.is_stance().then_some(truth.contact),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A full disk is named as such: `/dev/full` refuses every write with ENOSPC.
+    #[test]
+    fn a_full_disk_is_named_with_the_file() {
+        let names = RecordingNames {
+            model: "m".into(),
+            classes: vec!["a".into(), "b".into()],
+            modalities: Vec::new(),
+            attention: false,
+        };
+        let failed = McapRecording::create(Path::new("/dev/full"), names, Split::NEVER)
+            .and_then(McapRecording::finish);
+        let message = failed.err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(
+            message.starts_with("/dev/full: No space left on device"),
+            "{message}"
+        );
     }
 }

@@ -135,9 +135,12 @@ impl PublisherRuns {
                     )),
                     _ => {}
                 }
+                let ends = || tally.streams.values().filter_map(|s| s.end);
                 PublisherRunAccount {
                     run: run.0,
                     stream_count: tally.stream_count,
+                    ticks_replayed: ends().map(|e| e.stream.ticks_replayed).max(),
+                    source_ticks: ends().map(|e| e.stream.source_ticks).max().filter(|&t| t > 0),
                     recorder_started_after_s: late.then(|| (self.recorder_start.0 - run.0) as f64 / 1e9),
                     streams,
                 }
@@ -176,6 +179,11 @@ fn stream_account(run: RunId, stream: u32, tally: &StreamTally, recorder_late: b
         publisher_run: run.0,
         stream,
         ended: true,
+        end_reason: Some(
+            end.stream
+                .end_reason()
+                .map_or_else(|code| format!("unknown ({code})"), |r| r.name().to_owned()),
+        ),
         samples_sent: sent,
         samples_unheard: end.stream.samples_unheard,
         samples_received: end.samples_received,
@@ -232,6 +240,10 @@ mod tests {
                 publisher_run: RunId(publisher),
                 stream_id: 0,
                 stream_count: 1,
+                ticks_replayed: 0,
+                source_ticks: 0,
+                end_reason: common::messages::EndReason::SourceEnd as u32,
+                reserved: 0,
             },
             classifier_run: RunId(classifier),
             samples_received: received,
@@ -292,6 +304,51 @@ mod tests {
                 && incomplete[0].contains("4 predictions"),
             "{incomplete:?}"
         );
+    }
+
+    /// A source cut short (a damaged recording replayed with --allow-truncated) closes every
+    /// count of what was sent, and the report still is not complete; a stop the user asked for
+    /// is. An end reason this build does not know is named.
+    #[test]
+    fn a_stream_whose_source_was_cut_short_is_never_complete() {
+        use common::messages::EndReason;
+        for (reason, expected) in [
+            (EndReason::Duration as u32, None),
+            (EndReason::Stopped as u32, None),
+            (
+                EndReason::CutShort as u32,
+                Some("its source was cut short or damaged"),
+            ),
+            (EndReason::SourceFailed as u32, Some("its source failed")),
+            (
+                9,
+                Some("it ended for a reason this build does not know: unknown (9)"),
+            ),
+        ] {
+            let mut runs = PublisherRuns::new(RunId(0));
+            for w in 0..10 {
+                runs.add(&prediction(100, 50, w));
+            }
+            let mut e = end(100, 50, 1000, 10);
+            (
+                e.stream.ticks_replayed,
+                e.stream.source_ticks,
+                e.stream.end_reason,
+            ) = (250, 400, reason);
+            runs.end(e);
+            let (accounts, incomplete) = runs.accounts();
+            assert_eq!(
+                (accounts[0].ticks_replayed, accounts[0].source_ticks),
+                (Some(250), Some(400))
+            );
+            match expected {
+                None => assert!(incomplete.is_empty(), "{incomplete:?}"),
+                Some(why) => assert!(
+                    incomplete.len() == 1 && incomplete[0].contains(why),
+                    "{reason}: {incomplete:?}"
+                ),
+            }
+        }
     }
 
     #[test]

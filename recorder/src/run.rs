@@ -13,7 +13,7 @@ use iceoryx2::prelude::*;
 
 use crate::accumulator::{ReportError, RunAccumulator};
 use crate::log::{JsonLinesLog, LoggedPrediction};
-use crate::mcap_recording::{McapRecording, RecordingError, RecordingNames};
+use crate::mcap_recording::{McapRecording, RecordingError, RecordingNames, Split};
 
 #[derive(Debug, Clone)]
 pub struct RecorderSettings {
@@ -24,6 +24,8 @@ pub struct RecorderSettings {
     pub out: PathBuf,
     /// Every sensor reading into `run.mcap` too.
     pub record_samples: bool,
+    /// When the recording goes on in `run_1.mcap`, `run_2.mcap`, ...
+    pub split: Split,
 }
 
 /// How often the MCAP chunk under way is finished: what a SIGKILL can lose of `run.mcap`.
@@ -39,6 +41,8 @@ pub enum RecorderError {
     Report(#[from] ReportError),
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    Output(#[from] common::output_file::OutputError),
     #[error(transparent)]
     Recording(#[from] RecordingError),
     #[error("the WaitSet failed: {0}")]
@@ -74,6 +78,7 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
                 .collect(),
             attention: metadata.modality_attention,
         },
+        settings.split,
     )?;
     if metadata.modality_attention {
         run = run.with_modality_attention(metadata.modalities.iter().map(|m| m.name.clone()).collect());
@@ -141,7 +146,7 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
         }
         Ok(complete)
     };
-    let outcome = waitset.wait_and_process(|id| {
+    let outcome = transport::stop::wait_and_process(&waitset, |id| {
         let step = if id.has_event_from(&chunk_tick) {
             recording
                 .finish_chunk()
@@ -170,14 +175,20 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
         );
     }
     let report = run.report();
-    report
-        .write(&settings.out)
-        .map_err(|(path, source)| RecorderError::Io { path, source })?;
+    report.write(&settings.out)?;
     let finished = recording.finish();
     if let Some(e) = failure {
         return Err(e);
     }
-    finished?;
+    let files = finished?;
+    if let [first, .., last] = &files[..] {
+        common::status!(
+            "recorder: the recording is {} files, {} to {}",
+            files.len(),
+            first.display(),
+            last.display()
+        );
+    }
     outcome.map_err(|e| RecorderError::WaitSet(format!("{e:?}")))?;
     Ok(report)
 }

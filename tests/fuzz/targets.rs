@@ -237,6 +237,39 @@ fn launcher_toml() {
     });
 }
 
+/// `pipeline run`'s command line, one argument per line of the input, merged on the
+/// defaults as the launcher does, then checked and turned into the processes' arguments.
+#[test]
+fn launcher_command_line() {
+    use clap::{Args, FromArgMatches};
+    use pipeline::config::{PipelineConfig, RunArgs};
+    let model = repository().join("models/haptr2-light.onnx");
+    let seeds = [
+        "--duration\n5\n--speed\n4\n--bridge\nrobot-1\n--record-samples\n--walks-per-terrain\n1",
+        "--max\n--mcap\nruns/x/run.mcap\n--allow-truncated\n--prediction-readers\n2",
+    ]
+    .map(|line| format!("--model\n{}\n{line}", model.display()).into_bytes())
+    .to_vec();
+    fuzz("launcher_command_line", seeds, |input| {
+        let text = String::from_utf8_lossy(input);
+        let command = RunArgs::augment_args(clap::Command::new("run").no_binary_name(true));
+        let Ok(matches) = command.try_get_matches_from(text.lines()) else {
+            return;
+        };
+        let Ok(args) = RunArgs::from_arg_matches(&matches) else {
+            return;
+        };
+        if let Ok(config) = args.into_config(PipelineConfig::default(), &matches) {
+            let replay = &config.publisher.replay;
+            assert!(
+                replay.validate().is_ok(),
+                "a merged run that does not validate: {replay:?}"
+            );
+            let _ = config.commands();
+        }
+    });
+}
+
 /// A recording as the recorder writes it with `--record-samples`: three ticks of two streams.
 fn small_recording(path: &Path) {
     use common::messages::{GroundTruth, MAX_CHANNELS, RunId, SensorSample};
@@ -247,7 +280,7 @@ fn small_recording(path: &Path) {
         modalities: vec![("force".into(), 0..3), ("torque".into(), 3..6)],
         attention: false,
     };
-    let mut recording = McapRecording::create(path, names).unwrap();
+    let mut recording = McapRecording::create(path, names, recorder::mcap_recording::Split::NEVER).unwrap();
     for sequence in 0..3u64 {
         for stream in 0..2u32 {
             let mut values = [0.0; MAX_CHANNELS];
@@ -278,7 +311,7 @@ fn mcap_recording() {
     let seeds = vec![read(&path)];
     fuzz("mcap_recording", seeds, |input| {
         write(&path, input);
-        if let Ok(mut source) = McapReadings::open(&path) {
+        if let Ok(mut source) = McapReadings::open(&path, true) {
             let mut readings = vec![Reading::default(); source.stream_count()];
             let mut ticks = 0;
             while source.next_tick(&mut readings) {
@@ -314,7 +347,7 @@ fn bridge_messages() {
     let lines = [
         r#"0{"publisher_run":7,"classifier_run":8,"stream":1,"window":0,"first_sample":0,"last_sample":159,"class":"sand","true_class":"grass","true_contact":0,"probabilities":[0.75,0.25],"end_to_end_us":412.5,"inference_us":301.0,"model":"haptr2-light","model_digest":"558da7b07a472295","engine":"native","last_sample_publish_ns":1000,"last_sample_receive_ns":1100,"inference_start_ns":1200,"inference_end_ns":1500,"classifier_publish_ns":1600,"bridge_receive_ns":1700,"modality_weights":[0.5,0.5]}"#,
         r#"2{"publisher_run":7,"stream":1,"sequence":20,"sensor_time_ns":5,"publish_time_ns":6,"values":[1.5,-2.0,9.81,0.0,0.1,-0.1]}"#,
-        r#"1{"publisher_run":7,"stream":1,"stream_count":2,"samples_sent":160,"samples_unheard":0,"contacts_announced":1,"publisher_end_ns":9,"classifier_run":8,"samples_received":160,"samples_missing":0,"windows_published":1,"windows_discarded":0}"#,
+        r#"1{"publisher_run":7,"stream":1,"stream_count":2,"samples_sent":160,"samples_unheard":0,"contacts_announced":1,"publisher_end_ns":9,"classifier_run":8,"samples_received":160,"samples_missing":0,"windows_published":1,"windows_discarded":0,"ticks_replayed":40,"source_ticks":40,"end_reason":0}"#,
         r#"3{"uptime_s":1,"received":1,"forwarded":1,"dropped":0,"overwritten":0,"ends_forwarded":1,"ends_dropped":0,"samples_received":1,"samples_forwarded":1,"samples_dropped":0,"samples_overwritten":0,"classifier_connected":true,"last":true}"#,
     ];
     let seeds = vec![lines.join("\n").into_bytes()];

@@ -101,6 +101,9 @@ def main() -> int:
         "samples_missing": 0,
         "windows_published": first["window"],
         "windows_discarded": 0,
+        "ticks_replayed": 1,
+        "source_ticks": 1,
+        "end_reason": 0,
     }
     forged_health = {key: 0 for key in health[-1]}
     forged_health.update(classifier_connected=False, last=True)

@@ -81,6 +81,9 @@ def main() -> int:
         end.publisher_run = run
         end.stream_id = stream
         end.stream_count = len(streams)
+        end.ticks_replayed = len({r["sequence"] for r in readings})
+        end.source_ticks = end.ticks_replayed
+        end.end_reason = terrain_client.END_SOURCE_END
         writer.send_end(end)
     print(f"{args.name}: sent {sum(sent.values())} readings on {len(streams)} streams", file=sys.stderr, flush=True)
     return 0

@@ -1,9 +1,14 @@
 """A client of the terrain perception pipeline's shared memory for Python programs, on
 iceoryx2's official Python binding (`pip install iceoryx2==0.10.0`, the version the pipeline
-links). It implements docs/interface.md, contract 1, and nothing else.
+links). It implements docs/interface.md, contract 2, and nothing else.
 """
 
 from .messages import (
+    END_CUT_SHORT,
+    END_DURATION,
+    END_SOURCE_END,
+    END_SOURCE_FAILED,
+    END_STOPPED,
     MAX_CHANNELS,
     MAX_CLASSES,
     MAX_MODALITIES,
@@ -27,6 +32,11 @@ from .transport import (
 )
 
 __all__ = [
+    "END_CUT_SHORT",
+    "END_DURATION",
+    "END_SOURCE_END",
+    "END_SOURCE_FAILED",
+    "END_STOPPED",
     "MAX_CHANNELS",
     "MAX_CLASSES",
     "MAX_MODALITIES",

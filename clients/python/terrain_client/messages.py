@@ -1,4 +1,4 @@
-"""The contract's payloads as ctypes structures (docs/interface.md, contract 1).
+"""The contract's payloads as ctypes structures (docs/interface.md, contract 2).
 
 iceoryx2 compares a payload's type name, size and alignment when a port connects: each
 structure names itself with `type_name()` as the Rust type does, and the layouts are those of
@@ -14,6 +14,13 @@ MAX_STREAMS = 64
 
 NO_CONTACT = 0xFFFFFFFF
 NO_TERRAIN = 0xFFFF
+
+# Why a stream ended (EndOfStream.end_reason).
+END_SOURCE_END = 0  # the source had no more readings
+END_DURATION = 1  # the run's duration was reached
+END_STOPPED = 2  # a stop request (SIGINT, SIGTERM)
+END_CUT_SHORT = 3  # the source was cut short or damaged
+END_SOURCE_FAILED = 4  # the source failed
 
 
 class GroundTruth(ctypes.Structure):
@@ -65,6 +72,10 @@ class EndOfStream(ctypes.Structure):
         ("publisher_run", ctypes.c_uint64),
         ("stream_id", ctypes.c_uint32),
         ("stream_count", ctypes.c_uint32),
+        ("ticks_replayed", ctypes.c_uint64),
+        ("source_ticks", ctypes.c_uint64),
+        ("end_reason", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
     ]
 
     @staticmethod
@@ -131,9 +142,9 @@ class PredictionsEnd(ctypes.Structure):
 for _type, _size in [
     (GroundTruth, 8),
     (SensorSample, 144),
-    (EndOfStream, 48),
+    (EndOfStream, 72),
     (ModelId, 40),
     (Prediction, 240),
-    (PredictionsEnd, 88),
+    (PredictionsEnd, 112),
 ]:
     assert ctypes.sizeof(_type) == _size, f"{_type.__name__}: {ctypes.sizeof(_type)} bytes, expected {_size}"

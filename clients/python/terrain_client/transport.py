@@ -15,7 +15,7 @@ import iceoryx2 as iox2
 from .messages import EndOfStream, Prediction, PredictionsEnd, SensorSample
 
 CONTRACT_KEY = "terrain.contract"
-CONTRACT_VERSION = "1"
+CONTRACT_VERSION = "2"
 
 DATA_EVENT = 0
 END_EVENT = 1

@@ -131,7 +131,7 @@ pub fn write_dataset(data: &LoadedDataset, dir: &Path) -> Result<(), DataError> 
 
 fn read_dataset(dir: &Path) -> Result<LoadedDataset, DataError> {
     let path = dir.join(MANIFEST);
-    let text = std::fs::read_to_string(&path).map_err(|e| {
+    let text = common::input_file::read_to_string(&path).map_err(|e| {
         file_error(
             &path,
             format!("{e} (expected the manifest of a `terrain synth` directory)"),
@@ -173,7 +173,7 @@ fn read_split(path: &Path, expected_windows: usize, info: &DatasetInfo) -> Resul
             ("groups", &[expected_windows], 8),
         ],
     )?;
-    let file = File::open(path).map_err(|e| file_error(path, e))?;
+    let file = common::input_file::open(path).map_err(|e| file_error(path, e))?;
     let mut npz =
         NpzReader::new(file).map_err(|e| file_error(path, format!("not a numpy .npz archive: {e}")))?;
     let windows: Array3<f32> = npz.by_name("windows").map_err(|e| {
@@ -255,7 +255,7 @@ fn read_split(path: &Path, expected_windows: usize, info: &DatasetInfo) -> Resul
 /// declares. The archives are stored, not compressed (ndarray-npy is built without deflate),
 /// so an array that fits its entry fits in the file.
 fn check_array_headers(path: &Path, arrays: &[(&str, &[usize], u64)]) -> Result<(), DataError> {
-    let file = File::open(path).map_err(|e| file_error(path, e))?;
+    let file = common::input_file::open(path).map_err(|e| file_error(path, e))?;
     let file_bytes = file.metadata().map_err(|e| file_error(path, e))?.len();
     let mut zip =
         zip::ZipArchive::new(file).map_err(|e| file_error(path, format!("not a numpy .npz archive: {e}")))?;

@@ -23,11 +23,12 @@
 //! The files: [`topic`] the topics and their settings, [`services`] opening them,
 //! [`writer`] and [`reader`] the two ends, [`peer`] naming the processes attached,
 //! [`prediction_outlet`] a prediction's way to both prediction topics, [`mod@run_files`] who owns
-//! and removes the run's files.
+//! and removes the run's files, [`stop`] what stops a process and what only pauses it.
 
 use core::fmt::Debug;
 
 use iceoryx2::prelude::*;
+use iceoryx2_bb_posix::config::UNIX_DOMAIN_SOCKET_PATH_LENGTH;
 
 pub mod peer;
 pub mod prediction_outlet;
@@ -35,6 +36,7 @@ pub mod reader;
 pub mod run_files;
 mod service_settings;
 pub mod services;
+pub mod stop;
 pub mod topic;
 pub mod writer;
 
@@ -46,6 +48,7 @@ pub use run_files::{
     run_files,
 };
 pub use services::{PredictionServices, SensorServices, TopicServices};
+pub use stop::{handle_termination_requests, termination_requested};
 pub use topic::{
     CONTRACT_KEY, CONTRACT_VERSION, LIVE_PREDICTION_TOPIC, PREDICTION_TOPIC, SAMPLE_MONITOR_TOPIC,
     SENSOR_TOPIC, TOPICS, Topic,
@@ -84,10 +87,34 @@ impl TransportError {
     }
 }
 
+/// Digits of the longest event id iceoryx2 names a socket by: a u128 in decimal.
+const EVENT_ID_DIGITS: usize = 39;
+
+/// The longest prefix every file of a run fits with. The tightest bound is the Unix datagram
+/// socket of each event, `<root path><prefix><event id>.event`, whose path holds
+/// [`UNIX_DOMAIN_SOCKET_PATH_LENGTH`] bytes with its NUL: 48 bytes with the default root
+/// path `/tmp/iceoryx2/`. A longer prefix fails to create a listener
+/// (`ResourceCreationFailed`), and beyond 255 bytes with a file's suffix iceoryx2 aborts.
+pub fn max_prefix_len(config: &Config) -> usize {
+    let root = config.global.root_path().as_bytes().len();
+    let suffix = config.global.service.event_connection_suffix.as_bytes().len();
+    UNIX_DOMAIN_SOCKET_PATH_LENGTH.saturating_sub(1 + root + EVENT_ID_DIGITS + suffix)
+}
+
 /// The iceoryx2 configuration of a run: the defaults with the given prefix, which isolates the
-/// run's shared-memory files from every other run's.
+/// run's shared-memory files from every other run's. A prefix longer than [`max_prefix_len`]
+/// is refused, naming the limit.
 pub fn config(prefix: &str) -> Result<Config, TransportError> {
     let mut config = Config::default();
+    let max = max_prefix_len(&config);
+    if prefix.len() > max {
+        return Err(TransportError::refused(format!(
+            "the iceoryx2 prefix {prefix:?} has {} bytes: expected at most {max} (iceoryx2 names each event's Unix socket {}<prefix><id>.event, and a socket's path holds {} bytes)",
+            prefix.len(),
+            config.global.root_path(),
+            UNIX_DOMAIN_SOCKET_PATH_LENGTH - 1
+        )));
+    }
     config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| {
         TransportError::new(
             format!("the iceoryx2 prefix {prefix:?} is not a valid file name prefix"),
@@ -109,24 +136,6 @@ pub fn resolve_prefix(explicit: Option<&str>) -> String {
 /// defaults are what the pipeline wants) unless `IOX2_LOG_LEVEL` asks for more.
 pub fn quiet_iceoryx2_log() {
     set_log_level_from_env_or(LogLevel::Error);
-}
-
-/// Installs iceoryx2's handler of SIGINT and SIGTERM now; call it first thing in a process.
-/// iceoryx2 installs it lazily, at a node's first wait, so a termination request that came
-/// while the process was starting (the launcher killed, its parent-death SIGTERM arriving
-/// during a node's creation) took the default action and left the node's files behind. Caught
-/// from the start, the request is seen by that first wait and the process stops cleanly,
-/// removing what it created.
-pub fn handle_termination_requests() {
-    // Asking instantiates the handler, which registers it. Nothing can have been caught
-    // before it existed, so the answer is always no.
-    let _ = iceoryx2_bb_posix::signal::SignalHandler::termination_requested();
-}
-
-/// Whether SIGINT or SIGTERM came ([`handle_termination_requests`]). A wait that was
-/// interrupted by another signal (SIGCONT after a pause, for one) is no stop request.
-pub fn termination_requested() -> bool {
-    iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
 }
 
 /// A node of the run. Nodes of crashed processes of the same run are removed first (their
@@ -372,9 +381,7 @@ mod tests {
         // Before any reader exists a message reaches nobody, and the writer says so.
         assert_eq!(writer.send(sample(0)).unwrap(), 0);
         let reader = reader_thread(config.clone(), 3000);
-        writer
-            .wait_for_readers(&node, 1, Some(Duration::from_secs(10)))
-            .unwrap();
+        writer.wait_for_readers(1, Some(Duration::from_secs(10))).unwrap();
         // Three buffers' worth: the writer has to wait for the reader, and nothing is dropped.
         for i in 0..3000 {
             assert_eq!(writer.send(sample(i)).unwrap(), 1);
@@ -388,6 +395,10 @@ mod tests {
             publisher_run: crate::messages::RunId(1),
             stream_id: 0,
             stream_count: 1,
+            ticks_replayed: 0,
+            source_ticks: 0,
+            end_reason: crate::messages::EndReason::SourceEnd as u32,
+            reserved: 0,
         };
         writer.send_end(end).unwrap();
         let (received, received_end) = reader.join().unwrap();
@@ -399,6 +410,28 @@ mod tests {
         assert!(remove_run_files(&config).unwrap().is_empty());
     }
 
+    /// A prefix as long as the bound allows makes every file of a topic, the event sockets
+    /// included; one byte more is refused with the limit, before iceoryx2 sees it.
+    #[test]
+    fn the_longest_prefix_works_and_a_longer_one_is_refused_with_the_limit() {
+        quiet_iceoryx2_log();
+        let max = max_prefix_len(&Config::default());
+        assert_eq!(max, 48);
+        let id = format!("trn{}_", std::process::id());
+        let longest = format!("{id}{}", "l".repeat(max - id.len()));
+        let config = config(&longest).unwrap();
+        let (node, _) = create_node("reader", &config).unwrap();
+        let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
+        let reader = services.reader().unwrap();
+        drop((reader, services, node));
+        remove_run_files(&config).unwrap();
+        let err = super::config(&format!("{longest}x")).unwrap_err().to_string();
+        assert!(
+            err.contains("has 49 bytes: expected at most 48 (iceoryx2 names each event's Unix socket /tmp/iceoryx2/<prefix><id>.event"),
+            "{err}"
+        );
+    }
+
     #[test]
     fn a_reader_that_stops_reading_makes_the_writer_fail_after_the_bound_instead_of_hanging() {
         quiet_iceoryx2_log();
@@ -407,9 +440,7 @@ mod tests {
         let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
         let writer = services.writer(Duration::from_millis(20)).unwrap();
         let reader = reader_thread(config.clone(), 0);
-        writer
-            .wait_for_readers(&node, 1, Some(Duration::from_secs(10)))
-            .unwrap();
+        writer.wait_for_readers(1, Some(Duration::from_secs(10))).unwrap();
         for i in 0..SENSOR_TOPIC.reader_buffer as u64 {
             writer.send(sample(i)).unwrap();
         }
@@ -477,7 +508,7 @@ mod tests {
         let (node, _) = create_node("writer", &config).unwrap();
         let services = SensorServices::open(&node, SENSOR_TOPIC).unwrap();
         let writer = services.writer(Duration::from_millis(20)).unwrap();
-        let waited = writer.wait_for_readers(&node, 1, Some(Duration::from_millis(30)));
+        let waited = writer.wait_for_readers(1, Some(Duration::from_millis(30)));
         assert!(matches!(waited, Err(WaitForReadersError::TimedOut { .. })));
         drop(writer);
         drop((services, node));
@@ -574,7 +605,7 @@ mod tests {
         let default_buffer = defaults.static_config().subscriber_max_buffer_size();
         for part in [
             "the iceoryx2 service \"terrain/samples\" exists with other settings",
-            "this build (contract 1) expects payload terrain::SensorSample (144 bytes, alignment 8), at least 1 publisher(s), 4 subscribers, subscriber buffer 1024",
+            "this build (contract 2) expects payload terrain::SensorSample (144 bytes, alignment 8), at least 1 publisher(s), 4 subscribers, subscriber buffer 1024",
             "the service has payload terrain::SensorSample (144 bytes, alignment 8)",
             &format!("subscriber buffer {default_buffer},"),
             "no terrain.contract attribute",
@@ -584,7 +615,7 @@ mod tests {
         drop(defaults);
         // A client of another contract version, with every setting right.
         let key = AttributeKey::new(CONTRACT_KEY.as_bytes()).unwrap();
-        let version = AttributeValue::new(b"2").unwrap();
+        let version = AttributeValue::new(b"1").unwrap();
         let settings = SENSOR_TOPIC.message_settings::<SensorSample>();
         let other_version = node
             .service_builder(&name)
@@ -601,8 +632,8 @@ mod tests {
             .err()
             .unwrap()
             .to_string();
-        assert!(err.contains("this build (contract 1) expects"), "{err}");
-        assert!(err.contains("contract 2"), "{err}");
+        assert!(err.contains("this build (contract 2) expects"), "{err}");
+        assert!(err.contains(", contract 1"), "{err}");
         drop(other_version);
         drop(node);
         remove_run_files(&config).unwrap();

@@ -3,6 +3,7 @@
 
 use core::fmt;
 
+use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe;
@@ -53,7 +54,7 @@ pub(super) fn peer_of(view: &impl NodeView) -> Peer {
 }
 
 /// The node with this id, if it is alive.
-fn peer_with_id(config: &Config, id: &iceoryx2::identifiers::UniqueNodeId) -> Peer {
+fn peer_with_id(config: &Config, id: &UniqueNodeId) -> Peer {
     let mut found = None;
     // A failed listing leaves only the process id to name the node by.
     let _ = Node::<Ipc>::list(config, |state| {
@@ -84,12 +85,11 @@ pub(crate) fn writers_of<T: core::fmt::Debug + ZeroCopySend>(
     nodes.iter().map(|id| peer_with_id(config, id)).collect()
 }
 
-/// The reader of a message service whose subscriber port has this id, named.
-pub(crate) fn reader_with_port<T: core::fmt::Debug + ZeroCopySend>(
-    config: &Config,
+/// The node of the reader on this subscriber port, while the port exists.
+fn node_of_reader<T: core::fmt::Debug + ZeroCopySend>(
     service: &publish_subscribe::PortFactory<Ipc, T, ()>,
     port: u128,
-) -> Option<Peer> {
+) -> Option<UniqueNodeId> {
     let mut node = None;
     service.dynamic_config().list_subscribers(|details| {
         if details.subscriber_id.value() == port {
@@ -98,7 +98,40 @@ pub(crate) fn reader_with_port<T: core::fmt::Debug + ZeroCopySend>(
         }
         CallbackProgression::Continue
     });
-    node.map(|id| peer_with_id(config, &id))
+    node
+}
+
+/// The reader of a message service whose subscriber port has this id, named.
+pub(crate) fn reader_with_port<T: core::fmt::Debug + ZeroCopySend>(
+    config: &Config,
+    service: &publish_subscribe::PortFactory<Ipc, T, ()>,
+    port: u128,
+) -> Option<Peer> {
+    node_of_reader(service, port).map(|id| peer_with_id(config, &id))
+}
+
+/// Whether the reader on this subscriber port is gone: its node died (its process was killed
+/// or crashed), or its port no longer exists. A node iceoryx2 cannot tell about counts as alive.
+pub(crate) fn reader_is_dead<T: core::fmt::Debug + ZeroCopySend>(
+    config: &Config,
+    service: &publish_subscribe::PortFactory<Ipc, T, ()>,
+    port: u128,
+) -> bool {
+    let Some(id) = node_of_reader(service, port) else {
+        return true;
+    };
+    let mut dead = false;
+    // A failed listing cannot show the node dead.
+    let _ = Node::<Ipc>::list(config, |state| {
+        if let NodeState::Dead(view) = &state
+            && view.id() == &id
+        {
+            dead = true;
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    });
+    dead
 }
 
 /// `peers` as one phrase: `node "a" (pid 1), node "b" (pid 2)`.

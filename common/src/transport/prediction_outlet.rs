@@ -44,11 +44,10 @@ impl PredictionOutlet<'_> {
     /// Waits for `readers` readers of the lossless topic ([`TopicWriter::wait_for_readers`]).
     pub fn wait_for_readers(
         &self,
-        node: &Node<Ipc>,
         readers: usize,
         timeout: Option<Duration>,
     ) -> Result<(), WaitForReadersError> {
-        self.lossless.wait_for_readers(node, readers, timeout)
+        self.lossless.wait_for_readers(readers, timeout)
     }
 
     /// Sends one prediction to both topics and wakes their readers; a lossless reader that

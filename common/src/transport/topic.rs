@@ -37,6 +37,19 @@ impl Topic {
         self.max_readers + 2 * MAX_WRITERS + 2
     }
 
+    /// Refuses to wait for more readers (`--readers N`) than the services have room for: such
+    /// a wait would never end.
+    pub fn check_readers(&self, readers: usize) -> Result<(), String> {
+        if readers <= self.max_readers {
+            Ok(())
+        } else {
+            Err(format!(
+                "--readers {readers}: expected at most {} (the readers {:?} has room for)",
+                self.max_readers, self.name
+            ))
+        }
+    }
+
     /// The `.../ready` event service of a topic with a handshake: readers -> writer.
     pub fn ready_name(&self) -> String {
         format!("{}/ready", self.name)
@@ -131,4 +144,4 @@ pub(crate) const HELLO_EVENT: EventId = EventId::new(2);
 pub const CONTRACT_KEY: &str = "terrain.contract";
 /// The version of the contract this build speaks (`docs/interface.md`); it changes with any
 /// change to a payload layout, a service name or setting, or the handshake.
-pub const CONTRACT_VERSION: &str = "1";
+pub const CONTRACT_VERSION: &str = "2";

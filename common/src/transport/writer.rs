@@ -31,8 +31,10 @@ pub enum WaitForReadersError {
     Terminated(&'static str),
 }
 
-/// The subscriber port a send last gave up on, set by the backpressure handler.
-type StalledReader = Arc<Mutex<Option<u128>>>;
+/// The subscriber ports a send gave up on, set by the backpressure handler and taken by the
+/// send that failed. iceoryx2 goes on delivering to the other readers after giving up on one,
+/// so these are the only readers that missed the message.
+type StalledReaders = Arc<Mutex<Vec<u128>>>;
 
 impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> TopicServices<M, E> {
     /// The writer of this topic. Only one may exist, in any process and language (the service
@@ -40,11 +42,15 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
     /// half a second, naming the process that writes. `give_up_after` bounds how long
     /// a send waits for a full reader of a lossless topic.
     pub fn writer(&self, give_up_after: Duration) -> Result<TopicWriter<'_, M, E>, TransportError> {
-        let stalled = StalledReader::default();
-        let handler = |stalled: StalledReader| {
+        let stalled = StalledReaders::default();
+        let handler = |stalled: StalledReaders| {
             move |info: &BackpressureInfo| {
                 if info.elapsed_time >= give_up_after {
-                    *stalled.lock().unwrap_or_else(PoisonError::into_inner) = Some(info.receiver_port_id);
+                    // At most one entry per reader: the service's subscriber limit bounds it.
+                    stalled
+                        .lock()
+                        .unwrap_or_else(PoisonError::into_inner)
+                        .push(info.receiver_port_id);
                     BackpressureAction::DiscardDataAndFail
                 } else {
                     // Leave the core to the reader once a quick retry did not help: the machine
@@ -129,7 +135,7 @@ pub struct TopicWriter<'a, M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCop
     notifier: Notifier<Ipc>,
     /// The readers' answers to the hello; topics with a handshake only.
     ready: Option<Listener<Ipc>>,
-    stalled: StalledReader,
+    stalled: StalledReaders,
 }
 
 impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> TopicWriter<'_, M, E> {
@@ -138,7 +144,6 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
     /// handshake (a lossy one) waits for nobody: this returns at once.
     pub fn wait_for_readers(
         &self,
-        node: &Node<Ipc>,
         readers: usize,
         timeout: Option<Duration>,
     ) -> Result<(), WaitForReadersError> {
@@ -155,7 +160,7 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
                     waited: started.elapsed(),
                 });
             }
-            if node.wait(Duration::ZERO).is_err() {
+            if super::stop::termination_requested() {
                 return Err(WaitForReadersError::Terminated(name));
             }
             if self.services.reader_count() < readers {
@@ -166,11 +171,8 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
             // The hello is repeated until enough answers came: one reader may have been busy.
             // A failed notify is retried with the next hello.
             let _ = self.notifier.notify_with_custom_event_id(HELLO_EVENT);
-            let answers = ready.timed_wait(|_| attached += 1, Duration::from_millis(50));
-            if let Err(e) = answers {
-                // Interrupted by a signal: the termination check above decides.
-                let _ = e;
-            }
+            // Interrupted by a signal: the termination check above decides.
+            let _ = ready.timed_wait(|_| attached += 1, Duration::from_millis(50));
         }
         Ok(())
     }
@@ -183,60 +185,77 @@ impl<M: Debug + ZeroCopySend + 'static, E: Debug + ZeroCopySend + 'static> Topic
         let _ = self.ends.update_connections();
     }
 
-    /// The reader a send gave up on, named, if it still exists.
-    fn stalled_reader(&self) -> Option<Peer> {
-        let port = self
-            .stalled
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .take()?;
-        peer::reader_with_port(&self.services.config, &self.services.messages, port)
-    }
-
     /// Sends one message, written straight into shared memory, without waking the reader:
     /// call [`TopicWriter::notify`] after a burst. Returns how many readers it reached (0: no
     /// reader is connected, and the message is gone). A reader of a lossless topic that has
     /// taken nothing for the writer's bound fails the send, and the error names it.
     pub fn send(&self, message: M) -> Result<usize, TransportError> {
+        self.deliver(message)?
+            .map_err(|missed| self.stalled_error(&missed))
+    }
+
+    /// Sends like [`TopicWriter::send`], but a reader that died with its buffer full, which
+    /// blocks every send until the writer's bound, is removed through iceoryx2's dead-node
+    /// cleanup, so that a restarted reader can take over. The other readers got the message
+    /// already, so it is not sent again. Returns the readers now connected and the dead nodes
+    /// removed; a live reader that stopped taking messages is still an error.
+    pub fn send_past_dead_readers(
+        &self,
+        node: &Node<Ipc>,
+        message: M,
+    ) -> Result<(usize, u64), TransportError> {
+        match self.deliver(message)? {
+            Ok(reached) => Ok((reached, 0)),
+            Err(missed) => {
+                let messages = &self.services.messages;
+                if !missed
+                    .iter()
+                    .all(|&port| peer::reader_is_dead(&self.services.config, messages, port))
+                {
+                    return Err(self.stalled_error(&missed));
+                }
+                let cleaned = node.try_cleanup_dead_nodes().cleanups;
+                Ok((self.services.reader_count(), cleaned))
+            }
+        }
+    }
+
+    /// Delivers one message to every reader that takes it: `Ok(Err(ports))` names the
+    /// readers' ports that missed it because they took nothing for the writer's bound.
+    fn deliver(&self, message: M) -> Result<Result<usize, Vec<u128>>, TransportError> {
         let sample = self.messages.loan_uninit().map_err(|e| {
             TransportError::new(
                 format!("could not loan a message of {:?}", self.services.topic.name),
                 e,
             )
         })?;
-        sample.write_payload(message).send().map_err(|e| {
-            let reader = self
-                .stalled_reader()
-                .map_or_else(|| "a reader that is gone".to_owned(), |peer| peer.to_string());
-            TransportError::new(
-                format!(
-                    "a reader of {:?} stopped taking messages (it may have stalled or died): {reader}",
-                    self.services.topic.name
-                ),
+        let sent = sample.write_payload(message).send();
+        let missed = core::mem::take(&mut *self.stalled.lock().unwrap_or_else(PoisonError::into_inner));
+        match sent {
+            Ok(reached) => Ok(Ok(reached)),
+            Err(e) if missed.is_empty() => Err(TransportError::new(
+                format!("could not send a message of {:?}", self.services.topic.name),
                 e,
-            )
-        })
+            )),
+            Err(_) => Ok(Err(missed)),
+        }
     }
 
-    /// Sends like [`TopicWriter::send`], but a reader that died with its buffer full, which
-    /// blocks every send until the writer's bound, is removed through iceoryx2's dead-node
-    /// cleanup and the message sent again, so that a restarted reader can take over. Returns
-    /// the readers reached and the dead nodes removed; a live reader that stopped taking
-    /// messages is still an error.
-    pub fn send_past_dead_readers(&self, node: &Node<Ipc>, message: M) -> Result<(usize, u64), TransportError>
-    where
-        M: Copy,
-    {
-        match self.send(message) {
-            Ok(reached) => Ok((reached, 0)),
-            Err(e) => {
-                let cleaned = node.try_cleanup_dead_nodes().cleanups;
-                if cleaned == 0 {
-                    return Err(e);
-                }
-                Ok((self.send(message)?, cleaned))
-            }
-        }
+    /// The failure of a send that readers on these ports missed, naming each that still exists.
+    fn stalled_error(&self, missed: &[u128]) -> TransportError {
+        let named: Vec<Peer> = missed
+            .iter()
+            .filter_map(|&port| peer::reader_with_port(&self.services.config, &self.services.messages, port))
+            .collect();
+        let readers = if named.is_empty() {
+            "a reader that is gone".to_owned()
+        } else {
+            peer::describe(&named)
+        };
+        TransportError::refused(format!(
+            "a reader of {:?} stopped taking messages (it may have stalled or died): {readers}",
+            self.services.topic.name
+        ))
     }
 
     /// Wakes the readers.

@@ -83,7 +83,8 @@ pub struct OutputMapping {
 
 impl ImportMapping {
     pub fn from_file(path: &Path) -> Result<Self, String> {
-        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let text =
+            common::input_file::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
         toml::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
     }
 
@@ -137,7 +138,7 @@ pub fn import(
     let metadata = spec
         .metadata()
         .map_err(|e| ImportError::Mapping(format!("{}: {e}", mapping.display())))?;
-    let bytes = std::fs::read(onnx).map_err(|e| ImportError::Graph {
+    let bytes = common::input_file::read(onnx).map_err(|e| ImportError::Graph {
         path: onnx.to_owned(),
         reason: e.to_string(),
     })?;

@@ -3,15 +3,17 @@
 //!
 //! The file is read twice, streaming, in memory bounded by its largest record: once when it
 //! is opened, to check every reading and learn the streams, the channels and the rate; then
-//! as it is replayed. A file cut short by a recorder's SIGKILL replays up to the cut, and the
-//! start-up line says so.
+//! as it is replayed. A file that stops being MCAP part-way (cut short by a recorder's SIGKILL,
+//! or damaged) is refused, naming where; with `--allow-truncated` it replays up to the damage,
+//! its streams end as cut short, and the report says it is incomplete.
 
 use std::fs::File;
 use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
-use common::dataset::{ChannelStats, Modality};
+use common::dataset::{ChannelStats, Modality, check_sample_rate};
 use common::messages::{GroundTruth, MAX_CHANNELS, MAX_STREAMS};
+use common::recording_files::recording_set;
 use mcap::sans_io::LinearReaderOptions;
 use serde::Deserialize;
 
@@ -20,8 +22,6 @@ use super::{Reading, SampleSource, SourceError};
 /// A record longer than this is refused rather than buffered (a reading is a few hundred
 /// bytes; a chunk is decompressed as a stream).
 const RECORD_LIMIT: usize = 16 << 20;
-/// Sample rates a recording may have: from a slow IMU to a fast F/T sensor, with room.
-const RATES_HZ: std::ops::RangeInclusive<f64> = 0.1..=1e6;
 /// The schema the recorder gives its reading channels.
 const SAMPLE_SCHEMA: &str = "terrain.SensorReading";
 
@@ -63,8 +63,11 @@ fn invalid(path: &Path, what: impl std::fmt::Display) -> SourceError {
     SourceError::Empty(format!("{}: {what}", path.display()))
 }
 
-/// The reading messages of one file, in file order, each checked.
+/// The reading messages of a recording, one file or a set ([`recording_set`]), in order,
+/// each checked.
 struct Messages {
+    /// The set's files; `path` is the one being read.
+    files: Vec<PathBuf>,
     path: PathBuf,
     reader: mcap::io::MessageReader<BufReader<File>>,
     index: u64,
@@ -74,13 +77,22 @@ struct Messages {
     modalities: Option<String>,
 }
 
+fn reader_of(path: &Path) -> Result<mcap::io::MessageReader<BufReader<File>>, SourceError> {
+    let file = common::input_file::open(path).map_err(|e| invalid(path, e))?;
+    let options = LinearReaderOptions::default().with_record_length_limit(RECORD_LIMIT);
+    Ok(mcap::io::MessageReader::new_with_options(
+        BufReader::new(file),
+        options,
+    ))
+}
+
 impl Messages {
+    /// The recording whose first file is `path`, and the files the recorder went on in.
     fn open(path: &Path) -> Result<Self, SourceError> {
-        let file = File::open(path).map_err(|e| invalid(path, e))?;
-        let options = LinearReaderOptions::default().with_record_length_limit(RECORD_LIMIT);
         Ok(Self {
+            files: recording_set(path),
             path: path.to_owned(),
-            reader: mcap::io::MessageReader::new_with_options(BufReader::new(file), options),
+            reader: reader_of(path)?,
             index: 0,
             channels: None,
             modalities: None,
@@ -93,7 +105,15 @@ impl Messages {
     fn next(&mut self) -> Result<Option<Result<Checked, mcap::McapError>>, SourceError> {
         loop {
             let message = match self.reader.next() {
-                None => return Ok(None),
+                None => {
+                    let at = self.files.iter().position(|f| *f == self.path);
+                    let Some(next) = at.and_then(|i| self.files.get(i + 1)).cloned() else {
+                        return Ok(None);
+                    };
+                    self.reader = reader_of(&next)?;
+                    self.path = next;
+                    continue;
+                }
                 Some(Err(e)) => return Ok(Some(Err(e))),
                 Some(Ok(message)) => message,
             };
@@ -197,15 +217,20 @@ pub struct McapReadings {
     modalities: Vec<Modality>,
     ticks: u64,
     readings: u64,
-    /// Why the file ends early (a recorder killed mid-chunk), if it does.
+    /// Why the file ends early (a recorder killed mid-chunk, or damage), if it does.
     truncated: Option<String>,
+    /// Why the replay failed although the file was whole when opened (it changed since).
+    failed: Option<String>,
     /// The first reading of the next tick, read ahead.
     next: Option<Checked>,
 }
 
 impl McapReadings {
-    /// Opens `path` and checks every reading in it.
-    pub fn open(path: &Path) -> Result<Self, SourceError> {
+    /// Opens `path` and checks every reading in it. A file that stops being MCAP part-way, or
+    /// whose reading channels hold a message that is not a reading, is refused unless
+    /// `allow_truncated` (then it replays up to there); one whose chunks are compressed with a
+    /// codec this build does not read always is.
+    pub fn open(path: &Path, allow_truncated: bool) -> Result<Self, SourceError> {
         let mut scan = Messages::open(path)?;
         let mut streams = 0;
         let mut ticks = 0u64;
@@ -213,17 +238,49 @@ impl McapReadings {
         let mut last_sequence: Option<u64> = None;
         let mut first_times: Option<(u64, Option<u64>)> = None;
         let mut truncated = None;
-        while let Some(next) = scan.next()? {
-            let reading = match next {
-                Ok(reading) => reading,
-                Err(e) => {
+        loop {
+            let next = match scan.next() {
+                Ok(Some(next)) => next,
+                Ok(None) => break,
+                // A message that is not a reading where readings are: damage too, if allowed.
+                Err(e) if allow_truncated => {
                     truncated = Some(e.to_string());
                     break;
+                }
+                Err(e) => return Err(e),
+            };
+            let reading = match next {
+                Ok(reading) => reading,
+                Err(mcap::McapError::UnsupportedCompression(codec)) => {
+                    return Err(invalid(
+                        &scan.path,
+                        format!(
+                            "chunks compressed with {codec}, which this build does not read (zstd and uncompressed chunks only): recompress the file with zstd"
+                        ),
+                    ));
+                }
+                Err(mcap::McapError::BadMagic) => {
+                    return Err(invalid(
+                        &scan.path,
+                        "not an MCAP file (it does not start with MCAP's magic bytes)",
+                    ));
+                }
+                Err(e) if allow_truncated => {
+                    truncated = Some(e.to_string());
+                    break;
+                }
+                Err(e) => {
+                    return Err(invalid(
+                        &scan.path,
+                        format!(
+                            "stops being readable MCAP after {readings} readings ({e}): the file is damaged, or was cut short (a recorder killed mid-chunk); --allow-truncated replays what comes before it, reported incomplete"
+                        ),
+                    ));
                 }
             };
             if last_sequence.is_some_and(|last| reading.sequence < last) {
                 return Err(invalid(
-                    path,
+                    &scan.path,
                     format!(
                         "message {}: sequence {} after {}, expected the readings in the order they were sent",
                         scan.index,
@@ -261,16 +318,8 @@ impl McapReadings {
                 ));
             }
         };
-        if !RATES_HZ.contains(&sample_rate_hz) {
-            return Err(invalid(
-                path,
-                format!(
-                    "the first two ticks' sensor_time_ns give {sample_rate_hz} Hz, expected {} to {} Hz",
-                    RATES_HZ.start(),
-                    RATES_HZ.end()
-                ),
-            ));
-        }
+        check_sample_rate(sample_rate_hz)
+            .map_err(|why| invalid(path, format!("the first two ticks' sensor_time_ns give a {why}")))?;
         let modalities = parse_modalities(path, scan.modalities.as_deref().unwrap_or_default(), channels)?;
         Ok(Self {
             path: path.to_owned(),
@@ -282,6 +331,7 @@ impl McapReadings {
             ticks,
             readings,
             truncated,
+            failed: None,
             next: None,
         })
     }
@@ -306,14 +356,39 @@ fn parse_modalities(path: &Path, text: &str, channels: usize) -> Result<Vec<Moda
     Ok(modalities)
 }
 
+impl McapReadings {
+    /// The next reading of the replay, `None` at the end. The file was checked when opened:
+    /// damage where the check found it ends the replay as cut short; an error anywhere else
+    /// means the file changed since, and fails it.
+    fn read_on(&mut self) -> Option<Checked> {
+        let error = match self.messages.next() {
+            Ok(Some(Ok(reading))) => return Some(reading),
+            Ok(None) => return None,
+            // The check stopped at the first damage: this is it.
+            _ if self.truncated.is_some() => return None,
+            Ok(Some(Err(e))) => e.to_string(),
+            Err(e) => e.to_string(),
+        };
+        self.failed = Some(format!(
+            "{}: changed while it was replayed: {error}",
+            self.path.display()
+        ));
+        None
+    }
+}
+
 impl SampleSource for McapReadings {
     fn describe(&self) -> String {
         let end = match &self.truncated {
             Some(why) => format!("; cut short ({why}): replaying what comes before"),
             None => String::new(),
         };
+        let set = match self.messages.files.len() {
+            1 => String::new(),
+            n => format!(" and the {} files the recording went on in", n - 1),
+        };
         format!(
-            "{}: {} readings on {} streams, {} channels, {} ticks at {:.1} Hz{end}",
+            "{}{set}: {} readings on {} streams, {} channels, {} ticks at {:.1} Hz{end}",
             self.path.display(),
             self.readings,
             self.streams,
@@ -353,10 +428,9 @@ impl SampleSource for McapReadings {
     fn next_tick(&mut self, readings: &mut [Reading]) -> bool {
         let first = match self.next.take() {
             Some(first) => first,
-            // The file was checked when opened: an error now (the file changed) ends the replay.
-            None => match self.messages.next() {
-                Ok(Some(Ok(reading))) => reading,
-                _ => return false,
+            None => match self.read_on() {
+                Some(reading) => reading,
+                None => return false,
             },
         };
         for reading in readings.iter_mut() {
@@ -374,12 +448,17 @@ impl SampleSource for McapReadings {
                 slot.truth = reading.truth;
                 slot.present = true;
             }
-            current = match self.messages.next() {
-                Ok(Some(Ok(reading))) => Some(reading),
-                _ => None,
-            };
+            current = self.read_on();
         }
         true
+    }
+
+    fn failure(&self) -> Option<String> {
+        self.failed.clone()
+    }
+
+    fn cut_short(&self) -> Option<String> {
+        self.truncated.clone()
     }
 }
 
@@ -461,7 +540,7 @@ mod tests {
     fn a_recording_replays_tick_by_tick_at_its_recorded_rate() {
         let path = scratch("whole");
         recording(&path, 5, Some(SAMPLE_SCHEMA), 1.5);
-        let mut source = McapReadings::open(&path).unwrap();
+        let mut source = McapReadings::open(&path, false).unwrap();
         assert_eq!(
             (source.stream_count(), source.channel_count(), source.tick_count()),
             (2, 3, 5)
@@ -494,11 +573,49 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         // Cut inside the data, as a SIGKILL mid-write leaves it (the summary is at the end).
         std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-        let mut source = McapReadings::open(&path).unwrap();
+        let err = McapReadings::open(&path, false).err().unwrap().to_string();
+        assert!(
+            err.contains("stops being readable MCAP after")
+                && err.contains("--allow-truncated replays what comes before it"),
+            "{err}"
+        );
+        let mut source = McapReadings::open(&path, true).unwrap();
         assert!(source.describe().contains("cut short"), "{}", source.describe());
         let ticks = all_ticks(&mut source);
         assert!((1..6).contains(&ticks.len()), "{} ticks", ticks.len());
         assert_eq!(ticks.len() as u64, source.tick_count());
+        assert!(source.cut_short().is_some() && source.failure().is_none());
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    /// A whole, valid file whose chunks use a codec this build lacks (lz4, or any other) is
+    /// named as such, not as damage, with or without --allow-truncated.
+    #[test]
+    fn chunks_in_a_codec_this_build_lacks_are_refused_by_its_name() {
+        let path = scratch("codec");
+        recording(&path, 6, Some(SAMPLE_SCHEMA), 1.5);
+        let bytes = std::fs::read(&path).unwrap();
+        let (zstd, other) = (b"\x04\x00\x00\x00zstd", b"\x04\x00\x00\x00brot");
+        let mut patched = Vec::new();
+        let mut rest = &bytes[..];
+        while let Some(at) = rest.windows(zstd.len()).position(|w| w == zstd) {
+            patched.extend_from_slice(&rest[..at]);
+            patched.extend_from_slice(other);
+            rest = &rest[at + zstd.len()..];
+        }
+        patched.extend_from_slice(rest);
+        assert_ne!(patched, bytes, "the recording has zstd chunks");
+        std::fs::write(&path, &patched).unwrap();
+        for allow_truncated in [false, true] {
+            let err = McapReadings::open(&path, allow_truncated)
+                .err()
+                .unwrap()
+                .to_string();
+            assert!(
+                err.contains("chunks compressed with brot, which this build does not read"),
+                "{err}"
+            );
+        }
         std::fs::remove_file(&path).unwrap();
     }
 
@@ -519,7 +636,7 @@ mod tests {
             ),
         ] {
             recording(&path, 4, schema, value);
-            let err = McapReadings::open(&path).err().unwrap().to_string();
+            let err = McapReadings::open(&path, false).err().unwrap().to_string();
             assert!(
                 err.contains(expected) && err.contains(&path.display().to_string()),
                 "{err}"
@@ -527,12 +644,12 @@ mod tests {
         }
         // Not MCAP at all, and MCAP without readings.
         std::fs::write(&path, b"{\"not\": \"mcap\"}").unwrap();
-        let err = McapReadings::open(&path).err().unwrap().to_string();
-        assert!(err.contains("no /terrain/stream/N/sample channel"), "{err}");
+        let err = McapReadings::open(&path, true).err().unwrap().to_string();
+        assert!(err.contains("not an MCAP file"), "{err}");
         let mut writer = mcap::Writer::new(std::io::BufWriter::new(File::create(&path).unwrap())).unwrap();
         writer.finish().unwrap();
         drop(writer);
-        let err = McapReadings::open(&path).err().unwrap().to_string();
+        let err = McapReadings::open(&path, false).err().unwrap().to_string();
         assert!(
             err.contains("record them with `recorder --record-samples`"),
             "{err}"

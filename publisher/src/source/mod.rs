@@ -88,4 +88,10 @@ pub trait SampleSource {
     fn failure(&self) -> Option<String> {
         None
     }
+    /// Why the source ends before its end although it replays (a file cut short or damaged,
+    /// opened with `--allow-truncated`): its streams end as cut short, and the report is
+    /// incomplete.
+    fn cut_short(&self) -> Option<String> {
+        None
+    }
 }

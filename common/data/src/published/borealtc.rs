@@ -120,10 +120,13 @@ impl BorealTcProtocol {
     /// The protocol's seconds in samples at `rate_hz`, rounded.
     pub fn at(&self, rate_hz: f64) -> ProtocolSamples {
         let samples = |seconds: f64| (seconds * rate_hz).round() as usize;
+        // At least one sample each, and a partition that holds a window, whatever the rate:
+        // the windows of a partition are counted by division.
+        let window = samples(self.window_s).max(1);
         ProtocolSamples {
-            window: samples(self.window_s),
+            window,
             hop: samples(self.stride_s).max(1),
-            partition: samples(self.partition_s),
+            partition: samples(self.partition_s).max(window),
         }
     }
 }
@@ -340,6 +343,15 @@ pub fn read_run(
             ),
         ));
     }
+    // To a thousandth of a hertz: the timestamps' decimal steps (0.02 s) are not exact in
+    // binary, and a rate of 49.99999999999996 Hz would print as such.
+    let rate_hz = (1000.0 / period).round() / 1000.0;
+    common::dataset::check_sample_rate(rate_hz).map_err(|why| {
+        file_error(
+            &imu_path,
+            format!("column time: readings every {period} s at the median, a {why}"),
+        )
+    })?;
     let mut samples = Vec::with_capacity(imu_time.len() * CHANNELS);
     let mut held = 0;
     for (row, &t) in imu_time.iter().enumerate() {
@@ -355,9 +367,7 @@ pub fn read_run(
             name: format!("{class_name}/{number}"),
             samples,
         },
-        // To a thousandth of a hertz: the timestamps' decimal steps (0.02 s) are not exact in
-        // binary, and a rate of 49.99999999999996 Hz would print as such.
-        (1000.0 / period).round() / 1000.0,
+        rate_hz,
     ))
 }
 
@@ -464,6 +474,29 @@ mod tests {
             "{message}"
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn readings_further_apart_than_a_sensor_reads_are_refused_with_the_range() {
+        let dir = scratch("slow");
+        // 10,000 s apart: a rate of 0.0001 Hz, which rounds to 0 and made every window 0
+        // samples long.
+        write_runs_at(&dir, 30, ["ICE", "SNOW"], [10_000.0, 10_000.0]);
+        let message = BorealTc::read(&dir).unwrap_err().to_string();
+        assert!(
+            message.contains("ICE/imu_00.csv")
+                && message.contains("readings every 10000 s at the median")
+                && message.contains("expected 0.1 to 1000000 Hz"),
+            "{message}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+        // The protocol at the slowest rate allowed still has windows of a sample, in partitions
+        // that hold them.
+        let slowest = BorealTcProtocol::default().at(*common::dataset::SENSOR_RATES_HZ.start());
+        assert!(
+            slowest.window >= 1 && slowest.partition >= slowest.window,
+            "{slowest:?}"
+        );
     }
 
     #[test]

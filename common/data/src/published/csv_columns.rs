@@ -34,10 +34,8 @@ impl NumericColumns {
 /// as the header). Refuses a missing column, a short or long row (a truncated file), a field
 /// that is not a number and a non-finite number, naming the line; a file with no data rows too.
 pub fn read_numeric_columns(path: &Path, columns: &[Column<'_>]) -> Result<NumericColumns, DataError> {
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .from_path(path)
-        .map_err(|e| file_error(path, e))?;
+    let file = common::input_file::open(path).map_err(|e| file_error(path, e))?;
+    let mut reader = csv::ReaderBuilder::new().has_headers(true).from_reader(file);
     let header: Vec<String> = reader
         .headers()
         .map_err(|e| file_error(path, e))?

@@ -41,7 +41,7 @@ pub fn info(path: &Path) -> DatasetInfo {
 /// every consumer) with the pickle's own `signal_stats`.
 #[expect(clippy::expect_used, reason = "every split was read above")]
 pub fn read_putany(path: &Path) -> Result<LoadedDataset, DataError> {
-    let bytes = std::fs::read(path).map_err(|e| file_error(path, e))?;
+    let bytes = common::input_file::read(path).map_err(|e| file_error(path, e))?;
     let pickle =
         pickle::decode(&bytes).map_err(|e| file_error(path, format!("not a readable pickle: {e}")))?;
     let root = pickle.root;

@@ -399,7 +399,12 @@ pub fn stress(settings: &StressSettings) -> Result<Vec<Round>, String> {
     }
     let survived = rounds.iter().filter(|r| r.survived()).count();
     let false_complete = rounds.iter().filter(|r| r.false_complete()).count();
+    let duplicates: u64 = rounds
+        .iter()
+        .filter_map(|r| r.claims.map(|c| c.duplicate_windows))
+        .sum();
     println!("\n{false_complete} reports claimed complete and were not");
+    println!("{duplicates} duplicate windows in all reports");
     println!("survived {survived}/{}", rounds.len());
     Ok(rounds)
 }

@@ -2,6 +2,7 @@
 //! reports at the end of the stream.
 //!
 //! - [`cli`]: the command line (`recorder --help`);
+//! - [`heap`]: the allocator's setting that keeps a long recording's memory flat;
 //! - [`log`]: the append-only `predictions.jsonl`;
 //! - [`accumulator`]: the predictions counted and scored as they arrive, and the run report
 //!   (`common::run_report`: Acc, Acc_min, confusion, accounting, latency) made of them;
@@ -19,6 +20,7 @@
 pub mod accumulator;
 pub mod cli;
 pub mod contact_tally;
+pub mod heap;
 pub mod log;
 pub mod mcap_recording;
 pub mod publisher_runs;

@@ -442,6 +442,9 @@ impl McapRecording {
     /// the `clock` and `run` metadata; the recording goes on in `path`'s `_1`, `_2`, ... files
     /// as `split` says ([`common::recording_files::split_path`]).
     pub fn create(path: &Path, names: RecordingNames, split: Split) -> Result<Self, RecordingError> {
+        // Each file's writer allocates and frees a compression context: keep those blocks
+        // out of the heap, or it grows with every file of the set.
+        crate::heap::map_large_blocks();
         let weights: Vec<String> = match names.attention {
             true => names.modalities.iter().map(|(name, _)| name.clone()).collect(),
             false => Vec::new(),

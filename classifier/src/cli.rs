@@ -44,6 +44,10 @@ struct Args {
     /// Poll instead of sleeping: lowest latency, one core fully busy.
     #[arg(long)]
     spin: bool,
+    /// Seconds to poll for a window's last reading instead of sleeping until it comes: the
+    /// inference then starts on a core that stayed awake (0: always sleep).
+    #[arg(long, default_value_t = 0.005)]
+    poll_before_close: f64,
     /// Readers of terrain/predictions to wait for before taking readings: the recorder and
     /// any declared reader (0: classify without one). Other readers take the lossy
     /// terrain/predictions/live, which is never waited for.
@@ -84,6 +88,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
                 exit_dwell: args.dwell,
             },
             spin: args.spin,
+            poll_before_close: seconds("poll-before-close", args.poll_before_close)?,
             readers: args.readers,
             stalled_reader_timeout: seconds("stalled-reader-timeout", args.stalled_reader_timeout)?,
             status_every: (!status_every.is_zero()).then_some(status_every),

@@ -167,6 +167,15 @@ impl ClassifierEngine {
         self.totals
     }
 
+    /// Whether some stream's next reading completes a window: the inference then runs within
+    /// one reading period.
+    pub fn window_closing(&self) -> bool {
+        self.streams
+            .iter()
+            .flatten()
+            .any(|s| s.windower.readings_to_close() == Some(1))
+    }
+
     /// Records how long sending a prediction took (from its `inference_end_ns`).
     pub fn record_publish(&mut self, prediction: &Prediction) {
         record(
@@ -513,6 +522,28 @@ mod tests {
             (expected.len() as u64, 0, 0)
         );
         assert_eq!(engine.latency().inference.len(), expected.len() as u64);
+    }
+
+    #[test]
+    fn a_window_is_announced_as_closing_one_reading_before_it_closes() {
+        let mut engine = engine();
+        let (mut announced, mut windows, mut unannounced) = (0, 0, 0);
+        for sample in samples(8.0) {
+            let closing = engine.window_closing();
+            announced += u64::from(closing);
+            if engine.on_sample(&sample, 7, 1).unwrap().is_some() {
+                windows += 1;
+                unannounced += u64::from(!closing);
+            }
+        }
+        assert!(windows >= 30, "{windows} windows");
+        assert_eq!(unannounced, 0);
+        // From a stream's last-but-one reading to its last: at most one reading of each of
+        // the four feet in between.
+        assert!(
+            (windows..=FEET as u64 * windows).contains(&announced),
+            "{announced} readings announced a close for {windows} windows"
+        );
     }
 
     #[test]

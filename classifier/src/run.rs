@@ -32,6 +32,9 @@ pub struct ClassifierSettings {
     pub thresholds: ContactThresholds,
     /// Poll instead of sleeping in the WaitSet: lowest latency, one core busy.
     pub spin: bool,
+    /// How long to poll for a window's last reading instead of sleeping until it comes
+    /// (zero: always sleep).
+    pub poll_before_close: Duration,
     /// Readers of the lossless prediction topic (the recorder and any declared reader) to wait
     /// for before taking readings.
     pub readers: usize,
@@ -229,9 +232,34 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             .attach_interval(LATE_READERS_EVERY)
             .map_err(|e| ClassifierError::WaitSet(format!("{e:?}")))?;
         let mut failure = None;
+        // A core that slept between readings runs the next inference up to 1.2x slower than
+        // one that stayed awake (cold caches, a vCPU handed back to its host): for a window
+        // whose next reading completes it, poll for that reading instead of sleeping. The
+        // polling ends with the window, and the core goes to whoever waits for it: the
+        // recorder, woken by the prediction, is often placed on this core, and would wait
+        // while the classifier polled for the next foot's window.
+        let drain_and_poll = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
+            let windows = engine.totals().windows;
+            drain(engine)?;
+            if !settings.poll_before_close.is_zero() && engine.window_closing() {
+                let started = Instant::now();
+                while engine.window_closing()
+                    && engine.totals().windows == windows
+                    && started.elapsed() < settings.poll_before_close
+                    && !transport::termination_requested()
+                {
+                    std::hint::spin_loop();
+                    drain(engine)?;
+                }
+            }
+            if engine.totals().windows != windows {
+                std::thread::yield_now();
+            }
+            Ok(())
+        };
         let outcome = transport::stop::wait_and_process(&waitset, |id| {
             if id.has_event_from(&wakeup)
-                && let Err(e) = drain(&mut engine)
+                && let Err(e) = drain_and_poll(&mut engine)
             {
                 failure = Some(e);
                 return CallbackProgression::Stop;

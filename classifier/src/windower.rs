@@ -117,6 +117,15 @@ impl Windower {
         }
     }
 
+    /// Readings still to come before this stream's next window (1: the next one completes
+    /// it); `None` while a contact segmenter fills none.
+    pub fn readings_to_close(&self) -> Option<usize> {
+        match self {
+            Self::Contact(s) => s.readings_to_close(),
+            Self::Sliding(s) => Some(s.readings_to_close()),
+        }
+    }
+
     pub fn stats(&self) -> &SegmenterStats {
         match self {
             Self::Contact(s) => s.stats(),

@@ -35,7 +35,7 @@ pub struct BenchReport {
     pub standalone_windows_per_second: f64,
     /// max replay rate / standalone rate; target >= 0.9.
     pub max_replay_ratio: f64,
-    /// Live inference p50 / standalone p50; target <= 1.2.
+    /// Live inference p50 / standalone p50; target <= 1.1.
     pub live_inference_ratio: f64,
     pub classifier_peak_resident_mib: Option<f64>,
 }
@@ -196,9 +196,14 @@ impl BenchReport {
                     "<= 1".into(),
                 ],
                 vec![
+                    "end-to-end p99".into(),
+                    format!("{:.1} us", self.pipeline.end_to_end.p99),
+                    "<= 500 us".into(),
+                ],
+                vec![
                     "live inference p50 / standalone p50".into(),
                     format!("{:.2}", self.live_inference_ratio),
-                    "<= 1.2".into(),
+                    "<= 1.1".into(),
                 ],
                 vec![
                     "--max replay windows/s".into(),

@@ -173,6 +173,14 @@ impl ContactSegmenter {
         matches!(self.state, State::Stance { .. })
     }
 
+    /// Readings still to come before the window being filled is complete (1: the next one
+    /// completes it); `None` while no window fills. The classifier stays awake for a window
+    /// about to close instead of sleeping through its last reading.
+    pub fn readings_to_close(&self) -> Option<usize> {
+        self.filling
+            .map(|(_, _, filled)| self.config.window_length - filled)
+    }
+
     /// Feeds one sample (`channels` values); returns the window it completes, if any.
     ///
     /// A sample with a NaN or infinite value is counted, discards the window being filled
@@ -335,6 +343,32 @@ mod tests {
         assert_eq!((*first, *confirmed), (3, 6));
         assert_eq!(indices, &(3..11).map(|i| i as f32).collect::<Vec<_>>());
         assert_eq!(seg.stats().contacts, 1);
+    }
+
+    #[test]
+    fn readings_to_close_counts_down_from_the_confirmation_to_the_windows_last_reading() {
+        let mut seg = ContactSegmenter::new(config()).unwrap();
+        let forces = [0.0, 5.0, 12.0, 15.0, 20.0, 20.0, 20.0, 20.0, 20.0, 20.0, 0.0];
+        let mut counts = Vec::new();
+        for (i, f) in forces.iter().enumerate() {
+            let closed = seg.push(&[i as f32, *f]).is_some();
+            counts.push((seg.readings_to_close(), closed));
+        }
+        // Confirmed at 4 (three readings above 10), onset at 1: the window of 8 ends at 8.
+        let expected = [
+            (None, false),
+            (None, false),
+            (None, false),
+            (None, false),
+            (Some(4), false),
+            (Some(3), false),
+            (Some(2), false),
+            (Some(1), false),
+            (None, true),
+            (None, false),
+            (None, false),
+        ];
+        assert_eq!(counts, expected);
     }
 
     #[test]

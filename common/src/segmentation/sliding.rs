@@ -64,6 +64,18 @@ impl SlidingWindower {
         &self.stats
     }
 
+    /// Readings still to come before the next window is due (1: the next one completes it).
+    pub fn readings_to_close(&self) -> usize {
+        let length = self.config.window_length as u64;
+        let hop = self.config.hop as u64;
+        let due = if self.run < length {
+            length - self.run
+        } else {
+            hop - (self.run - length) % hop
+        };
+        due as usize
+    }
+
     /// Feeds one sample; returns a window when one is due. A non-finite sample is counted and
     /// restarts the fill, so no window contains it.
     ///
@@ -132,6 +144,22 @@ mod tests {
                 (6, vec![6.0, 7.0, 8.0, 9.0]),
             ]
         );
+    }
+
+    #[test]
+    fn readings_to_close_counts_down_to_each_window() {
+        let mut w = windower(4, 3);
+        let mut counts = Vec::new();
+        let mut windows = Vec::new();
+        for i in 0..12 {
+            counts.push(w.readings_to_close());
+            if w.push(&[if i == 5 { f32::NAN } else { 1.0 }]).is_some() {
+                windows.push(i);
+            }
+        }
+        // A window at 3, a NaN at 5 restarts the fill: windows at 9 and then every 3.
+        assert_eq!(windows, [3, 9]);
+        assert_eq!(counts, [4, 3, 2, 1, 3, 2, 4, 3, 2, 1, 3, 2]);
     }
 
     #[test]

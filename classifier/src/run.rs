@@ -66,6 +66,8 @@ pub struct ClassifierSummary {
     pub totals: EngineTotals,
     pub latency: Vec<(&'static str, LatencySummary)>,
     pub peak_resident_kib: Option<u64>,
+    /// CPU time of the whole process, start-up included.
+    pub cpu_seconds: f64,
 }
 
 impl ClassifierSummary {
@@ -92,6 +94,7 @@ impl ClassifierSummary {
             "publisher_restarts": t.publisher_restarts,
             "streams_ended": t.streams_ended,
             "peak_resident_kib": self.peak_resident_kib,
+            "cpu_seconds": self.cpu_seconds,
             "latency_us": latency,
         })
         .to_string()
@@ -175,15 +178,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
     let mut status = Status::new(settings.status_every);
     // Takes every pending reading, then every end of stream (an end follows its stream's last
     // reading, so this order never loses one).
-    let drain = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
-        if readings.handle_wakeups()? {
-            common::status!("classifier: a publisher connected");
-            // A new run may come with a new recorder: attach it before the first prediction.
-            // The publisher's readings wait in the buffer meanwhile.
-            if let Err(e) = predictions.wait_for_readers(settings.readers, Some(RECORDER_GRACE)) {
-                common::status!("classifier: warning: {e}; predictions go nowhere until a recorder connects");
-            }
-        }
+    let take = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
         while let Some(sample) = readings.receive()? {
             let receive_ns = monotonic_ns();
             let origin = sample.header().publisher_id().value();
@@ -206,6 +201,18 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             predictions.send_end(closing)?;
         }
         Ok(())
+    };
+    // The wake-ups first, then every pending message.
+    let drain = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
+        if readings.handle_wakeups()? {
+            common::status!("classifier: a publisher connected");
+            // A new run may come with a new recorder: attach it before the first prediction.
+            // The publisher's readings wait in the buffer meanwhile.
+            if let Err(e) = predictions.wait_for_readers(settings.readers, Some(RECORDER_GRACE)) {
+                common::status!("classifier: warning: {e}; predictions go nowhere until a recorder connects");
+            }
+        }
+        take(engine)
     };
 
     if settings.spin {
@@ -237,7 +244,11 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
         // whose next reading completes it, poll for that reading instead of sleeping. The
         // polling ends with the window, and the core goes to whoever waits for it: the
         // recorder, woken by the prediction, is often placed on this core, and would wait
-        // while the classifier polled for the next foot's window.
+        // while the classifier polled for the next foot's window. The polling takes messages
+        // without reading the wake-ups: iceoryx2 0.10's listener, read while its notifier is
+        // between sending a wake-up and marking it sent, is left marked as notified with
+        // nothing to wake on, and every later wake-up is skipped (seen within seconds when
+        // polling read them).
         let drain_and_poll = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
             let windows = engine.totals().windows;
             drain(engine)?;
@@ -249,7 +260,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
                     && !transport::termination_requested()
                 {
                     std::hint::spin_loop();
-                    drain(engine)?;
+                    take(engine)?;
                 }
             }
             if engine.totals().windows != windows {
@@ -269,6 +280,12 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
             }
             if id.has_event_from(&late_readers) {
                 predictions.connect_late_readers();
+                // A wake-up lost in that race costs at most this period, never the run: the
+                // listener is read again, which clears its state.
+                if let Err(e) = drain(&mut engine) {
+                    failure = Some(e);
+                    return CallbackProgression::Stop;
+                }
             }
             CallbackProgression::Continue
         });
@@ -292,6 +309,7 @@ fn summary(engine: &ClassifierEngine) -> ClassifierSummary {
             ("publish", LatencySummary::from_nanos(&l.publish)),
         ],
         peak_resident_kib: peak_resident_kib(),
+        cpu_seconds: common::clock::process_cpu_ns() as f64 / 1e9,
     }
 }
 

@@ -11,6 +11,14 @@ pub fn monotonic_ns() -> u64 {
     now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
 }
 
+/// CPU time this process has used so far (every thread, user and system), in nanoseconds: the
+/// share of a core a process takes is this over the wall time.
+pub fn process_cpu_ns() -> u64 {
+    let used = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
+    // A process's CPU time is never negative.
+    used.tv_sec as u64 * 1_000_000_000 + used.tv_nsec as u64
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -19,5 +27,20 @@ mod tests {
         let b = super::monotonic_ns();
         assert!(b >= a);
         assert!(a > 0);
+    }
+
+    #[test]
+    fn cpu_time_grows_with_work_and_not_with_sleep() {
+        let before = super::process_cpu_ns();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let slept = super::process_cpu_ns() - before;
+        let started = std::time::Instant::now();
+        let mut x = 0u64;
+        while started.elapsed() < std::time::Duration::from_millis(50) {
+            x = std::hint::black_box(x.wrapping_mul(31).wrapping_add(7));
+        }
+        let worked = super::process_cpu_ns() - before - slept;
+        assert!(slept < 25_000_000, "{slept} ns of CPU in a 50 ms sleep");
+        assert!(worked > 25_000_000, "{worked} ns of CPU in 50 ms of work");
     }
 }

@@ -1,6 +1,7 @@
 //! `pipeline bench`: the pipeline's latency in real time, the bare iceoryx2 hop it is built
 //! on, and the `--max` replay throughput next to the classifier's standalone inference rate,
-//! all measured in one command so that the ratios compare like with like on a noisy machine.
+//! all measured in one command so that the ratios compare like with like on a noisy machine
+//! (`--load` runs [`crate::load`] instead).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};

@@ -6,6 +6,7 @@
 //!   remove the run's files, read the report;
 //! - [`probe`]: a bare iceoryx2 hop between two processes, the yardstick of the overhead;
 //! - [`mod@bench`]: latency in real time, the bare hop, `--max` throughput, standalone inference;
+//! - [`load`]: the same real-time run at loads of up to 64 streams and other rates;
 //! - [`mod@stress`]: the kill storm, a random process of a run SIGKILLed at a random moment and
 //!   what it left checked;
 //! - [`mod@soak`]: a long run at real time, its losses, memory and latency drift measured;
@@ -16,6 +17,7 @@
 
 pub mod bench;
 pub mod config;
+pub mod load;
 pub mod probe;
 pub mod soak;
 pub mod stress;

@@ -13,7 +13,7 @@ use pipeline::soak::SoakSettings;
 use pipeline::stress::StressSettings;
 use pipeline::supervisor::{RunOutcome, run_pipeline};
 use pipeline::watch::{WatchSettings, watch};
-use pipeline::{bench, probe};
+use pipeline::{bench, load, probe};
 
 /// Runs the terrain perception pipeline: publisher -> classifier -> recorder, over iceoryx2.
 ///
@@ -39,11 +39,15 @@ enum Commands {
         /// The classifier's engine: auto, native or tract.
         #[arg(long, default_value_t)]
         engine: terrain_inference::EngineChoice,
-        /// Seconds of the real-time run.
+        /// Seconds of the real-time run (of each load's, with --load).
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
         #[arg(long, default_value_os_t = bench::default_out())]
         out: PathBuf,
+        /// Instead of the benchmark, one real-time run per load: STREAMS (whole robots of four
+        /// feet, up to 64) x HZ, such as 16x400 (repeatable).
+        #[arg(long, value_name = "STREAMSxHZ")]
+        load: Vec<load::Load>,
     },
     /// A kill storm: runs with one process (or the launcher) SIGKILLed at a random moment
     /// each, and what each left checked; prints a table and `survived N/N`.
@@ -207,6 +211,16 @@ fn main() -> ExitCode {
             engine,
             seconds,
             out,
+            load,
+        } if !load.is_empty() => load::load_test(&model, engine, &load, seconds, &out).map(|report| {
+            println!("{}", report.to_markdown());
+        }),
+        Commands::Bench {
+            model,
+            engine,
+            seconds,
+            out,
+            ..
         } => bench::bench(&model, engine, seconds, &out).map(|report| {
             println!("{}", report.to_markdown());
         }),

@@ -42,6 +42,8 @@ pub struct RunOutcome {
     pub interrupted: bool,
     /// As the classifier reported when it stopped.
     pub classifier_peak_resident_kib: Option<u64>,
+    /// The classifier's CPU time, as it reported when it stopped.
+    pub classifier_cpu_seconds: Option<f64>,
 }
 
 /// The processes of a run: this executable again, in the role of each process
@@ -323,11 +325,16 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
     };
     let result = supervise(&mut run, &args, ready_timeout, stop);
     let (summaries, stop_failure) = run.stop_all();
-    let classifier_peak_resident_kib = summaries
+    let classifier_summary = summaries
         .iter()
         .filter(|(name, _)| *name == "classifier")
-        .find_map(|(_, json)| serde_json::from_str::<serde_json::Value>(json).ok())
+        .find_map(|(_, json)| serde_json::from_str::<serde_json::Value>(json).ok());
+    let classifier_peak_resident_kib = classifier_summary
+        .as_ref()
         .and_then(|summary| summary["peak_resident_kib"].as_u64());
+    let classifier_cpu_seconds = classifier_summary
+        .as_ref()
+        .and_then(|summary| summary["cpu_seconds"].as_f64());
     // The run's own processes are gone; outside clients may still hold the files.
     let (removed, clients_attached) =
         match transport::clean_prefix(&iceoryx).map_err(|e| LaunchError::Setup(e.to_string()))? {
@@ -352,6 +359,7 @@ pub fn run_pipeline(config: &PipelineConfig, stop: &AtomicBool) -> Result<RunOut
         clients_attached,
         interrupted,
         classifier_peak_resident_kib,
+        classifier_cpu_seconds,
     })
 }
 

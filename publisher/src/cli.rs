@@ -94,6 +94,8 @@ fn open_source(options: &ReplayOptions) -> Result<Box<dyn SampleSource>, SourceE
             walk_seconds: options.walk_seconds,
             duration_s: options.duration,
             looped: options.r#loop,
+            robots: options.robots,
+            sample_rate_hz: options.rate,
         };
         Box::new(SyntheticSource::new(options.seed, selection)?)
     })

@@ -29,6 +29,7 @@ use common::dataset::Split;
 use serde::{Deserialize, Serialize};
 
 use crate::perturbation::PerturbationSpec;
+use crate::source::MAX_ROBOTS;
 
 /// Which walks (synthetic) or windows (data set) to replay.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize, Deserialize)]
@@ -126,6 +127,13 @@ pub struct ReplayOptions {
     /// Synthetic: cut each walk to at most this many seconds (a quick tour of the terrains).
     #[arg(long)]
     pub walk_seconds: Option<f64>,
+    /// Synthetic: robots walking at once, each on the campaign of the next seed, four
+    /// streams each (a load test of up to 64 streams).
+    #[arg(long, default_value_t = 1)]
+    pub robots: usize,
+    /// Synthetic: each foot's sample rate in Hz (default the campaign's 400).
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
     /// Replay speed relative to real time.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
@@ -153,6 +161,8 @@ pub struct ReplayOptions {
 /// Replay speeds: from a hundredth of real time (5 s of stream in under 9 minutes) to 10,000
 /// times; a slower pace would send nothing for as long as anyone waits.
 const SPEEDS: RangeInclusive<f64> = 0.01..=10_000.0;
+/// Sample rates of the synthetic feet (the simulator's own bounds).
+const SYNTHETIC_RATES: RangeInclusive<f64> = 100.0..=8000.0;
 /// Swing between stitched windows, in samples: 2,500 s at 400 Hz.
 const MAX_GAP: usize = 1_000_000;
 
@@ -231,6 +241,14 @@ impl ReplayOptions {
                 given.join(" or ")
             ));
         }
+        for (name, given_here) in [("--robots", self.robots != 1), ("--rate", self.rate.is_some())] {
+            if given_here && !given.is_empty() {
+                return Err(format!(
+                    "{name}: only the synthetic stream has robots and a rate of its own (expected no {})",
+                    given.join(" or ")
+                ));
+            }
+        }
         if self.r#loop && self.duration.is_none() {
             return Err("--loop needs --duration SECONDS: the looped replay would never end".into());
         }
@@ -247,6 +265,21 @@ impl ReplayOptions {
                 self.speed,
                 SPEEDS.start(),
                 SPEEDS.end()
+            ));
+        }
+        if !(1..=MAX_ROBOTS).contains(&self.robots) {
+            return Err(format!(
+                "--robots {}: expected 1 to {MAX_ROBOTS} (four streams each)",
+                self.robots
+            ));
+        }
+        if let Some(rate) = self.rate
+            && !SYNTHETIC_RATES.contains(&rate)
+        {
+            return Err(format!(
+                "--rate {rate}: expected {} to {} Hz",
+                SYNTHETIC_RATES.start(),
+                SYNTHETIC_RATES.end()
             ));
         }
         if self.streams == 0 {
@@ -391,6 +424,7 @@ mod tests {
     fn contradictions_are_refused_by_name() {
         let options = |toml: &str| toml::from_str::<ReplayOptions>(toml).unwrap().validate();
         assert_eq!(options(""), Ok(()));
+        assert_eq!(options("robots = 16\nrate = 2000.0"), Ok(()));
         for (toml, named) in [
             ("data = \"a\"\nborealtc = \"b\"", "--data and --borealtc"),
             ("runs = [\"SNOW/03\"]", "expected --borealtc DIR or --qcat DIR"),
@@ -417,6 +451,18 @@ mod tests {
             (
                 "loop = true\nduration = 9.0\ndata = \"a\"",
                 "only the synthetic stream loops",
+            ),
+            ("robots = 17", "--robots 17: expected 1 to 16"),
+            ("robots = 0", "--robots 0: expected 1 to 16"),
+            ("rate = 50.0", "--rate 50: expected 100 to 8000 Hz"),
+            ("rate = nan", "--rate NaN: expected 100 to 8000 Hz"),
+            (
+                "robots = 2\nmcap = \"run.mcap\"",
+                "--robots: only the synthetic stream has robots and a rate",
+            ),
+            (
+                "rate = 800.0\nborealtc = \"b\"\nfold = 1",
+                "--rate: only the synthetic stream has robots and a rate",
             ),
         ] {
             let err = options(toml).unwrap_err();

@@ -20,7 +20,7 @@ pub use mcap_readings::McapReadings;
 pub use netft::{NetFtSensor, NetFtSettings, RDT_PORT, RECORD_LEN, RdtRecord, rdt_request};
 pub use qcat::QcatTrials;
 pub use stitched::StitchedWindows;
-pub use synthetic::{SyntheticSelection, SyntheticSource};
+pub use synthetic::{MAX_ROBOTS, STREAMS_PER_ROBOT, SyntheticSelection, SyntheticSource};
 
 use common::dataset::{ChannelStats, Modality};
 use common::messages::{GroundTruth, MAX_CHANNELS};

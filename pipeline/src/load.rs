@@ -70,7 +70,7 @@ pub struct LoadResult {
     pub classifier_core_share: Option<f64>,
     /// The classifier's CPU time per reading received (inference included).
     pub classifier_us_per_reading: Option<f64>,
-    /// Streaming time over the stream's duration: above [`REAL_TIME_SLACK`] the replay fell
+    /// Streaming time over the stream's duration: above `REAL_TIME_SLACK` (1.05) the replay fell
     /// behind its pace.
     pub time_ratio: f64,
     /// Nothing lost, nothing missing, the report complete, and the pace kept.

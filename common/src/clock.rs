@@ -6,17 +6,18 @@
 /// `CLOCK_MONOTONIC` is one system-wide clock on Linux: a timestamp taken by the publisher can
 /// be subtracted from one taken by the classifier. It never jumps with wall-clock changes.
 pub fn monotonic_ns() -> u64 {
-    let now = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
-    // tv_sec and tv_nsec of the monotonic clock are never negative.
-    now.tv_sec as u64 * 1_000_000_000 + now.tv_nsec as u64
+    nanoseconds(rustix::time::clock_gettime(rustix::time::ClockId::Monotonic))
 }
 
 /// CPU time this process has used so far (every thread, user and system), in nanoseconds: the
 /// share of a core a process takes is this over the wall time.
 pub fn process_cpu_ns() -> u64 {
-    let used = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
-    // A process's CPU time is never negative.
-    used.tv_sec as u64 * 1_000_000_000 + used.tv_nsec as u64
+    nanoseconds(rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime))
+}
+
+/// A reading of a clock that never goes below zero (the monotonic clock, a CPU clock).
+fn nanoseconds(time: rustix::time::Timespec) -> u64 {
+    time.tv_sec as u64 * 1_000_000_000 + time.tv_nsec as u64
 }
 
 #[cfg(test)]

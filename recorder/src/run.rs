@@ -148,10 +148,13 @@ pub fn run(settings: &RecorderSettings) -> Result<RunReport, RecorderError> {
     };
     let outcome = transport::stop::wait_and_process(&waitset, |id| {
         let step = if id.has_event_from(&chunk_tick) {
+            // The listeners are read on the tick too: a wake-up lost between iceoryx2's
+            // notifier and listener (see the classifier's WaitSet loop) then holds the
+            // predictions up for one tick, not until the classifier gives up on the recorder.
             recording
                 .finish_chunk()
-                .map(|()| false)
                 .map_err(RecorderError::from)
+                .and_then(|()| drain(&mut recording))
         } else if id.has_event_from(&wakeup) || sample_wakeup.as_ref().is_some_and(|w| id.has_event_from(w)) {
             drain(&mut recording)
         } else {

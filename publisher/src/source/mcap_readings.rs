@@ -223,6 +223,9 @@ pub struct McapReadings {
     failed: Option<String>,
     /// The first reading of the next tick, read ahead.
     next: Option<Checked>,
+    /// The replay reached its end: the file's, or the damage the check stopped at. Nothing
+    /// after it is read, so a replay never holds more ticks than the check counted.
+    ended: bool,
 }
 
 impl McapReadings {
@@ -333,6 +336,7 @@ impl McapReadings {
             truncated,
             failed: None,
             next: None,
+            ended: false,
         })
     }
 }
@@ -361,14 +365,19 @@ impl McapReadings {
     /// damage where the check found it ends the replay as cut short; an error anywhere else
     /// means the file changed since, and fails it.
     fn read_on(&mut self) -> Option<Checked> {
+        if self.ended {
+            return None;
+        }
         let error = match self.messages.next() {
             Ok(Some(Ok(reading))) => return Some(reading),
-            Ok(None) => return None,
+            Ok(None) => None,
             // The check stopped at the first damage: this is it.
-            _ if self.truncated.is_some() => return None,
-            Ok(Some(Err(e))) => e.to_string(),
-            Err(e) => e.to_string(),
+            _ if self.truncated.is_some() => None,
+            Ok(Some(Err(e))) => Some(e.to_string()),
+            Err(e) => Some(e.to_string()),
         };
+        self.ended = true;
+        let error = error?;
         self.failed = Some(format!(
             "{}: changed while it was replayed: {error}",
             self.path.display()
@@ -585,6 +594,27 @@ mod tests {
         assert!((1..6).contains(&ticks.len()), "{} ticks", ticks.len());
         assert_eq!(ticks.len() as u64, source.tick_count());
         assert!(source.cut_short().is_some() && source.failure().is_none());
+        std::fs::remove_file(&path).unwrap();
+    }
+
+    /// A reading that is not one (here a value beyond f32) ends an `--allow-truncated`
+    /// replay where the check stopped: the readings after it are not replayed.
+    #[test]
+    fn a_replay_stops_at_the_damage_its_check_found() {
+        let path = scratch("damage");
+        recording(&path, 5, Some(SAMPLE_SCHEMA), 1e39);
+        let mut source = McapReadings::open(&path, true).unwrap();
+        assert_eq!(source.tick_count(), 2);
+        let ticks = all_ticks(&mut source);
+        assert_eq!(ticks.len(), 2);
+        assert_eq!(ticks[1][1].values[..3], [1.0, 1.5, -1.0]);
+        assert!(!source.next_tick(&mut vec![Reading::default(); 2]));
+        let why = source.cut_short().unwrap();
+        assert!(
+            why.contains("values[1] = 1000000000000000000000000000000000000000"),
+            "{why}"
+        );
+        assert!(source.failure().is_none());
         std::fs::remove_file(&path).unwrap();
     }
 

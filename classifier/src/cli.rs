@@ -9,6 +9,7 @@ use std::time::Duration;
 use crate::run::{ClassifierSettings, run};
 use crate::windower::ContactThresholds;
 use clap::Parser;
+use common::placement::Placement;
 use common::transport;
 
 /// Names the terrain under each foot contact of the shared-memory stream with a model file.
@@ -59,6 +60,18 @@ struct Args {
     /// publisher does not give up on the classifier meanwhile.
     #[arg(long, default_value_t = 0.5)]
     stalled_reader_timeout: f64,
+    /// Run only on these CPUs (a list, `--cpu 1` or `--cpu 2,3`): an isolated core keeps
+    /// other tasks, and their cache footprint, off the inference.
+    #[arg(long, value_delimiter = ',', value_name = "CPU")]
+    cpu: Vec<usize>,
+    /// Schedule the classifier SCHED_FIFO at this priority (1 to 99), above every
+    /// time-shared task: needs root, CAP_SYS_NICE or an rtprio limit (docs/latency.md).
+    #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(u8).range(1..=common::placement::MAX_FIFO_PRIORITY as i64))]
+    fifo_priority: Option<u8>,
+    /// Lock every page of the process in RAM (mlockall): no page fault, no page-out, on a
+    /// window's path. Needs CAP_IPC_LOCK or a memlock limit above the process's size.
+    #[arg(long)]
+    lock_memory: bool,
     /// Seconds between status lines (0: none).
     #[arg(long, default_value_t = 1.0)]
     status_every: f64,
@@ -92,6 +105,11 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             readers: args.readers,
             stalled_reader_timeout: seconds("stalled-reader-timeout", args.stalled_reader_timeout)?,
             status_every: (!status_every.is_zero()).then_some(status_every),
+            placement: Placement {
+                cpus: args.cpu.clone(),
+                fifo_priority: args.fifo_priority,
+                lock_memory: args.lock_memory,
+            },
         })
     })();
     let result = settings.and_then(|s| {

@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use common::clock::monotonic_ns;
 use common::metrics::LatencySummary;
+use common::placement::{Placement, PlacementError};
 use common::transport::{
     self, LIVE_PREDICTION_TOPIC, PREDICTION_TOPIC, PredictionTopics, SENSOR_TOPIC, SensorServices,
     TransportError, WaitForReadersError,
@@ -42,6 +43,8 @@ pub struct ClassifierSettings {
     pub stalled_reader_timeout: Duration,
     /// Period of the status line; `None`: no status line.
     pub status_every: Option<Duration>,
+    /// The CPUs, scheduling policy and memory locking the process asks for.
+    pub placement: Placement,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -56,6 +59,8 @@ pub enum ClassifierError {
     Readers(#[from] WaitForReadersError),
     #[error(transparent)]
     Engine(#[from] EngineError),
+    #[error(transparent)]
+    Placement(#[from] PlacementError),
     #[error("the WaitSet failed: {0}")]
     WaitSet(String),
 }
@@ -130,6 +135,11 @@ pub fn peak_resident_kib() -> Option<u64> {
 /// Loads the model, connects to the recorder and the publisher, and classifies until SIGINT or
 /// SIGTERM. A publisher may come, end its streams, and be followed by another.
 pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, ClassifierError> {
+    // Before anything is allocated, so that locked memory covers the model and the buffers.
+    if !settings.placement.is_default() {
+        settings.placement.apply()?;
+        common::status!("classifier: {}", settings.placement.describe());
+    }
     // The model first: a wrong model fails before anything waits for a peer.
     let model = TerrainModel::load_with(&settings.model, 1, settings.engine)?;
     if let Some(reason) = model.fallback() {

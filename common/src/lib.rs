@@ -16,7 +16,8 @@
 //! - [`prediction_gaps`]: what a reader of the lossy live predictions missed;
 //! - [`random`]: seeded random draws that give the same bits on every machine;
 //! - [`recording_files`]: the names of a run's MCAP recording, one file or a set;
-//! - [`mod@panic`]: a panic ends the whole process, as a supervisor expects.
+//! - [`mod@panic`]: a panic ends the whole process, as a supervisor expects;
+//! - [`placement`]: a process pinned to CPUs, scheduled `SCHED_FIFO`, its memory locked.
 //!
 //! Every robot-side binary links this crate, so it holds no training framework and no file
 //! reader a robot does not need: the synthetic stream, the data set files and the published
@@ -38,6 +39,7 @@ pub mod model;
 pub mod model_file;
 pub mod output_file;
 pub mod panic;
+pub mod placement;
 pub mod prediction_gaps;
 pub mod random;
 pub mod recording_files;

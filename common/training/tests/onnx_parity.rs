@@ -168,15 +168,15 @@ fn the_native_engine_matches_tract_for_every_variant_and_shape() {
             .map(|i| ((i * 7919) % 1000) as f32 / 100.0 - 5.0)
             .collect();
         check_native_against_tract(&path, &tract, &raw, 2);
-        // TCN Large is 25 channels wide, which no vector width divides: asked for, the native
-        // engine runs it; auto runs tract, which is faster there, and says so.
+        // TCN Large's 25 channels, which no vector width divides, are widened to 32 at load,
+        // so auto runs it natively too; the CNN-RNN runs on tract without AVX-512, which is
+        // as fast there, and says so.
         let auto = TerrainModel::load(&path, 2).unwrap();
-        let scalar_tcn = architecture == Architecture::Tcn && variant == Variant::Large;
         let cnn_rnn_without_avx512 = architecture == Architecture::CnnRnn
             && !terrain_inference::native::Isa::available()
                 .iter()
                 .any(|isa| isa.lanes() == 16);
-        if scalar_tcn || cnn_rnn_without_avx512 {
+        if cnn_rnn_without_avx512 {
             assert_eq!(auto.engine(), Engine::Tract);
             assert!(
                 auto.fallback().unwrap().contains("faster than the native engine"),

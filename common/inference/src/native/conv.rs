@@ -12,6 +12,9 @@ use super::weights::Linear;
 #[derive(Debug, Clone, PartialEq)]
 pub struct Conv1d {
     pub inputs: usize,
+    /// Values per step of the input buffer: `inputs`, or more where the channels before were
+    /// widened (the extra ones are zero and are not gathered).
+    pub row_stride: usize,
     pub kernel: usize,
     pub dilation: usize,
     /// Zeros before the first step and after the last.
@@ -40,6 +43,7 @@ impl Conv1d {
         }
         Self {
             inputs,
+            row_stride: inputs,
             kernel,
             dilation,
             pads,
@@ -53,6 +57,27 @@ impl Conv1d {
 
     pub fn outputs(&self) -> usize {
         self.product.outputs()
+    }
+
+    /// The same convolution on input steps of `row_stride` values (at least its inputs) to
+    /// `outputs` channels (at least its own), the new output channels zero: widths that fill
+    /// whole vectors. A gathering convolution still gathers only its real inputs; a 1x1 one
+    /// takes the rows as they are, so the extra inputs get zero weights.
+    pub fn widened(&self, row_stride: usize, outputs: usize) -> Conv1d {
+        if self.pointwise() {
+            Conv1d {
+                inputs: row_stride,
+                row_stride,
+                product: self.product.widened(row_stride, |r| r, outputs),
+                ..self.clone()
+            }
+        } else {
+            Conv1d {
+                row_stride,
+                product: self.product.widened(self.product.inputs, |r| r, outputs),
+                ..self.clone()
+            }
+        }
     }
 
     /// Steps out for `length` steps in; `None` when the kernel does not fit.
@@ -74,14 +99,15 @@ impl Conv1d {
         }
     }
 
-    /// `x` (`length x inputs`) to `out` (`output_length x outputs`); `columns` holds
+    /// `x` (`length x row_stride`) to `out` (`output_length x outputs`); `columns` holds
     /// [`Conv1d::columns_len`] values.
     #[inline(always)]
     pub fn apply<S: Simd>(&self, s: S, x: &[f32], columns: &mut [f32], out: &mut [f32]) {
         if self.pointwise() {
             return affine(s, x, &self.product, out);
         }
-        let (inputs, length) = (self.inputs, x.len() / self.inputs);
+        let (inputs, stride) = (self.inputs, self.row_stride);
+        let length = x.len() / stride;
         let steps = out.len() / self.outputs();
         let width = self.product.inputs;
         for (t, row) in columns[..steps * width].chunks_exact_mut(width).enumerate() {
@@ -89,7 +115,7 @@ impl Conv1d {
                 // Output step t reads input step t + j d - pad, zero outside the window.
                 match (t + j * self.dilation).checked_sub(self.pads[0]) {
                     Some(source) if source < length => {
-                        tap.copy_from_slice(&x[source * inputs..(source + 1) * inputs])
+                        tap.copy_from_slice(&x[source * stride..source * stride + inputs])
                     }
                     _ => tap.fill(0.0),
                 }
@@ -128,5 +154,39 @@ mod tests {
         let mut out = [f32::NAN; 3];
         conv.apply(pulp::Scalar::new(), &x, &mut columns, &mut out);
         assert_eq!(out, [2.0 + 6.0, 1.0 + 4.0 + 9.0, 2.0 + 6.0]);
+    }
+
+    #[test]
+    fn a_widened_convolution_gives_the_same_outputs_and_zeros_beyond() {
+        // Three inputs to five outputs, widened to steps of 4 values and 8 outputs: kernel 2,
+        // dilation 2, causal (gathered), and a 1x1 skip (the rows as they are).
+        let weight = |taps: usize| -> Vec<f32> {
+            (0..5 * 3 * taps)
+                .map(|i| ((i * 7 % 11) as f32 - 5.0) / 4.0)
+                .collect()
+        };
+        let bias: Vec<f32> = (0..5).map(|o| o as f32 - 2.0).collect();
+        let convs = [
+            Conv1d::from_onnx([5, 3, 2], &weight(2), bias.clone(), 2, [2, 0]),
+            Conv1d::from_onnx([5, 3, 1], &weight(1), bias, 1, [0, 0]),
+        ];
+        let length = 6;
+        let x: Vec<f32> = (0..length * 3)
+            .map(|i| ((i * 5 % 13) as f32 - 6.0) / 3.0)
+            .collect();
+        // The same rows with a fourth value, zero as a widened channel is.
+        let x_wide: Vec<f32> = x.chunks(3).flat_map(|r| [r[0], r[1], r[2], 0.0]).collect();
+        for conv in convs {
+            let wide = conv.widened(4, 8);
+            let (mut out, mut out_wide) = (vec![0f32; length * 5], vec![f32::NAN; length * 8]);
+            let mut columns = vec![0.0; conv.columns_len(length)];
+            conv.apply(pulp::Scalar::new(), &x, &mut columns, &mut out);
+            let mut columns = vec![0.0; wide.columns_len(length)];
+            wide.apply(pulp::Scalar::new(), &x_wide, &mut columns, &mut out_wide);
+            for (row, wide_row) in out.chunks(5).zip(out_wide.chunks(8)) {
+                assert_eq!(row, &wide_row[..5]);
+                assert_eq!(wide_row[5..], [0.0; 3]);
+            }
+        }
     }
 }

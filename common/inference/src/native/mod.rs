@@ -32,6 +32,11 @@ pub use weights::HaptrWeights;
 use common::model::ModelMetadata;
 use tract_onnx::pb::GraphProto;
 
+/// A TCN's widths are rounded up to this at load: a whole number of AVX2's vectors (and of
+/// NEON's), so that its products never run in scalar code; AVX-512 is chosen where its 16 lanes
+/// divide them too.
+const TCN_WIDTH_MULTIPLE: usize = 8;
+
 /// The architectures the native engine implements, with their parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub enum NativeWeights {
@@ -89,7 +94,9 @@ impl NativeNetwork {
     pub(crate) fn from_graph(graph: &GraphProto, metadata: &ModelMetadata) -> Result<Self, String> {
         let weights = match metadata.model.as_str() {
             "haptr2" | "haptr" => NativeWeights::Haptr(graph::read_haptr(graph, metadata)?),
-            "tcn" => NativeWeights::Tcn(convolutional_graph::read_tcn(graph, metadata)?),
+            "tcn" => NativeWeights::Tcn(
+                convolutional_graph::read_tcn(graph, metadata)?.widened_to(TCN_WIDTH_MULTIPLE),
+            ),
             "cnn-rnn" => NativeWeights::CnnRnn(convolutional_graph::read_cnn_rnn(graph, metadata)?),
             other => {
                 return Err(format!(
@@ -114,8 +121,9 @@ impl NativeNetwork {
 
     /// Why `auto` runs tract rather than this network natively: where the native engine was
     /// measured no more than 1.5x faster than tract (docs/engines.md). A TCN whose widths
-    /// no vector width divides runs its products in scalar code (TCN Large, 25 wide: 1.4x
-    /// slower than tract); the CNN-RNN without AVX-512 was 1.0-1.2x tract's speed.
+    /// no vector width divides runs its products in scalar code (widened at load, unless its
+    /// first block adds the window itself to a width no vector divides); the CNN-RNN without
+    /// AVX-512 was 1.0-1.2x tract's speed.
     pub fn slower_than_tract(&self) -> Option<String> {
         let widths = self.weights.product_widths();
         let lanes = self.isa.lanes();

@@ -32,6 +32,34 @@ pub struct TcnWeights {
 }
 
 impl TcnWeights {
+    /// The same network with every block's width rounded up to a multiple of `lanes`, the new
+    /// channels zero throughout (zero weights and bias in, ReLU keeps them zero, zero rows
+    /// out): a product whose width no vector divides would run in scalar code (TCN Large is
+    /// 25 wide), and the extra zero columns cost less than that.
+    pub fn widened_to(mut self, lanes: usize) -> Self {
+        // A first block without a skip path adds its input, the window's channels as they
+        // are, to its output: widening it would need the window widened too.
+        let unskipped_input = self.blocks.first().is_some_and(|b| b.skip.is_none());
+        if unskipped_input && !self.channels.is_multiple_of(lanes) {
+            return self;
+        }
+        let mut width = self.channels;
+        for block in &mut self.blocks {
+            let outputs = block.second.outputs().next_multiple_of(lanes);
+            block.first = block.first.widened(width, outputs);
+            block.second = block.second.widened(outputs, outputs);
+            block.skip = block.skip.as_ref().map(|skip| skip.widened(width, outputs));
+            width = outputs;
+        }
+        let old = self.hidden.inputs / self.length;
+        let hidden = self.hidden.outputs().next_multiple_of(lanes);
+        self.hidden = self
+            .hidden
+            .widened(self.length * width, |r| r / old * width + r % old, hidden);
+        self.classifier = self.classifier.widened(hidden, |r| r, self.classifier.outputs());
+        self
+    }
+
     /// The widest activation (input channels or a block's width).
     fn widest(&self) -> usize {
         self.blocks
@@ -124,5 +152,102 @@ impl WithSimd for TcnForward<'_> {
         relu_in_place(s, &mut t.hidden);
         affine(s, &t.hidden, &w.classifier, probabilities);
         softmax_in_place(probabilities);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(n: usize, seed: usize) -> Vec<f32> {
+        (0..n).map(|i| ((i * 7 + seed) % 13) as f32 / 6.0 - 1.0).collect()
+    }
+
+    fn conv(outputs: usize, inputs: usize, kernel: usize, seed: usize) -> Conv1d {
+        let pads = [kernel - 1, 0];
+        Conv1d::from_onnx(
+            [outputs, inputs, kernel],
+            &values(outputs * inputs * kernel, seed),
+            values(outputs, seed + 1),
+            1,
+            pads,
+        )
+    }
+
+    /// Three channels, a block widening them to 5 (with its skip path), a block keeping 5,
+    /// an MLP of 6 over 4 steps, 3 classes.
+    fn tcn() -> TcnWeights {
+        let (length, channels) = (4, 3);
+        let linear = |inputs: usize, outputs: usize, seed: usize| Linear {
+            inputs,
+            weight: values(inputs * outputs, seed),
+            bias: values(outputs, seed + 2),
+        };
+        TcnWeights {
+            length,
+            channels,
+            input_mean: vec![0.5; channels],
+            input_std: vec![2.0; channels],
+            blocks: vec![
+                TcnBlock {
+                    first: conv(5, 3, 2, 1),
+                    second: conv(5, 5, 2, 2),
+                    skip: Some(conv(5, 3, 1, 3)),
+                },
+                TcnBlock {
+                    first: conv(5, 5, 2, 4),
+                    second: conv(5, 5, 2, 5),
+                    skip: None,
+                },
+            ],
+            hidden: linear(length * 5, 6, 6),
+            classifier: linear(6, 3, 7),
+        }
+    }
+
+    fn run(weights: &TcnWeights, window: &[f32]) -> Vec<f32> {
+        let mut probabilities = vec![0f32; 3];
+        TcnForward {
+            weights,
+            scratch: &mut TcnScratch::new(weights),
+            window,
+            probabilities: &mut probabilities,
+        }
+        .with_simd(pulp::Scalar::new());
+        probabilities
+    }
+
+    #[test]
+    fn a_widened_tcn_gives_the_same_probabilities() {
+        let (narrow, window) = (tcn(), values(4 * 3, 9));
+        let wide = tcn().widened_to(8);
+        assert_eq!(wide.widest(), 8);
+        assert_eq!((wide.hidden.inputs, wide.hidden.outputs()), (4 * 8, 8));
+        let (want, got) = (run(&narrow, &window), run(&wide, &window));
+        for (w, g) in want.iter().zip(&got) {
+            assert!((w - g).abs() <= 1e-6, "{want:?} against {got:?}");
+        }
+        assert!((want.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn a_first_block_that_adds_the_window_itself_stays_as_it_is() {
+        let mut unskipped = tcn();
+        unskipped.blocks[0] = TcnBlock {
+            first: conv(3, 3, 2, 1),
+            second: conv(3, 3, 2, 2),
+            skip: None,
+        };
+        unskipped.blocks[1] = TcnBlock {
+            first: conv(3, 3, 2, 4),
+            second: conv(3, 3, 2, 5),
+            skip: None,
+        };
+        unskipped.hidden = Linear {
+            inputs: 4 * 3,
+            weight: values(4 * 3 * 6, 6),
+            bias: values(6, 8),
+        };
+        assert_eq!(unskipped.clone().widened_to(8), unskipped);
     }
 }

@@ -14,6 +14,21 @@ impl Linear {
     pub fn outputs(&self) -> usize {
         self.bias.len()
     }
+
+    /// The same product on wider vectors: `inputs` rows, row `row_of(r)` holding row `r`, and
+    /// `outputs` columns, the new rows and columns zero (so are the new outputs, and the new
+    /// inputs weigh nothing).
+    pub fn widened(&self, inputs: usize, row_of: impl Fn(usize) -> usize, outputs: usize) -> Linear {
+        let old = self.outputs();
+        let mut weight = vec![0f32; inputs * outputs];
+        for (r, row) in self.weight.chunks_exact(old).enumerate() {
+            let to = row_of(r) * outputs;
+            weight[to..to + old].copy_from_slice(row);
+        }
+        let mut bias = self.bias.clone();
+        bias.resize(outputs, 0.0);
+        Linear { inputs, weight, bias }
+    }
 }
 
 /// A LayerNorm over the last axis.

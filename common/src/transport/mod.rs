@@ -101,6 +101,13 @@ pub fn max_prefix_len(config: &Config) -> usize {
     UNIX_DOMAIN_SOCKET_PATH_LENGTH.saturating_sub(1 + root + EVENT_ID_DIGITS + suffix)
 }
 
+/// Connections of writers gone with messages still unread that a reader keeps, to read them
+/// out. iceoryx2's default is 128, and a reader scans every slot, used or not, on each
+/// `receive`: a fifth of the classifier's time on an unpaced replay. A topic has one writer at a
+/// time, so this many writers would have to die, each leaving messages, while the reader read
+/// none of them, before one's messages were dropped (iceoryx2 then logs it).
+pub const EXPIRED_CONNECTIONS: usize = 16;
+
 /// The iceoryx2 configuration of a run: the defaults with the given prefix, which isolates the
 /// run's shared-memory files from every other run's. A prefix longer than [`max_prefix_len`]
 /// is refused, naming the limit.
@@ -121,6 +128,10 @@ pub fn config(prefix: &str) -> Result<Config, TransportError> {
             e,
         )
     })?;
+    config
+        .defaults
+        .publish_subscribe
+        .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
     Ok(config)
 }
 

@@ -109,56 +109,71 @@ fn quantile(sorted: &[f32], q: f64) -> f32 {
     (f64::from(sorted[below]) + fraction * (f64::from(sorted[above]) - f64::from(sorted[below]))) as f32
 }
 
-/// One window's convolutions at one dilation, ready to be combined per kernel. The buffers are
-/// sized for the largest dilation and reused for every dilation of a window.
+/// One window's convolutions at one dilation, ready to be combined per kernel. The window is
+/// laid out once ([`DilatedWindow::load`]), channel by channel with the zeros the largest
+/// dilation needs on each side, so that each dilation only sums its taps
+/// ([`DilatedWindow::at_dilation`]). The buffers are sized for the largest dilation and reused.
 struct DilatedWindow {
     length: usize,
     channels: usize,
     dilation: usize,
-    /// Per channel: the sum of the nine -1 taps at every position.
+    /// Zeros each side of a channel's series: `4 * ` the largest dilation.
+    max_pad: usize,
+    /// Per channel: the sum of the nine -1 taps at every position, at `dilation`.
     alpha: Vec<f32>,
-    /// Per channel: 3x the series, with `4 * dilation` zeros each side.
+    /// Per channel: 3x the series, with `max_pad` zeros each side.
     gamma: Vec<f32>,
-    padded_length: usize,
-    /// The negated series of one channel, padded.
+    /// Per channel: the negated series, with `max_pad` zeros each side.
     negated: Vec<f32>,
 }
 
 impl DilatedWindow {
     fn with_capacity(length: usize, channels: usize, max_dilation: usize) -> Self {
-        let padded = length + 2 * (KERNEL_LENGTH / 2) * max_dilation;
+        let max_pad = (KERNEL_LENGTH / 2) * max_dilation;
+        let padded = length + 2 * max_pad;
         Self {
             length,
             channels,
             dilation: 0,
+            max_pad,
             alpha: vec![0f32; channels * length],
             gamma: vec![0f32; channels * padded],
-            padded_length: 0,
-            negated: vec![0f32; padded],
+            negated: vec![0f32; channels * padded],
         }
     }
 
-    /// Computes the window's sums at `dilation` (at most the capacity's).
+    fn padded_length(&self) -> usize {
+        self.length + 2 * self.max_pad
+    }
+
+    /// Lays out `window` (time-major `length x channels`) channel by channel.
     #[inline(always)]
-    fn prepare(&mut self, window: &[f32], dilation: usize) {
-        let (length, channels) = (self.length, self.channels);
-        let pad = (KERNEL_LENGTH / 2) * dilation;
-        let padded_length = length + 2 * pad;
-        self.dilation = dilation;
-        self.padded_length = padded_length;
-        let negated = &mut self.negated[..padded_length];
-        negated.fill(0.0);
+    fn load(&mut self, window: &[f32]) {
+        let (length, channels, pad, padded) =
+            (self.length, self.channels, self.max_pad, self.padded_length());
         for c in 0..channels {
-            let gamma = &mut self.gamma[c * padded_length..(c + 1) * padded_length];
-            gamma[..pad].fill(0.0);
-            gamma[pad + length..].fill(0.0);
+            let gamma = &mut self.gamma[c * padded..(c + 1) * padded];
+            let negated = &mut self.negated[c * padded..(c + 1) * padded];
             for t in 0..length {
                 let x = window[t * channels + c];
                 negated[pad + t] = -x;
                 gamma[pad + t] = x + x + x;
             }
+        }
+    }
+
+    /// Computes the loaded window's sums at `dilation` (at most the capacity's).
+    #[inline(always)]
+    fn at_dilation(&mut self, dilation: usize) {
+        let (length, padded) = (self.length, self.padded_length());
+        // Where this dilation's padded series starts within the laid-out one.
+        let start = self.max_pad - (KERNEL_LENGTH / 2) * dilation;
+        self.dilation = dilation;
+        for c in 0..self.channels {
+            let negated = &self.negated[c * padded + start..(c + 1) * padded];
             let a = &mut self.alpha[c * length..(c + 1) * length];
-            a.copy_from_slice(&negated[pad..pad + length]);
+            let middle = (KERNEL_LENGTH / 2) * dilation;
+            a.copy_from_slice(&negated[middle..middle + length]);
             // The middle tap is already in; add the four before and the four after it.
             for j in (0..KERNEL_LENGTH).filter(|&j| j != KERNEL_LENGTH / 2) {
                 for (out, &v) in a.iter_mut().zip(&negated[j * dilation..j * dilation + length]) {
@@ -168,6 +183,12 @@ impl DilatedWindow {
         }
     }
 
+    /// [`DilatedWindow::load`] then [`DilatedWindow::at_dilation`].
+    fn prepare(&mut self, window: &[f32], dilation: usize) {
+        self.load(window);
+        self.at_dilation(dilation);
+    }
+
     /// The convolution of kernel `taps`, summed over `channels`, into `out`. Written with
     /// explicit vectors, a block of outputs summed over the channels in registers: the plain
     /// loop, channels outermost, stored and reloaded every output once per channel (and the
@@ -175,11 +196,12 @@ impl DilatedWindow {
     /// order, so the values are the same bits.
     #[inline(always)]
     fn combine<S: Simd>(&self, s: S, taps: [usize; 3], channels: &[usize], out: &mut [f32]) {
-        let (l, d, p) = (self.length, self.dilation, self.padded_length);
+        let (l, d, p) = (self.length, self.dilation, self.padded_length());
+        let start = self.max_pad - (KERNEL_LENGTH / 2) * d;
         let lanes = core::mem::size_of::<S::f32s>() / core::mem::size_of::<f32>();
         let vectors = l / lanes;
         let sources = |c: usize| {
-            let g = &self.gamma[c * p..(c + 1) * p];
+            let g = &self.gamma[c * p + start..(c + 1) * p];
             let [g0, g1, g2] = taps.map(|tap| &g[tap * d..tap * d + l]);
             [&self.alpha[c * l..(c + 1) * l], g0, g1, g2]
         };
@@ -402,8 +424,9 @@ impl MiniRocket {
         let mut counts = vec![0u32; most_biases];
         let mut feature = 0;
         let mut combination_start = 0;
+        dilated.load(window);
         for (d, &dilation) in self.dilations.iter().enumerate() {
-            dilated.prepare(window, dilation);
+            dilated.at_dilation(dilation);
             let padding = (KERNEL_LENGTH - 1) * dilation / 2;
             let biases_here = self.features_per_dilation[d];
             for (kernel, &kernel_taps) in taps.iter().enumerate() {
@@ -473,6 +496,28 @@ mod tests {
         assert_eq!(out[8], 15.0);
     }
 
+    /// A window laid out once for the largest dilation gives every smaller dilation the
+    /// convolutions it gives laid out for that dilation alone.
+    #[test]
+    fn one_layout_serves_every_dilation() {
+        let mut noise = Noise::new(5, 5);
+        let (length, channels) = (40, 3);
+        let window: Vec<f32> = (0..length * channels).map(|_| noise.normal() as f32).collect();
+        let mut shared = DilatedWindow::with_capacity(length, channels, 4);
+        shared.load(&window);
+        for dilation in [1, 2, 3, 4] {
+            shared.at_dilation(dilation);
+            let mut alone = DilatedWindow::with_capacity(length, channels, dilation);
+            alone.prepare(&window, dilation);
+            for taps in [[0, 1, 2], [2, 4, 8], [6, 7, 8]] {
+                let (mut a, mut b) = (vec![0f32; length], vec![1f32; length]);
+                shared.combine(pulp::Scalar::new(), taps, &[2, 0], &mut a);
+                alone.combine(pulp::Scalar::new(), taps, &[2, 0], &mut b);
+                assert_eq!(a, b, "dilation {dilation}, taps {taps:?}");
+            }
+        }
+    }
+
     /// `combine` on one instruction set.
     struct Combine<'a>(&'a DilatedWindow, [usize; 3], &'a [usize]);
 
@@ -501,7 +546,7 @@ mod tests {
                 .map(|t| {
                     let mut o = 0f32;
                     for &c in &chosen {
-                        let g = |tap: usize| dilated.gamma[c * dilated.padded_length + tap + t];
+                        let g = |tap: usize| dilated.gamma[c * dilated.padded_length() + tap + t];
                         o += dilated.alpha[c * length + t] + g(taps[0]) + g(taps[1]) + g(taps[2]);
                     }
                     o

@@ -17,6 +17,41 @@ use terrain_inference::{EngineChoice, ModelError, TerrainModel};
 use crate::engine::{ClassifierEngine, EngineError, EngineTotals};
 use crate::windower::{ContactThresholds, WindowerConfig};
 
+/// The time in each second the classifier may spend polling for windows' last readings: 5 %
+/// of a core. Four feet at 400 Hz take about 1.4 %, sixteen about 4 %; where windows close so
+/// often that the polling would take more, it stops for the rest of the second (at 64 streams
+/// x 2 kHz, polling without a bound doubled the classifier's CPU and slowed its predictions: a
+/// core taken from the publisher and the recorder; 2 % slowed sixteen feet's inference,
+/// docs/latency.md).
+const POLL_BUDGET: Duration = Duration::from_millis(50);
+
+/// The polling time spent in the current second, against [`POLL_BUDGET`].
+struct PollBudget {
+    second: Instant,
+    spent: Duration,
+}
+
+impl PollBudget {
+    fn new(now: Instant) -> Self {
+        Self {
+            second: now,
+            spent: Duration::ZERO,
+        }
+    }
+
+    /// Whether polling may start at `now` (a new second starts with the whole budget).
+    fn allows(&mut self, now: Instant) -> bool {
+        if now.duration_since(self.second) >= Duration::from_secs(1) {
+            *self = Self::new(now);
+        }
+        self.spent < POLL_BUDGET
+    }
+
+    fn spend(&mut self, polled: Duration) {
+        self.spent += polled;
+    }
+}
+
 /// How long a new publisher's run waits for a recorder before predicting without one.
 const RECORDER_GRACE: Duration = Duration::from_secs(1);
 
@@ -258,11 +293,15 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
         // without reading the wake-ups: iceoryx2 0.10's listener, read while its notifier is
         // between sending a wake-up and marking it sent, is left marked as notified with
         // nothing to wake on, and every later wake-up is skipped (seen within seconds when
-        // polling read them).
-        let drain_and_poll = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
+        // polling read them). The polling takes at most [`POLL_BUDGET`] of each second.
+        let mut budget = PollBudget::new(Instant::now());
+        let mut drain_and_poll = |engine: &mut ClassifierEngine| -> Result<(), ClassifierError> {
             let windows = engine.totals().windows;
             drain(engine)?;
-            if !settings.poll_before_close.is_zero() && engine.window_closing() {
+            if !settings.poll_before_close.is_zero()
+                && engine.window_closing()
+                && budget.allows(Instant::now())
+            {
                 let started = Instant::now();
                 while engine.window_closing()
                     && engine.totals().windows == windows
@@ -272,6 +311,7 @@ pub fn run(settings: &ClassifierSettings) -> Result<ClassifierSummary, Classifie
                     std::hint::spin_loop();
                     take(engine)?;
                 }
+                budget.spend(started.elapsed());
             }
             if engine.totals().windows != windows {
                 std::thread::yield_now();
@@ -364,5 +404,28 @@ impl Status {
         );
         self.last = Instant::now();
         self.last_totals = totals;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn polling_stops_for_the_rest_of_a_second_once_its_budget_is_spent() {
+        let start = Instant::now();
+        let at = |ms: u64| start + Duration::from_millis(ms);
+        let mut budget = PollBudget::new(start);
+        assert!(budget.allows(at(0)));
+        budget.spend(POLL_BUDGET - Duration::from_millis(1));
+        assert!(budget.allows(at(100)));
+        budget.spend(Duration::from_millis(2));
+        // 1 ms over the budget in this second.
+        assert!(!budget.allows(at(400)));
+        assert!(!budget.allows(at(999)));
+        assert!(budget.allows(at(1000)));
+        budget.spend(POLL_BUDGET);
+        assert!(!budget.allows(at(1500)));
+        assert!(budget.allows(at(2100)));
     }
 }

@@ -45,8 +45,8 @@ pub struct Placement {
 pub enum PlacementError {
     #[error("--cpu {cpu}: not a CPU this process may run on (allowed: {allowed})")]
     Cpu { cpu: usize, allowed: String },
-    #[error("--cpu {cpus:?}: the system refused the CPU set ({errno})")]
-    Affinity { cpus: Vec<usize>, errno: Errno },
+    #[error("--cpu {cpus}: the system refused the CPU set ({errno})")]
+    Affinity { cpus: String, errno: Errno },
     #[error("--fifo-priority {priority}: {why}")]
     FifoPriority { priority: u8, why: String },
     #[error("--lock-memory: {why}")]
@@ -69,10 +69,11 @@ impl Placement {
             })?;
         }
         if !self.cpus.is_empty() {
-            let allowed = sched_getaffinity(None).map_err(|errno| PlacementError::Affinity {
-                cpus: self.cpus.clone(),
+            let refused = |errno| PlacementError::Affinity {
+                cpus: self.cpu_arguments(),
                 errno,
-            })?;
+            };
+            let allowed = sched_getaffinity(None).map_err(refused)?;
             let mut set = CpuSet::new();
             for &cpu in &self.cpus {
                 if cpu >= CpuSet::MAX_CPU || !allowed.is_set(cpu) {
@@ -83,10 +84,7 @@ impl Placement {
                 }
                 set.set(cpu);
             }
-            sched_setaffinity(None, &set).map_err(|errno| PlacementError::Affinity {
-                cpus: self.cpus.clone(),
-                errno,
-            })?;
+            sched_setaffinity(None, &set).map_err(refused)?;
         }
         if let Some(priority) = self.fifo_priority {
             let refused = |why: String| PlacementError::FifoPriority { priority, why };
@@ -115,8 +113,7 @@ impl Placement {
     pub fn describe(&self) -> String {
         let mut parts = Vec::new();
         if !self.cpus.is_empty() {
-            let cpus: Vec<String> = self.cpus.iter().map(ToString::to_string).collect();
-            parts.push(format!("on CPU {}", cpus.join(",")));
+            parts.push(format!("on CPU {}", self.cpu_arguments()));
         }
         if let Some(priority) = self.fifo_priority {
             parts.push(format!("SCHED_FIFO priority {priority}"));
@@ -129,6 +126,12 @@ impl Placement {
         } else {
             parts.join(", ")
         }
+    }
+
+    /// The CPUs as `--cpu` takes them, `1,3`.
+    fn cpu_arguments(&self) -> String {
+        let cpus: Vec<String> = self.cpus.iter().map(ToString::to_string).collect();
+        cpus.join(",")
     }
 }
 

@@ -88,9 +88,10 @@ impl Placement {
         }
         if let Some(priority) = self.fifo_priority {
             let refused = |why: String| PlacementError::FifoPriority { priority, why };
-            let value = ThreadPriorityValue::try_from(priority)
-                .ok()
-                .filter(|_| (1..=MAX_FIFO_PRIORITY).contains(&priority))
+            let value = (1..=MAX_FIFO_PRIORITY)
+                .contains(&priority)
+                .then(|| ThreadPriorityValue::try_from(priority).ok())
+                .flatten()
                 .ok_or_else(|| refused(format!("expected 1 to {MAX_FIFO_PRIORITY}")))?;
             thread_priority::set_thread_priority_and_policy(
                 thread_priority::thread_native_id(),
@@ -103,7 +104,7 @@ impl Placement {
                     priority,
                     getrlimit(Resource::Rtprio).current,
                 )),
-                other => refused(format!("{other:?}")),
+                other => refused(other.to_string()),
             })?;
         }
         Ok(())
